@@ -1,0 +1,44 @@
+# beakplanter: `make` sets up .venv and runs the whole workflow; `make test` sets up .venv and runs the tests.
+SHELL := bash
+.SHELLFLAGS := -eu -o pipefail -c
+.DELETE_ON_ERROR:
+.SECONDARY:
+MAKEFLAGS += --no-builtin-rules
+
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(CURDIR)/$(VENV)/bin
+STAMP := $(VENV)/.installed
+export NUMBA_CACHE_DIR ?= $(CURDIR)/.numba_cache
+export PATH := $(BIN):$(PATH)
+PYTEST_ARGS ?=
+
+.DEFAULT_GOAL := all
+
+# The stamp depends on pyproject.toml: nothing is reinstalled unless it changed.
+$(STAMP): pyproject.toml
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[test]'
+	@touch $@
+
+venv: $(STAMP)
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -m "not slow" $(PYTEST_ARGS)
+
+test-slow: $(STAMP)
+	$(BIN)/python -m pytest -m slow $(PYTEST_ARGS)
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+
+include workflow.mk
+
+clean:
+	rm -rf build
+
+distclean: clean
+	rm -rf $(VENV) .numba_cache
+
+.PHONY: all venv test test-slow lint clean distclean

@@ -1,0 +1,1 @@
+"""beakfit: bird photo -> upper-beak contour -> Gaussian multi-peak fit."""

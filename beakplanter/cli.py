@@ -1,0 +1,207 @@
+"""Command-line plumbing shared by every stage, so a flag means the same thing in every tool.
+
+- ``-o/--out`` is the one output, written atomically (see :mod:`beakplanter.atomic`).
+- ``--seed`` (default 0) on every stochastic step, ``--threads`` for parallel kernels.
+- ``-v/-q`` counted: log level = max(10, 30 - 10*(v - q)); ``-vv`` also shows tracebacks.
+- ``--json`` prints one summary object on stdout; logs always go to stderr.
+- Errors: one line on stderr, ``<prog>: error: <what failed, where, what to do>``; exit 1 for data and
+  runtime failures, 2 for usage. SIGPIPE ends quietly.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import signal
+import sys
+import traceback
+from collections.abc import Callable
+
+import click
+
+from beakplanter import __version__
+from beakplanter.errors import BeakplanterError
+
+log = logging.getLogger("beakplanter")
+
+
+class _State:
+    verbosity = 0
+    json_summary = False
+
+
+state = _State()
+
+
+def _set_verbosity(ctx: click.Context, param: click.Parameter, value: int) -> int:
+    sign = -1 if param.name == "quiet" else 1
+    state.verbosity += sign * (value or 0)
+    level = max(10, 30 - 10 * state.verbosity)
+    logging.getLogger().setLevel(level)
+    return value
+
+
+def _set_json(ctx: click.Context, param: click.Parameter, value: bool) -> bool:
+    state.json_summary = state.json_summary or bool(value)
+    return value
+
+
+def common(f: Callable) -> Callable:
+    """-v/-q/--json on a command (accepted before or after the verb)."""
+    f = click.option("-q", "--quiet", count=True, expose_value=False, callback=_set_verbosity,
+                     is_eager=True, help="less logging (repeatable)")(f)
+    f = click.option("-v", "--verbose", count=True, expose_value=False, callback=_set_verbosity,
+                     is_eager=True, help="more logging (repeatable; -vv shows tracebacks)")(f)
+    f = click.option("--json", "json_summary", is_flag=True, expose_value=False, callback=_set_json,
+                     help="print a one-object JSON summary on stdout")(f)
+    return f
+
+
+def out_opt(required: bool = True, help: str = "output file (written atomically)") -> Callable:
+    return click.option("-o", "--out", type=click.Path(dir_okay=False, writable=True), required=required,
+                        help=help)
+
+
+def path_out_opt(required: bool = True, help: str = "output file (written atomically; not stdout)") -> Callable:
+    """-o for binary formats (HDF5, STL, PNG) that need a real path."""
+
+    def check(ctx, param, value):
+        if value == "-":
+            raise click.BadParameter("this format needs a file path, not '-' (stdout)")
+        return value
+
+    return click.option("-o", "--out", type=click.Path(dir_okay=False, writable=True), required=required,
+                        callback=check, help=help)
+
+
+seed_opt = click.option("--seed", type=int, default=0, show_default=True,
+                        help="random seed (recorded in provenance)")
+threads_opt = click.option("--threads", type=click.IntRange(1, 1024), default=None,
+                           help="threads for parallel kernels [default: all cores, or NUMBA_NUM_THREADS]")
+input_arg = click.argument("input", type=click.Path(dir_okay=False, allow_dash=True))
+
+
+def emit_summary(status: str = "ok", outputs: list[str] | None = None, metrics: dict | None = None) -> None:
+    """Print ``{"status", "outputs", "metrics"}`` on stdout when --json was given."""
+    if state.json_summary:
+        click.echo(json.dumps({"status": status, "outputs": outputs or [], "metrics": metrics or {}},
+                              default=_json_default))
+
+
+def _json_default(obj):
+    try:
+        import numpy as np
+
+        if isinstance(obj, np.generic):
+            return obj.item()
+        if isinstance(obj, np.ndarray):
+            return obj.tolist()
+    except ImportError:  # pragma: no cover
+        pass
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+def group(name: str, help: str | None = None) -> Callable:
+    """A click group for a stage, with --version and the common options."""
+
+    def deco(f: Callable) -> click.Group:
+        g = click.group(name=name, help=help or f.__doc__,
+                        context_settings={"help_option_names": ["-h", "--help"]})(f)
+        g = click.version_option(__version__, "--version", prog_name=name, message="%(prog)s %(version)s")(g)
+        return common(g)
+
+    return deco
+
+
+class _OneLineHandler(logging.Handler):
+    def __init__(self, prog: str):
+        super().__init__()
+        self.prog = prog
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            msg = record.getMessage()
+            level = record.levelname.lower()
+            sys.stderr.write(f"{self.prog}: {level}: {msg}\n" if record.levelno >= logging.WARNING
+                             else f"{self.prog}: {msg}\n")
+        except Exception:  # pragma: no cover - logging must never raise
+            pass
+
+
+def configure_logging(prog: str) -> None:
+    root = logging.getLogger()
+    for handler in list(root.handlers):
+        if isinstance(handler, _OneLineHandler):
+            root.removeHandler(handler)
+    root.addHandler(_OneLineHandler(prog))
+    root.setLevel(logging.WARNING)
+    # Third-party libraries are chatty at INFO; keep them at WARNING unless -vv.
+    for noisy in ("numba", "matplotlib", "trimesh", "h5py", "PIL"):
+        logging.getLogger(noisy).setLevel(logging.WARNING)
+
+
+def run(cli: click.Command, prog: str, args: list[str] | None = None) -> int:
+    """Run a stage's click command with the shared error policy; returns the exit status."""
+    state.verbosity = 0
+    state.json_summary = False
+    configure_logging(prog)
+    if hasattr(signal, "SIGPIPE"):
+        signal.signal(signal.SIGPIPE, signal.SIG_DFL)
+    argv = sys.argv[1:] if args is None else args
+    try:
+        cli.main(args=argv, prog_name=prog, standalone_mode=False)
+        sys.stdout.flush()
+        return 0
+    except click.exceptions.Exit as exc:
+        return exc.exit_code
+    except click.exceptions.Abort:
+        sys.stderr.write(f"{prog}: error: interrupted\n")
+        return 130
+    except click.UsageError as exc:
+        where = exc.ctx.command_path if exc.ctx is not None else prog
+        sys.stderr.write(f"{prog}: usage error: {_one_line(exc.format_message())}; see '{where} --help'\n")
+        return 2
+    except click.ClickException as exc:
+        sys.stderr.write(f"{prog}: error: {_one_line(exc.format_message())}\n")
+        return exc.exit_code
+    except BeakplanterError as exc:
+        if state.verbosity >= 2:
+            traceback.print_exc()
+        sys.stderr.write(f"{prog}: error: {_one_line(str(exc))}\n")
+        return 1
+    except BrokenPipeError:
+        return 0
+    except KeyboardInterrupt:
+        sys.stderr.write(f"{prog}: error: interrupted\n")
+        return 130
+    except OSError as exc:
+        if state.verbosity >= 2:
+            traceback.print_exc()
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        sys.stderr.write(f"{prog}: error: {where}{exc.strerror or exc}; check the path and permissions\n")
+        return 1
+    except Exception as exc:  # an unexpected bug: still one line, traceback on -vv
+        if state.verbosity >= 2:
+            traceback.print_exc()
+        sys.stderr.write(f"{prog}: error: internal error ({type(exc).__name__}: {_one_line(str(exc))}); "
+                         f"rerun with -vv and report it\n")
+        return 1
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split())
+
+
+def entry(cli: click.Command, prog: str) -> Callable[[], None]:
+    """Make a console-script ``main`` for ``cli``."""
+
+    def main() -> None:
+        code = run(cli, prog)
+        try:
+            sys.stdout.flush()
+        except (BrokenPipeError, OSError):
+            os._exit(1 if code == 0 else code)
+        sys.exit(code)
+
+    return main

@@ -1,0 +1,73 @@
+"""Provenance records and schema-version checks shared by every file format."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import os
+import sys
+from collections.abc import Iterable
+
+from beakplanter import __version__
+from beakplanter.errors import SchemaError
+
+
+def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while block := fh.read(chunk):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def make(
+    tool: str | None = None,
+    seed: int | None = None,
+    inputs: Iterable[str | os.PathLike] = (),
+    argv: list[str] | None = None,
+    **extra,
+) -> dict:
+    """A provenance record: tool, version, argv, seed, input hashes and the creation time (UTC)."""
+    argv = list(sys.argv) if argv is None else list(argv)
+    if tool is None and argv:
+        tool = os.path.basename(argv[0])
+    records = []
+    for path in inputs:
+        p = os.fspath(path)
+        records.append({"path": p, "sha256": sha256_file(p) if p != "-" and os.path.isfile(p) else None})
+    record = {
+        "tool": tool or "beakplanter",
+        "version": __version__,
+        "argv": argv,
+        "seed": seed,
+        "inputs": records,
+        "created": _dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat(),
+    }
+    record.update(extra)
+    return record
+
+
+def schema_id(name: str, major: int) -> str:
+    """``"<stage>.<kind>/<major>"``, e.g. ``schema_id("beakfit.fit", 1) == "beakfit.fit/1"``."""
+    return f"{name}/{major}"
+
+
+def check_schema(found: object, expected: str, where: str) -> int:
+    """Accept ``found`` if it names the same schema and major version as ``expected``.
+
+    Returns the minor version (0 when absent). A minor version may only add fields, so any minor
+    version of a known major is readable; another major, or another schema, is an error naming both.
+    """
+    name, _, major = expected.partition("/")
+    if not isinstance(found, str) or "/" not in found:
+        raise SchemaError(f"{where}: no schema tag (expected {expected!r}); is this a {name} file?")
+    found_name, _, found_version = found.partition("/")
+    if found_name != name:
+        raise SchemaError(f"{where}: schema {found!r} is not {expected!r}; wrong kind of file")
+    found_major, _, found_minor = found_version.partition(".")
+    if found_major != major:
+        raise SchemaError(
+            f"{where}: schema version {found!r} is not supported by this reader ({expected!r}); "
+            f"use a beakplanter release that writes {found!r}"
+        )
+    return int(found_minor) if found_minor.isdigit() else 0

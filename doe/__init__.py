@@ -1,0 +1,1 @@
+"""doe: Plackett-Burman and Box-Behnken designs, effects, ANOVA and response surfaces."""

@@ -1,0 +1,1 @@
+"""optimize: desirability optimum of the response models and its verification."""

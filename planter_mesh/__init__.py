@@ -1,0 +1,1 @@
+"""planter-mesh: Gaussian profile -> watertight duckbill planter STL."""

@@ -1,0 +1,77 @@
+"""Files that dem-run writes and the readers other stages use.
+
+Only the metrics JSON lives here so far; the HDF5 (H5MD) state files are in ``dem_run.h5md``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+
+from beakplanter.atomic import atomic_open
+from beakplanter.errors import InputError
+from beakplanter.provenance import check_schema
+
+METRICS_SCHEMA = "dem_run.metrics/1"
+
+
+@dataclass
+class Metrics:
+    """The response figures of one penetration run (``dem_run.metrics/1``).
+
+    ``adhered_mass_g`` holds the three adhesion definitions of PHYSICS.md: ``contact`` (default response),
+    ``layer`` and ``cluster``. ``run_id`` is the DOE run this simulation belongs to (None when not part of a
+    design). Everything else the run reports is kept in ``extra``.
+    """
+
+    peak_resistance_N: float
+    depth_at_peak_mm: float
+    adhered_mass_g: dict[str, float]
+    run_id: str | None = None
+    extra: dict = field(default_factory=dict)
+    provenance: dict = field(default_factory=dict)
+
+    @property
+    def adhered_contact_g(self) -> float:
+        return float(self.adhered_mass_g["contact"])
+
+
+def write_metrics(path: str | os.PathLike, metrics: Metrics, provenance: dict) -> None:
+    doc = {
+        "schema": METRICS_SCHEMA,
+        "run_id": metrics.run_id,
+        "peak_resistance_N": float(metrics.peak_resistance_N),
+        "depth_at_peak_mm": float(metrics.depth_at_peak_mm),
+        "adhered_mass_g": {k: float(v) for k, v in metrics.adhered_mass_g.items()},
+        **metrics.extra,
+        "provenance": provenance,
+    }
+    with atomic_open(path) as fh:
+        json.dump(doc, fh, indent=2)
+        fh.write("\n")
+
+
+def read_metrics(path: str | os.PathLike) -> Metrics:
+    try:
+        with open(path, encoding="utf-8") as fh:
+            doc = json.load(fh)
+    except FileNotFoundError as exc:
+        raise InputError(f"{path}: no such metrics file; run 'dem-run metrics RUN.h5 -o {path}'") from exc
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno}); regenerate it") from exc
+    if not isinstance(doc, dict):
+        raise InputError(f"{path}: expected a JSON object with schema {METRICS_SCHEMA!r}")
+    check_schema(doc.get("schema"), METRICS_SCHEMA, str(path))
+    try:
+        peak = float(doc.pop("peak_resistance_N"))
+        depth = float(doc.pop("depth_at_peak_mm"))
+        adhered = {k: float(v) for k, v in dict(doc.pop("adhered_mass_g")).items()}
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"{path}: missing or non-numeric field {exc}; regenerate with 'dem-run metrics'") from exc
+    if "contact" not in adhered:
+        raise InputError(f"{path}: adhered_mass_g has no 'contact' entry; regenerate with 'dem-run metrics'")
+    doc.pop("schema", None)
+    run_id = doc.pop("run_id", None)
+    prov = doc.pop("provenance", {})
+    return Metrics(peak, depth, adhered, None if run_id is None else str(run_id), extra=doc, provenance=prov)

@@ -1,0 +1,623 @@
+"""Files that `doe` writes and the readers other stages use (reader beside writer).
+
+- Factor file (TOML, ``doe.factors/1``): ``[factors.<name>]`` with ``low``/``high`` (optional ``name``,
+  ``unit``) and ``[fixed]`` for the parameters a design holds constant. Hand-written files need no schema tag.
+- Design and results tables (CSV): ``run_id``, ``std_order``, then per factor ``<name>_coded`` and ``<name>``
+  (real units), then one column per fixed parameter, then one column per response. The row order of the file
+  is the run order (``doe pb --randomize`` shuffles the rows; ``std_order`` and ``run_id`` stay with the run).
+  A CSV has no place for a schema tag, so the header is the contract: the reader recognises a factor by its
+  ``<name>_coded`` partner, takes the numeric columns after the factors that hold one value in every row as
+  fixed parameters, and everything from the first other column on as responses (a known response name,
+  ``peak_resistance_N`` or ``adhered_mass_g``, is always a response).
+- Effects (JSON, ``doe.effects/1``) and models (JSON, ``doe.model/1``, read by ``optimize``).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import re
+import sys
+import tomllib
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import stats
+
+from beakplanter.atomic import atomic_open
+from beakplanter.errors import InputError
+from beakplanter.provenance import check_schema
+
+FACTORS_SCHEMA = "doe.factors/1"
+EFFECTS_SCHEMA = "doe.effects/1"
+MODEL_SCHEMA = "doe.model/1"
+
+#: The contracted response columns; Y1/Y2 on the command line mean the first/second of these.
+RESPONSES = ("peak_resistance_N", "adhered_mass_g")
+ALIASES = {"Y1": RESPONSES[0], "Y2": RESPONSES[1]}
+
+_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+_RUN_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+#: Real values must follow real = low + (coded + 1)/2 (high - low) to this relative tolerance.
+_LEVEL_RTOL = 1e-6
+
+
+def check_name(name: str, where: str) -> str:
+    """Factor and parameter names become CSV columns and model terms (``a2:c2``, ``a2^2``)."""
+    if not isinstance(name, str) or not _NAME.match(name) or name.endswith("_coded"):
+        raise InputError(f"{where}: factor name {name!r} must be a letter then letters, digits or '_' "
+                         f"(and not end in '_coded'); rename it")
+    return name
+
+
+def resolve_response(name: str) -> str:
+    """Y1/Y2 -> the contracted column names; any other name is returned unchanged."""
+    return ALIASES.get(name, name)
+
+
+# --------------------------------------------------------------------------------------------- factors (TOML)
+
+
+@dataclass
+class Factor:
+    low: float
+    high: float
+    label: str | None = None
+    unit: str | None = None
+
+    @property
+    def centre(self) -> float:
+        return (self.low + self.high) / 2.0
+
+    @property
+    def half_range(self) -> float:
+        return (self.high - self.low) / 2.0
+
+
+@dataclass
+class FactorSpace:
+    """The factors a design varies (ordered) and the parameters it holds fixed."""
+
+    factors: dict[str, Factor]
+    fixed: dict[str, float] = field(default_factory=dict)
+    provenance: dict = field(default_factory=dict)
+
+    @property
+    def names(self) -> list[str]:
+        return list(self.factors)
+
+    @property
+    def levels(self) -> dict[str, tuple[float, float]]:
+        return {k: (f.low, f.high) for k, f in self.factors.items()}
+
+    def validate(self, where: str) -> FactorSpace:
+        if not self.factors:
+            raise InputError(f"{where}: no factors; add a [factors.<name>] table with low and high")
+        for name, f in self.factors.items():
+            check_name(name, where)
+            if not (math.isfinite(f.low) and math.isfinite(f.high)):
+                raise InputError(f"{where}: factor {name}: low and high must be finite numbers")
+            if not f.low < f.high:
+                raise InputError(f"{where}: factor {name}: low ({f.low:g}) must be below high ({f.high:g}); "
+                                 f"swap or correct the levels")
+        for name, v in self.fixed.items():
+            check_name(name, where)
+            if name in self.factors:
+                raise InputError(f"{where}: {name} is both a factor and a fixed parameter; keep one")
+            if not math.isfinite(v):
+                raise InputError(f"{where}: fixed parameter {name} must be a finite number")
+        return self
+
+
+def _toml_str(s: str) -> str:
+    # JSON string escapes (\" \\ \n \t \uXXXX) are valid TOML basic-string escapes; keep non-ASCII raw
+    # because JSON's surrogate pairs are not.
+    return json.dumps(s, ensure_ascii=False)
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items() if x is not None) + " }"
+    return _toml_str(str(v))
+
+
+def _toml_key(k: str) -> str:
+    return k if re.match(r"^[A-Za-z0-9_-]+$", k) else _toml_str(k)
+
+
+def write_factors(path: str | os.PathLike, space: FactorSpace, provenance: dict | None = None) -> None:
+    space.validate(str(path))
+    lines = [f"schema = {_toml_str(FACTORS_SCHEMA)}", ""]
+    for name, f in space.factors.items():
+        lines.append(f"[factors.{name}]")
+        lines.append(f"low = {_toml_value(float(f.low))}")
+        lines.append(f"high = {_toml_value(float(f.high))}")
+        if f.label is not None:
+            lines.append(f"name = {_toml_str(f.label)}")
+        if f.unit is not None:
+            lines.append(f"unit = {_toml_str(f.unit)}")
+        lines.append("")
+    lines.append("[fixed]")
+    for name, v in space.fixed.items():
+        lines.append(f"{name} = {_toml_value(float(v))}")
+    lines.append("")
+    if provenance:
+        lines.append("[provenance]")
+        for k, v in provenance.items():
+            if v is None:
+                continue
+            lines.append(f"{_toml_key(k)} = {_toml_value(v)}")
+        lines.append("")
+    with atomic_open(path) as fh:
+        fh.write("\n".join(lines))
+
+
+def _number(v, where: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise InputError(f"{where} must be a number, got {v!r}")
+    return float(v)
+
+
+def read_factors(path: str | os.PathLike) -> FactorSpace:
+    try:
+        with open(path, "rb") as fh:
+            doc = tomllib.load(fh)
+    except FileNotFoundError as exc:
+        raise InputError(f"{path}: no such factor file; write one or run 'doe levels FIT.json... -o {path}'") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML ({exc}); fix the file") from exc
+    if "schema" in doc:
+        check_schema(doc["schema"], FACTORS_SCHEMA, str(path))
+    raw = doc.get("factors")
+    if not isinstance(raw, dict) or not raw:
+        raise InputError(f"{path}: no [factors.<name>] tables; add one per factor with low and high")
+    factors: dict[str, Factor] = {}
+    for name, tab in raw.items():
+        check_name(name, str(path))
+        if not isinstance(tab, dict) or "low" not in tab or "high" not in tab:
+            raise InputError(f"{path}: [factors.{name}] needs both low and high")
+        unknown = set(tab) - {"low", "high", "name", "unit"}
+        if unknown:
+            raise InputError(f"{path}: [factors.{name}] has unknown key(s) {', '.join(sorted(unknown))}; "
+                             f"allowed: low, high, name, unit")
+        factors[name] = Factor(_number(tab["low"], f"{path}: factors.{name}.low"),
+                               _number(tab["high"], f"{path}: factors.{name}.high"),
+                               tab.get("name"), tab.get("unit"))
+    fixed_raw = doc.get("fixed", {})
+    if not isinstance(fixed_raw, dict):
+        raise InputError(f"{path}: [fixed] must be a table of name = value")
+    fixed = {check_name(k, str(path)): _number(v, f"{path}: fixed.{k}") for k, v in fixed_raw.items()}
+    return FactorSpace(factors, fixed, provenance=doc.get("provenance", {})).validate(str(path))
+
+
+# --------------------------------------------------------------------------------------- design tables (CSV)
+
+
+def real_from_coded(coded: np.ndarray, low: float, high: float) -> np.ndarray:
+    """Real level of a coded level; ±1 map to exactly low/high and 0 to the exact midpoint."""
+    coded = np.asarray(coded, dtype=float)
+    real = (low + high) / 2.0 + coded * (high - low) / 2.0
+    real = np.where(coded == -1.0, low, real)
+    return np.where(coded == 1.0, high, real)
+
+
+def coded_from_real(real: np.ndarray, low: float, high: float) -> np.ndarray:
+    return (np.asarray(real, dtype=float) - (low + high) / 2.0) / ((high - low) / 2.0)
+
+
+@dataclass
+class DesignTable:
+    """A design or results table: the runs, their coded and real factor levels, fixed parameters, responses.
+
+    ``coded``/``real`` are (n_runs, n_factors) in factor order; ``responses`` maps a column name to a float
+    array with NaN where a cell is empty.
+    """
+
+    run_ids: list[str]
+    std_order: list[int]
+    factors: dict[str, tuple[float, float]]
+    coded: np.ndarray
+    real: np.ndarray
+    fixed: dict[str, float] = field(default_factory=dict)
+    responses: dict[str, np.ndarray] = field(default_factory=dict)
+    source: str = "design"
+
+    @property
+    def names(self) -> list[str]:
+        return list(self.factors)
+
+    @property
+    def n_runs(self) -> int:
+        return len(self.run_ids)
+
+    def index(self, run_id: str) -> int:
+        try:
+            return self.run_ids.index(str(run_id))
+        except ValueError:
+            shown = ", ".join(self.run_ids[:4]) + (", ..." if len(self.run_ids) > 4 else "")
+            raise InputError(f"{self.source}: no run {run_id!r} in the design (runs: {shown}); "
+                             f"list them with 'doe ids {self.source}'") from None
+
+    def parameters(self, run_id: str) -> dict[str, float]:
+        """Real-unit value of every varied factor plus every fixed parameter for one run."""
+        i = self.index(run_id)
+        out = {name: float(self.real[i, j]) for j, name in enumerate(self.factors)}
+        out.update({k: float(v) for k, v in self.fixed.items()})
+        return out
+
+    def response_name(self, name: str) -> str:
+        """Resolve a response named on the command line (Y1/Y2 aliases) to a column, or raise."""
+        col = resolve_response(name)
+        if col not in self.responses:
+            have = ", ".join(self.responses) or "none"
+            raise InputError(f"{self.source}: no response column {name!r} (responses: {have}); "
+                             f"join the results with 'doe collect'")
+        return col
+
+    def response(self, name: str, require: bool = True) -> np.ndarray:
+        """The values of one response; with ``require`` every run must have a number."""
+        col = self.response_name(name)
+        y = self.responses[col]
+        if require:
+            missing = [self.run_ids[i] for i in np.flatnonzero(~np.isfinite(y))]
+            if missing:
+                shown = ", ".join(missing[:6]) + (", ..." if len(missing) > 6 else "")
+                raise InputError(f"{self.source}: response {col} is missing or not a number for run(s) {shown}; "
+                                 f"rerun those runs and 'doe collect' again")
+        return y
+
+
+def write_design(path: str | os.PathLike, table: DesignTable) -> None:
+    """Write a design/results table. Floats are written round-trip exact (``repr``)."""
+    names = table.names
+    header = ["run_id", "std_order"]
+    for n in names:
+        header += [f"{n}_coded", n]
+    header += list(table.fixed) + list(table.responses)
+    if len(set(header)) != len(header):
+        dup = sorted({h for h in header if header.count(h) > 1})
+        raise InputError(f"{path}: column name(s) {', '.join(dup)} used twice; rename the factor or response")
+    with atomic_open(path) as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(header)
+        for i, rid in enumerate(table.run_ids):
+            row: list[str] = [rid, str(int(table.std_order[i]))]
+            for j in range(len(names)):
+                row += [_fmt(table.coded[i, j], coded=True), _fmt(table.real[i, j])]
+            row += [_fmt(v) for v in table.fixed.values()]
+            row += [_fmt(col[i]) for col in table.responses.values()]
+            w.writerow(row)
+
+
+def _fmt(v: float, coded: bool = False) -> str:
+    v = float(v)
+    if not math.isfinite(v):
+        return ""
+    if coded and v.is_integer():
+        return str(int(v))
+    return repr(v)
+
+
+def _parse_float(text: str) -> float:
+    text = text.strip()
+    if text == "":
+        return math.nan
+    try:
+        return float(text)
+    except ValueError:
+        return math.nan
+
+
+def read_design(path: str | os.PathLike) -> DesignTable:
+    """Read a design or results table written by `doe` (or by hand in the same layout)."""
+    where = str(path)
+    try:
+        if where == "-":
+            text = sys.stdin.read()
+        else:
+            with open(path, encoding="utf-8-sig", newline="") as fh:
+                text = fh.read()
+    except FileNotFoundError as exc:
+        raise InputError(f"{path}: no such design table; make one with 'doe pb' or 'doe bbd'") from exc
+    rows = [r for r in csv.reader(io.StringIO(text)) if r and any(c.strip() for c in r)]
+    if not rows:
+        raise InputError(f"{where}: empty file; expected a design table with columns run_id,std_order,...")
+    header = [h.strip() for h in rows[0]]
+    body = rows[1:]
+    if header[:2] != ["run_id", "std_order"]:
+        raise InputError(f"{where}: expected the first columns run_id,std_order, got {','.join(header[:2])}; "
+                         f"make the table with 'doe pb' or 'doe bbd'")
+    if len(set(header)) != len(header):
+        dup = sorted({h for h in header if header.count(h) > 1})
+        raise InputError(f"{where}: column(s) {', '.join(dup)} appear twice; remove the duplicates")
+    if not body:
+        raise InputError(f"{where}: no runs below the header")
+    for k, r in enumerate(body):
+        if len(r) != len(header):
+            raise InputError(f"{where}: line {k + 2} has {len(r)} fields, the header has {len(header)}; "
+                             f"fix the row")
+    cols = {h: [r[j].strip() for r in body] for j, h in enumerate(header)}
+
+    run_ids = cols["run_id"]
+    for k, rid in enumerate(run_ids):
+        if not _RUN_ID.match(rid):
+            raise InputError(f"{where}: line {k + 2}: run_id {rid!r} is not a short filename-safe id "
+                             f"(letters, digits, '_', '-', '.')")
+    seen: dict[str, int] = {}
+    for k, rid in enumerate(run_ids):
+        if rid in seen:
+            raise InputError(f"{where}: run_id {rid} appears on lines {seen[rid] + 2} and {k + 2}; "
+                             f"run ids must be unique")
+        seen[rid] = k
+    try:
+        std_order = [int(s) for s in cols["std_order"]]
+    except ValueError as exc:
+        raise InputError(f"{where}: std_order must be whole numbers ({exc})") from exc
+
+    # Factors: every column X with an X_coded partner, in header order.
+    names: list[str] = []
+    j = 2
+    while j + 1 < len(header) and header[j].endswith("_coded") and header[j + 1] == header[j][: -len("_coded")]:
+        names.append(header[j + 1])
+        j += 2
+    if not names:
+        raise InputError(f"{where}: no factor columns (expected <name>_coded,<name> pairs after std_order)")
+    stray = [h for h in header[j:] if h.endswith("_coded")]
+    if stray:
+        raise InputError(f"{where}: column {stray[0]} is not directly followed by its real-unit column "
+                         f"{stray[0][:-6]}; keep <name>_coded,<name> pairs together after std_order")
+    n = len(body)
+    coded = np.empty((n, len(names)))
+    real = np.empty((n, len(names)))
+    factors: dict[str, tuple[float, float]] = {}
+    for jj, name in enumerate(names):
+        for arr, col in ((coded, f"{name}_coded"), (real, name)):
+            vals = [_parse_float(s) for s in cols[col]]
+            bad = [k for k, v in enumerate(vals) if not math.isfinite(v)]
+            if bad:
+                raise InputError(f"{where}: column {col} is empty or not a number for run {run_ids[bad[0]]}")
+            arr[:, jj] = vals
+        factors[name] = _levels_from_columns(coded[:, jj], real[:, jj], name, run_ids, where)
+
+    fixed: dict[str, float] = {}
+    responses: dict[str, np.ndarray] = {}
+    rest = header[j:]
+    in_fixed = True
+    for h in rest:
+        check_name(h, where)
+        vals = np.array([_parse_float(s) for s in cols[h]])
+        constant = bool(np.all(np.isfinite(vals))) and bool(np.all(vals == vals[0]))
+        if in_fixed and constant and h not in RESPONSES and n > 1:
+            fixed[h] = float(vals[0])
+            continue
+        in_fixed = False
+        nonnum = [k for k, s in enumerate(cols[h]) if s != "" and not math.isfinite(_parse_float(s))]
+        if nonnum:
+            k = nonnum[0]
+            raise InputError(f"{where}: response {h} is not a number for run {run_ids[k]} ({cols[h][k]!r}); "
+                             f"fix the value or leave the cell empty")
+        responses[h] = vals
+    return DesignTable(run_ids, std_order, factors, coded, real, fixed, responses, source=where)
+
+
+def _mode(values: np.ndarray) -> float:
+    # the most common value, so that one mistyped row is the one reported
+    vals, counts = np.unique(values, return_counts=True)
+    return float(vals[np.argmax(counts)])
+
+
+def _levels_from_columns(coded, real, name, run_ids, where) -> tuple[float, float]:
+    lo = real[coded == -1.0]
+    hi = real[coded == 1.0]
+    if lo.size and hi.size:
+        low, high = _mode(lo), _mode(hi)
+    else:
+        if np.ptp(coded) == 0:
+            raise InputError(f"{where}: factor {name} has one coded level only; a factor must vary")
+        slope, icpt = np.polyfit(coded, real, 1)
+        low, high = float(icpt - slope), float(icpt + slope)
+    if not low < high:
+        raise InputError(f"{where}: factor {name}: the real level at coded -1 ({low:g}) must be below the one "
+                         f"at +1 ({high:g}); fix the levels")
+    expect = real_from_coded(coded, low, high)
+    tol = _LEVEL_RTOL * max(abs(low), abs(high), high - low)
+    bad = np.flatnonzero(np.abs(expect - real) > tol)
+    if bad.size:
+        k = int(bad[0])
+        raise InputError(f"{where}: run {run_ids[k]}: {name}={real[k]:g} does not match {name}_coded="
+                         f"{coded[k]:g} with levels {low:g}..{high:g}; fix the coded or the real column")
+    return low, high
+
+
+# ------------------------------------------------------------------------------------------- effects (JSON)
+
+
+def write_json(path: str | os.PathLike, doc: dict) -> None:
+    with atomic_open(path) as fh:
+        json.dump(doc, fh, indent=2, allow_nan=False, default=_json_default)
+        fh.write("\n")
+
+
+def _json_default(obj):
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+def _load_json(path, schema: str, hint: str) -> dict:
+    try:
+        with open(path, encoding="utf-8") as fh:
+            doc = json.load(fh)
+    except FileNotFoundError as exc:
+        raise InputError(f"{path}: no such file; {hint}") from exc
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno}); regenerate it") from exc
+    if not isinstance(doc, dict):
+        raise InputError(f"{path}: expected a JSON object with schema {schema!r}")
+    check_schema(doc.get("schema"), schema, str(path))
+    return doc
+
+
+def read_effects(path: str | os.PathLike) -> dict:
+    """The effects document (``doe.effects/1``) as a dict; checks the schema and the keys `select` needs."""
+    doc = _load_json(path, EFFECTS_SCHEMA, "run 'doe effects results.csv -o effects.json'")
+    for key in ("factors", "responses"):
+        if not isinstance(doc.get(key), dict) or not doc[key]:
+            raise InputError(f"{path}: effects file has no {key!r}; regenerate it with 'doe effects'")
+    return doc
+
+
+# -------------------------------------------------------------------------------------------- models (JSON)
+
+
+def parse_term(term: str) -> tuple[str, ...]:
+    """``Intercept`` -> (), ``a2`` -> ('a2',), ``a2:c2`` -> ('a2','c2'), ``a2^2`` -> ('a2','a2')."""
+    if term == "Intercept":
+        return ()
+    if term.endswith("^2"):
+        return (term[:-2], term[:-2])
+    return tuple(term.split(":"))
+
+
+def model_matrix(terms: list[str], names: list[str], x_coded: np.ndarray) -> np.ndarray:
+    """Columns of the model matrix for ``terms`` at coded points ``x_coded`` (..., k)."""
+    x = np.asarray(x_coded, dtype=float)
+    index = {n: j for j, n in enumerate(names)}
+    cols = []
+    for t in terms:
+        col = np.ones(x.shape[:-1])
+        for f in parse_term(t):
+            col = col * x[..., index[f]]
+        cols.append(col)
+    return np.stack(cols, axis=-1)
+
+
+@dataclass
+class ResponseModel:
+    """A fitted response-surface model as ``optimize`` uses it (``doe.model/1``)."""
+
+    response: str
+    model: str
+    factors: dict[str, tuple[float, float]]
+    fixed: dict[str, float]
+    terms: list[str]
+    coef_coded: dict[str, float]
+    coef_real: dict[str, float]
+    observed: np.ndarray
+    sigma2: float
+    df_resid: int
+    xtx_inv: np.ndarray
+    doc: dict = field(default_factory=dict)
+    provenance: dict = field(default_factory=dict)
+
+    @property
+    def names(self) -> list[str]:
+        return list(self.factors)
+
+    def _lo_hi(self) -> tuple[np.ndarray, np.ndarray]:
+        lv = np.array(list(self.factors.values()), dtype=float)
+        return lv[:, 0], lv[:, 1]
+
+    def to_coded(self, x_real) -> np.ndarray:
+        lo, hi = self._lo_hi()
+        x = np.asarray(x_real, dtype=float)
+        if x.shape[-1] != len(lo):
+            raise InputError(f"model of {self.response}: expected {len(lo)} factor values "
+                             f"({', '.join(self.names)}), got {x.shape[-1]}")
+        return (x - (lo + hi) / 2.0) / ((hi - lo) / 2.0)
+
+    def predict_coded(self, x_coded) -> np.ndarray:
+        X = model_matrix(self.terms, self.names, x_coded)
+        return X @ np.array([self.coef_coded[t] for t in self.terms])
+
+    def predict(self, x_real) -> np.ndarray:
+        return self.predict_coded(self.to_coded(x_real))
+
+    def prediction_interval(self, x_real, alpha: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+        """yhat ± t(1-alpha/2, df_resid)·sqrt(sigma2·(1 + x'(X'X)^-1 x)), x in coded units."""
+        xc = self.to_coded(x_real)
+        X = model_matrix(self.terms, self.names, xc)
+        yhat = X @ np.array([self.coef_coded[t] for t in self.terms])
+        lev = np.einsum("...i,ij,...j->...", X, self.xtx_inv, X)
+        if self.df_resid <= 0 or not math.isfinite(self.sigma2):
+            half = np.full_like(yhat, np.nan)
+        else:
+            half = stats.t.ppf(1 - alpha / 2, self.df_resid) * np.sqrt(self.sigma2 * (1.0 + lev))
+        return yhat - half, yhat + half
+
+    def in_design_space(self, x_real, tol: float = 1e-9) -> np.ndarray:
+        return np.all(np.abs(self.to_coded(x_real)) <= 1.0 + tol, axis=-1)
+
+
+def model_to_doc(model: ResponseModel) -> dict:
+    """The JSON fields of a :class:`ResponseModel` (over any extra fields it was read or built with)."""
+    doc = dict(model.doc)
+    doc.update({
+        "response": model.response,
+        "model": model.model,
+        "factors": {k: {"low": float(lo), "high": float(hi)} for k, (lo, hi) in model.factors.items()},
+        "fixed": {k: float(v) for k, v in model.fixed.items()},
+        "terms": list(model.terms),
+        "coefficients": {**doc.get("coefficients", {}),
+                         "coded": {t: float(model.coef_coded[t]) for t in model.terms},
+                         "real": {t: float(v) for t, v in model.coef_real.items()}},
+        "observed": [float(v) for v in np.asarray(model.observed, dtype=float)],
+        "sigma2": float(model.sigma2) if math.isfinite(model.sigma2) else None,
+        "df_resid": int(model.df_resid),
+        "xtx_inv": np.asarray(model.xtx_inv, dtype=float).tolist(),
+    })
+    return doc
+
+
+def write_model(path: str | os.PathLike, model: ResponseModel | dict, provenance: dict) -> None:
+    """Write a model (a :class:`ResponseModel`, or the document :func:`doe.anova.fit` builds) as ``doe.model/1``."""
+    doc = model_to_doc(model) if isinstance(model, ResponseModel) else dict(model)
+    out = {"schema": MODEL_SCHEMA, **{k: v for k, v in doc.items() if k not in ("schema", "provenance")},
+           "provenance": provenance}
+    write_json(path, out)
+
+
+def read_model(path: str | os.PathLike) -> ResponseModel:
+    doc = _load_json(path, MODEL_SCHEMA, "run 'doe fit results.csv --response Y1 -o model.json'")
+    try:
+        factors = {check_name(k, str(path)): (float(v["low"]), float(v["high"])) for k, v in doc["factors"].items()}
+        terms = [str(t) for t in doc["terms"]]
+        coded = {t: float(doc["coefficients"]["coded"][t]) for t in terms}
+        real = {t: float(v) for t, v in doc["coefficients"].get("real", {}).items()}
+        xtx_inv = np.array(doc["xtx_inv"], dtype=float)
+        observed = np.array(doc.get("observed", []), dtype=float)
+        sigma2 = float(doc["sigma2"]) if doc.get("sigma2") is not None else math.nan
+        df_resid = int(doc["df_resid"])
+        fixed = {k: float(v) for k, v in doc.get("fixed", {}).items()}
+        response = str(doc["response"])
+        model = str(doc["model"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"{path}: model file lacks or garbles field {exc}; regenerate it with 'doe fit'") from exc
+    for t in terms:
+        for f in parse_term(t):
+            if f not in factors:
+                raise InputError(f"{path}: term {t} uses {f}, which is not a factor of the model; regenerate it")
+    if xtx_inv.shape != (len(terms), len(terms)):
+        raise InputError(f"{path}: xtx_inv is {xtx_inv.shape}, expected {len(terms)}x{len(terms)}; regenerate it")
+    for name, (lo, hi) in factors.items():
+        if not lo < hi:
+            raise InputError(f"{path}: factor {name}: low ({lo:g}) must be below high ({hi:g})")
+    return ResponseModel(response, model, factors, fixed, terms, coded, real, observed, sigma2, df_resid,
+                         xtx_inv, doc=doc, provenance=doc.get("provenance", {}))

@@ -1,0 +1,1 @@
+"""Embedded scene presets (TOML): ``paper``, ``default``, ``test``."""

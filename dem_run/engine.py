@@ -1,0 +1,669 @@
+"""The DEM engine: rigid multi-sphere clumps, kinematic planes and triangle meshes, EDEM Hertz–Mindlin + JKR.
+
+This is the public, array-in/array-out API the scene runner (``dem_run.run``) drives. SI units throughout
+(m, kg, s, N). The equations are those of ``shared/PHYSICS.md`` as documented in ``docs/dem_engine.md``; the
+numerical work happens in the ``@njit`` kernels of ``dem_run.kernels``; this module validates input, lays the
+state out as struct-of-arrays, and calls one kernel that runs many steps.
+
+Usage::
+
+    from dem_run.engine import EngineConfig, PairTable, Engine
+    from dem_run import clumps
+    pairs = PairTable.from_materials(density=(2760, 7800), G=(1.5e6, 70e9), nu=(0.35, 0.3),
+                                     pair_gamma=[[4.982, 2.027], [2.027, 0]], pair_e=..., pair_mu=...,
+                                     pair_mu_r=...)           # material 0 = soil, 1 = steel, ...
+    cfg = EngineConfig(dt=2e-5, domain_lo=(-.1, -.1, 0), domain_hi=(.1, .1, .2))
+    eng = Engine(cfg, pairs, body_pos=x, body_quat=q, body_vel=v, body_omega=w, body_template=tid,
+                 body_scale=r, templates=[clumps.template("single"), clumps.template("double")],
+                 body_material=np.zeros(nb, int),
+                 planes=[((0, 0, 0), (0, 0, 1), 1)],
+                 meshes=[(vertices_m, triangles, 1, [0.0], [[0, 0, -0.2]])])
+    eng.run(1000)                       # raises SimulationError with a one-line cause and the fix
+
+Conventions:
+* A body is a rigid clump of component spheres: template ``body_template[b]`` scaled by ``body_scale[b]`` (the
+  component sphere radius r in metres). Mass = rho * V_template * r^3, inertia = rho * I_template * r^5 (union of
+  the spheres). ``body_quat`` (w, x, y, z) rotates the template's principal frame to the world.
+* ``body_omega`` is the world-frame angular velocity; internally the state is the world angular momentum L.
+* Planes: ``(point, normal, material)``; particles live on the side the normal points to. A plane may be given a
+  velocity (``set_plane``); it then translates with it (compaction plates).
+* Meshes: ``(vertices (nv, 3) [m], triangles (nt, 3) int, material, motion_times (k,), motion_velocities (k, 3))``.
+  The mesh translates by the integral of its velocity profile: velocity linear between knots (times in engine
+  time, seconds), held constant before the first and after the last knot; a step change is two knots at the same
+  time. Vertices are the mesh's pose at offset (0, 0, 0); ``mesh_offset(k)`` is the current translation.
+* Forces reported on walls and meshes are the forces *on the geometry* (minus the sum of the contact forces on the
+  particles), rolling torque excluded (as EDEM does by default). ``mesh_torque(k)`` is about the mesh origin
+  (vertex-frame origin moved by the current offset).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from beakplanter.errors import InputError, SimulationError
+from dem_run import clumps
+
+log = logging.getLogger(__name__)
+
+CONTACT_MODELS = {"edem-jkr": 0, "hertz-mindlin": 1, "jkr-hysteretic": 2}
+FRICTION_LIMITS = {"edem": 0, "thornton": 1, "hertz": 2}
+INTEGRATORS = {"euler": 0, "verlet": 1, "explicit-euler": 2}
+
+# status codes returned by the step kernel (kernels.integrate.run_steps)
+_OK, _NAN, _OVERLAP, _ESCAPE, _ENERGY, _OVERFLOW_PAIRS, _OVERFLOW_MESH = 0, 1, 2, 3, 4, 5, 6
+
+
+def rayleigh_step(radius: float, density: float, shear_modulus: float, poisson: float) -> float:
+    """EDEM's Rayleigh time step T_R = pi R sqrt(rho/G) / (0.1631 nu + 0.8766) [s] (PHYSICS.md)."""
+    return math.pi * radius * math.sqrt(density / shear_modulus) / (0.1631 * poisson + 0.8766)
+
+
+def restitution_beta(e):
+    """beta = ln e / sqrt(ln^2 e + pi^2) (EDEM damping); e = 1 gives 0. Accepts scalars or arrays."""
+    e = np.asarray(e, dtype=float)
+    le = np.log(e)
+    return le / np.sqrt(le * le + np.pi**2)
+
+
+@dataclass
+class PairTable:
+    """Per-material and per-material-pair contact parameters (symmetric (nm, nm) arrays, SI units).
+
+    ``E_star``: 1/E* = sum (1 - nu^2)/E; ``G_star``: 1/G* = sum (2 - nu)/G; ``gamma``: EDEM JKR surface energy
+    [J/m^2] (per surface: the work of adhesion is 2 gamma); ``beta`` from the restitution ``e``; ``mu`` sliding and
+    ``mu_r`` rolling friction coefficients. ``density`` (nm,) [kg/m^3] gives body masses.
+    """
+
+    density: np.ndarray
+    E_star: np.ndarray
+    G_star: np.ndarray
+    gamma: np.ndarray
+    e: np.ndarray
+    beta: np.ndarray
+    mu: np.ndarray
+    mu_r: np.ndarray
+    E: np.ndarray = field(default=None)
+    G: np.ndarray = field(default=None)
+    nu: np.ndarray = field(default=None)
+
+    @property
+    def n_materials(self) -> int:
+        return int(len(self.density))
+
+    @classmethod
+    def from_materials(cls, *, density, nu, G=None, E=None, pair_gamma, pair_e, pair_mu, pair_mu_r) -> PairTable:
+        """Build the table from per-material moduli and per-pair interaction arrays.
+
+        Give ``G`` (the paper's shear moduli) and/or ``E``; a missing one follows from E = 2G(1 + nu). Pair arrays
+        are (nm, nm) and must be symmetric. Raises InputError naming the bad value.
+        """
+        density = np.atleast_1d(np.asarray(density, dtype=float))
+        nu = np.atleast_1d(np.asarray(nu, dtype=float))
+        nm = len(density)
+        if G is None and E is None:
+            raise InputError("materials: give the shear modulus G (or Young's modulus E) of every material")
+        G = np.atleast_1d(np.asarray(G, dtype=float)) if G is not None else None
+        E = np.atleast_1d(np.asarray(E, dtype=float)) if E is not None else None
+        if G is None:
+            G = E / (2.0 * (1.0 + nu))
+        if E is None:
+            E = 2.0 * G * (1.0 + nu)
+        for name, arr in (("nu", nu), ("G", G), ("E", E)):
+            if arr.shape != (nm,):
+                raise InputError(f"materials: {name} has {arr.size} values for {nm} materials")
+        if np.any(density <= 0):
+            raise InputError("materials: density must be > 0")
+        if np.any((nu <= -1) | (nu >= 0.5)):
+            raise InputError("materials: Poisson's ratio must lie in (-1, 0.5)")
+        if np.any(G <= 0) or np.any(E <= 0):
+            raise InputError("materials: moduli must be > 0")
+        pairs = {}
+        for name, arr in (("pair_gamma", pair_gamma), ("pair_e", pair_e), ("pair_mu", pair_mu),
+                          ("pair_mu_r", pair_mu_r)):
+            a = np.asarray(arr, dtype=float)
+            if a.shape != (nm, nm):
+                raise InputError(f"materials: {name} must be {nm} x {nm}, got shape {a.shape}")
+            if not np.allclose(a, a.T, rtol=0, atol=0):
+                raise InputError(f"materials: {name} must be symmetric")
+            pairs[name] = a
+        g, e, mu, mu_r = pairs["pair_gamma"], pairs["pair_e"], pairs["pair_mu"], pairs["pair_mu_r"]
+        if np.any(g < 0):
+            raise InputError("materials: pair_gamma (surface energy) must be >= 0")
+        if np.any((e <= 0) | (e > 1)):
+            raise InputError("materials: pair_e (restitution) must lie in (0, 1]")
+        if np.any(mu < 0) or np.any(mu_r < 0):
+            raise InputError("materials: friction coefficients must be >= 0")
+        inv_e = (1 - nu**2) / E
+        inv_g = (2 - nu) / G
+        E_star = 1.0 / (inv_e[:, None] + inv_e[None, :])
+        G_star = 1.0 / (inv_g[:, None] + inv_g[None, :])
+        return cls(density=density, E_star=E_star, G_star=G_star, gamma=g, e=e, beta=restitution_beta(e),
+                   mu=mu, mu_r=mu_r, E=E, G=G, nu=nu)
+
+
+@dataclass
+class EngineConfig:
+    """Solver settings.
+
+    ``dt`` [s]; ``integrator`` "euler" (semi-implicit, default) | "verlet" | "explicit-euler";
+    ``contact`` "edem-jkr" (default) | "hertz-mindlin" (gamma ignored) | "jkr-hysteretic";
+    ``friction_limit`` "edem" (mu x repulsive part 4E*a^3/(3R*), default) | "thornton" (mu |F + 6 pi gamma R*|)
+    | "hertz" (mu max(F, 0)); the same normal force scales the rolling torque.
+    ``skin`` [m] Verlet skin (default: 0.3 x the smallest sphere radius); the lists are rebuilt when any sphere has
+    moved (plus the fastest mesh's travel) more than skin/2. ``domain_lo``/``domain_hi`` [m]: the box of the cell
+    grid; a particle leaving it stops the run (escape). ``threads``: numba threads (None: numba's default).
+    ``watch_overlap``: stop when an overlap exceeds this fraction of the smaller radius. ``check_interval``: steps
+    between stability checks inside the kernel. ``energy_factor``: kinetic energy may grow by at most this factor
+    (plus the work done by gravity, moving walls and the cohesive energy available) between checks.
+    """
+
+    dt: float
+    domain_lo: tuple = (-1.0, -1.0, -1.0)
+    domain_hi: tuple = (1.0, 1.0, 1.0)
+    integrator: str = "euler"
+    contact: str = "edem-jkr"
+    friction_limit: str = "edem"
+    gravity: tuple = (0.0, 0.0, -9.81)
+    skin: float | None = None
+    threads: int | None = None
+    watch_overlap: float = 0.1
+    check_interval: int = 50
+    energy_factor: float = 10.0
+
+    def validate(self):
+        if not (self.dt > 0 and math.isfinite(self.dt)):
+            raise InputError(f"solver: dt = {self.dt} s; it must be a positive number")
+        for name, table in (("integrator", INTEGRATORS), ("contact", CONTACT_MODELS),
+                            ("friction_limit", FRICTION_LIMITS)):
+            if getattr(self, name) not in table:
+                raise InputError(f"solver: {name} = {getattr(self, name)!r}; use one of {', '.join(table)}")
+        lo, hi = np.asarray(self.domain_lo, float), np.asarray(self.domain_hi, float)
+        if lo.shape != (3,) or hi.shape != (3,) or np.any(hi <= lo):
+            raise InputError("solver: domain_hi must exceed domain_lo in x, y and z")
+        if self.skin is not None and not self.skin > 0:
+            raise InputError("solver: skin must be > 0")
+        if not self.watch_overlap > 0:
+            raise InputError("solver: watch_overlap must be > 0")
+
+
+def _rotmat(q):
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+class Engine:
+    """A DEM system: bodies (multi-sphere clumps), planes and meshes, advanced by :meth:`run`.
+
+    See the module docstring for the conventions. All state lives in numpy arrays; :meth:`get_state` /
+    :meth:`set_state` round-trip everything needed to continue bit-identically (same thread count).
+    """
+
+    def __init__(self, cfg: EngineConfig, pairs: PairTable, *, body_pos, body_quat=None, body_vel=None,
+                 body_omega=None, body_template=None, body_scale, templates=None, body_material=None,
+                 planes=(), meshes=()):
+        from dem_run import kernels  # noqa: F401  (imported here so `import dem_run.engine` stays light)
+
+        cfg.validate()
+        self.cfg = cfg
+        self.pairs = pairs
+        x = np.ascontiguousarray(np.asarray(body_pos, dtype=float).reshape(-1, 3))
+        nb = len(x)
+        if nb == 0:
+            raise InputError("engine: no bodies given")
+        if templates is None:
+            templates = [clumps.template("single")]
+        templates = list(templates)
+        tid = np.zeros(nb, np.int64) if body_template is None else np.asarray(body_template, np.int64).reshape(nb)
+        if np.any(tid < 0) or np.any(tid >= len(templates)):
+            raise InputError(f"engine: body_template index outside 0..{len(templates) - 1}")
+        scale = np.broadcast_to(np.asarray(body_scale, dtype=float), (nb,)).copy()
+        if np.any(~(scale > 0)):
+            raise InputError("engine: a particle radius (body_scale) is <= 0; radii must be positive")
+        mat = np.zeros(nb, np.int64) if body_material is None else np.asarray(body_material, np.int64).reshape(nb)
+        if np.any(mat < 0) or np.any(mat >= pairs.n_materials):
+            raise InputError(f"engine: body_material index outside 0..{pairs.n_materials - 1}")
+        q = np.tile([1.0, 0, 0, 0], (nb, 1)) if body_quat is None else np.asarray(body_quat, float).reshape(nb, 4)
+        qn = np.linalg.norm(q, axis=1)
+        if np.any(~(qn > 0)):
+            raise InputError("engine: a body quaternion is zero or not finite")
+        q = q / qn[:, None]
+        v = np.zeros((nb, 3)) if body_vel is None else np.asarray(body_vel, float).reshape(nb, 3)
+        w = np.zeros((nb, 3)) if body_omega is None else np.asarray(body_omega, float).reshape(nb, 3)
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(v)) and np.all(np.isfinite(w))):
+            raise InputError("engine: body positions/velocities must be finite")
+
+        rho = pairs.density[mat]
+        vol = np.array([t.volume for t in templates])[tid]
+        self.mass = rho * vol * scale**3
+        self.inertia = rho[:, None] * np.array([t.inertia for t in templates])[tid] * (scale**5)[:, None]
+        counts = np.array([t.n_spheres for t in templates])[tid]
+        self.body_first = np.zeros(nb + 1, np.int64)
+        self.body_first[1:] = np.cumsum(counts)
+        ns = int(self.body_first[-1])
+        self.s_body = np.repeat(np.arange(nb, dtype=np.int64), counts)
+        self.s_off = np.concatenate([templates[t].offsets * s for t, s in zip(tid, scale, strict=True)])
+        self.s_rad = np.concatenate([templates[t].radii * s for t, s in zip(tid, scale, strict=True)])
+        self.s_mat = mat[self.s_body].copy()
+        self.templates = templates
+        self.body_template = tid
+        self.body_scale = scale
+        self.body_material = mat
+
+        self.x = x.copy()
+        self.q = np.ascontiguousarray(q)
+        self.v = np.ascontiguousarray(v.copy())
+        # world angular momentum L = R I R^T omega
+        L = np.empty((nb, 3))
+        for b in range(nb):
+            R = _rotmat(self.q[b])
+            L[b] = R @ (self.inertia[b] * (R.T @ w[b]))
+        self.L = L
+        self.F = np.zeros((nb, 3))
+        self.T = np.zeros((nb, 3))
+        self.Mroll = np.zeros(nb)
+        self.s_x = np.zeros((ns, 3))
+
+        # contact search margin: the widest JKR attraction range |delta_c| over the material pairs present
+        self._mat_gamma = pairs.gamma if cfg.contact != "hertz-mindlin" else np.zeros_like(pairs.gamma)
+        rmax = float(self.s_rad.max())
+        self.margin = self._jkr_range(rmax)
+        self.skin = float(cfg.skin) if cfg.skin is not None else 0.3 * float(self.s_rad.min())
+
+        self._init_planes(planes)
+        self._init_meshes(meshes)
+        self.time = 0.0
+        self.step = 0
+        self._alloc_lists(max(16, 8 * ns), max(16, 4 * ns) if self.n_meshes else 16)
+        self._need_build = True
+        self._forces_valid = False
+        self.set_threads(cfg.threads)
+
+    # ------------------------------------------------------------------ setup helpers
+    def _jkr_range(self, r_max):
+        """Largest |delta_c| of the attraction range for spheres up to r_max (against spheres or walls)."""
+        g = self._mat_gamma
+        if not np.any(g > 0):
+            return 0.0
+        # |delta_c| grows as R*^(1/3); walls have R* = r, the largest case
+        R = r_max
+        Es, gm = self.pairs.E_star, g
+        ac = np.cbrt(9 * np.pi * gm * R * R / (2 * Es) * (0.75 - 1 / np.sqrt(2)))
+        dc = ac * ac / R - np.sqrt(4 * np.pi * gm * ac / Es)
+        # hysteretic JKR detaches at delta_min (slightly beyond delta_c)
+        am = np.cbrt(0.25 * np.pi * gm * R * R / Es)
+        dm = am * am / R - np.sqrt(4 * np.pi * gm * am / Es)
+        return float(max(np.max(-dc), np.max(-dm)) * 1.001)
+
+    def _init_planes(self, planes):
+        planes = list(planes)
+        n = len(planes)
+        self.pl_p = np.zeros((n, 3))
+        self.pl_n = np.zeros((n, 3))
+        self.pl_v = np.zeros((n, 3))
+        self.pl_mat = np.zeros(n, np.int64)
+        for k, pl in enumerate(planes):
+            p, nrm, m = pl[0], pl[1], pl[2]
+            self.set_plane(k, p, nrm)
+            if not 0 <= int(m) < self.pairs.n_materials:
+                raise InputError(f"engine: plane {k} material {m} is not defined")
+            self.pl_mat[k] = int(m)
+        ns = len(self.s_rad)
+        self.pl_xi = np.zeros((ns, n, 3))
+        self.pl_a = np.zeros((ns, n))
+        self.pl_flag = np.zeros((ns, n), np.int64)
+        self.pl_force = np.zeros((n, 3))
+
+    def _init_meshes(self, meshes):
+        from dem_run.kernels import mesh as kmesh
+
+        meshes = list(meshes)
+        self.n_meshes = len(meshes)
+        tris, tmesh, mats, pt, pv, pptr = [], [], [], [], [], [0]
+        for k, m in enumerate(meshes):
+            verts, tri, mat, times, vels = m
+            verts = np.asarray(verts, float).reshape(-1, 3)
+            tri = np.asarray(tri, np.int64).reshape(-1, 3)
+            if len(tri) == 0:
+                raise InputError(f"engine: mesh {k} has no triangles")
+            if tri.min() < 0 or tri.max() >= len(verts):
+                raise InputError(f"engine: mesh {k} triangle refers to a vertex that does not exist")
+            if not 0 <= int(mat) < self.pairs.n_materials:
+                raise InputError(f"engine: mesh {k} material {mat} is not defined")
+            tris.append(verts[tri])
+            tmesh.append(np.full(len(tri), k, np.int64))
+            mats.append(int(mat))
+            t, vv = self._check_motion(k, times, vels)
+            pt.append(t)
+            pv.append(vv)
+            pptr.append(pptr[-1] + len(t))
+        if meshes:
+            self.tri = np.ascontiguousarray(np.concatenate(tris))
+            self.tri_mesh = np.concatenate(tmesh)
+            self.prof_t = np.concatenate(pt)
+            self.prof_v = np.ascontiguousarray(np.concatenate(pv))
+        else:
+            self.tri = np.zeros((0, 3, 3))
+            self.tri_mesh = np.zeros(0, np.int64)
+            self.prof_t = np.zeros(0)
+            self.prof_v = np.zeros((0, 3))
+        self.prof_ptr = np.asarray(pptr, np.int64)
+        self.mesh_mat = np.asarray(mats, np.int64)
+        self.tri_nbr, self.vt_ptr, self.vt_tri, self.tri_vid = kmesh.topology(self.tri)
+        nmesh = max(self.n_meshes, 1)
+        self.mesh_off = np.zeros((nmesh, 3))
+        self.mesh_vel = np.zeros((nmesh, 3))
+        self.mesh_force_arr = np.zeros((nmesh, 3))
+        self.mesh_torque_arr = np.zeros((nmesh, 3))
+
+    def _check_motion(self, k, times, vels):
+        t = np.atleast_1d(np.asarray(times, float))
+        vv = np.asarray(vels, float).reshape(-1, 3)
+        if len(t) == 0:
+            t, vv = np.zeros(1), np.zeros((1, 3))
+        if len(t) != len(vv):
+            raise InputError(f"engine: mesh {k} motion has {len(t)} times but {len(vv)} velocities")
+        if np.any(np.diff(t) < 0):
+            raise InputError(f"engine: mesh {k} motion times must be non-decreasing")
+        return t, vv
+
+    def _alloc_lists(self, cap_pairs, cap_mesh):
+        ns = len(self.s_rad)
+        self.nbr_ptr = np.zeros(ns + 1, np.int64)
+        self.nbr_j = np.zeros(cap_pairs, np.int64)
+        self.h_xi = np.zeros((cap_pairs, 3))
+        self.h_a = np.zeros(cap_pairs)
+        self.h_flag = np.zeros(cap_pairs, np.int64)
+        self.rev_ptr = np.zeros(ns + 1, np.int64)
+        self.rev_pair = np.zeros(cap_pairs, np.int64)
+        self.p_out = np.zeros((cap_pairs, 11))
+        self.mc_ptr = np.zeros(ns + 1, np.int64)
+        self.mc_tri = np.zeros(cap_mesh, np.int64)
+        self.mc_xi = np.zeros((cap_mesh, 3))
+        self.mc_a = np.zeros(cap_mesh)
+        self.mc_flag = np.zeros(cap_mesh, np.int64)
+        self.mc_out = np.zeros((cap_mesh, 7))
+        self.x_ref = np.zeros((ns, 3))
+        self.mesh_off_ref = np.zeros_like(self.mesh_off)
+
+    @staticmethod
+    def set_threads(threads):
+        """Set the number of numba threads used by the kernels (None leaves numba's default)."""
+        if threads is not None:
+            import numba
+
+            numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+
+    # ------------------------------------------------------------------ running
+    def run(self, n_steps: int) -> None:
+        """Advance ``n_steps`` time steps (one kernel call per chunk; no Python per step).
+
+        Raises SimulationError with a one-line cause (NaN, overlap above watch_overlap * r, particle escape,
+        kinetic-energy blow-up) and the dt fraction to try.
+        """
+        from dem_run.kernels import integrate
+
+        n_steps = int(n_steps)
+        if n_steps < 0:
+            raise InputError("engine: n_steps must be >= 0")
+        done = 0
+        while done < n_steps:
+            status, steps_done, info = integrate.run_steps(*self._kernel_args(n_steps - done))
+            done += int(steps_done)
+            self.step += int(steps_done)
+            self.time = float(self._clock[0])
+            self._need_build = False
+            self._forces_valid = True
+            if status == _OK:
+                continue
+            if status == _OVERFLOW_PAIRS or status == _OVERFLOW_MESH:
+                self._grow(status)
+                continue
+            self._raise(status, info)
+
+    def _grow(self, status):
+        """Enlarge the neighbour buffers (x1.5) keeping nothing: the kernel rebuilt the lists from scratch."""
+        cp = len(self.nbr_j)
+        cm = len(self.mc_tri)
+        state = self._history_snapshot()
+        if status == _OVERFLOW_PAIRS:
+            cp = int(cp * 1.5) + 16
+        else:
+            cm = int(cm * 1.5) + 16
+        self._alloc_lists(cp, cm)
+        self._history_restore(state)
+        self._need_build = True
+
+    def _history_snapshot(self):
+        n = int(self.nbr_ptr[-1])
+        m = int(self.mc_ptr[-1])
+        return dict(nbr_ptr=self.nbr_ptr.copy(), nbr_j=self.nbr_j[:n].copy(), h_xi=self.h_xi[:n].copy(),
+                    h_a=self.h_a[:n].copy(), h_flag=self.h_flag[:n].copy(), mc_ptr=self.mc_ptr.copy(),
+                    mc_tri=self.mc_tri[:m].copy(), mc_xi=self.mc_xi[:m].copy(), mc_a=self.mc_a[:m].copy(),
+                    mc_flag=self.mc_flag[:m].copy(), x_ref=self.x_ref.copy(), mesh_off_ref=self.mesh_off_ref.copy())
+
+    def _history_restore(self, d):
+        n = len(d["nbr_j"])
+        m = len(d["mc_tri"])
+        if n > len(self.nbr_j) or m > len(self.mc_tri):
+            self._alloc_lists(max(n, len(self.nbr_j)), max(m, len(self.mc_tri)))
+        self.nbr_ptr[:] = d["nbr_ptr"]
+        for k in ("nbr_j", "h_xi", "h_a", "h_flag"):
+            getattr(self, k)[:n] = d[k]
+        self.mc_ptr[:] = d["mc_ptr"]
+        for k in ("mc_tri", "mc_xi", "mc_a", "mc_flag"):
+            getattr(self, k)[:m] = d[k]
+        self.x_ref[:] = d["x_ref"]
+        self.mesh_off_ref[:] = d["mesh_off_ref"]
+
+    def _raise(self, status, info):
+        cfg = self.cfg
+        t = self.time
+        if status == _NAN:
+            cause = "a particle position or velocity became NaN"
+        elif status == _OVERLAP:
+            cause = (f"an overlap reached {info[0]:.3g} of the particle radius (limit {cfg.watch_overlap:g}) "
+                     f"between spheres {int(info[1])} and {int(info[2])}")
+        elif status == _ESCAPE:
+            cause = f"particle (sphere {int(info[1])}) left the domain at {np.round(info[3:6], 5).tolist()} m"
+        elif status == _ENERGY:
+            cause = (f"kinetic energy grew from {info[1]:.3g} J to {info[0]:.3g} J without the work input to "
+                     "explain it")
+        else:
+            cause = f"kernel status {status}"
+        raise SimulationError(f"dem-run: unstable at step {self.step} (t = {t:.6g} s, dt = {cfg.dt:.4g} s): {cause}; "
+                              "reduce dt_fraction (try half of it) or check the particle/wall setup")
+
+    def _kernel_args(self, n_steps):
+        from dem_run.kernels import integrate
+
+        cfg = self.cfg
+        fpar = np.zeros(integrate.N_FPAR)
+        ipar = np.zeros(integrate.N_IPAR, np.int64)
+        fpar[integrate.F_DT] = cfg.dt
+        fpar[integrate.F_GX:integrate.F_GX + 3] = cfg.gravity
+        fpar[integrate.F_SKIN] = self.skin
+        fpar[integrate.F_MARGIN] = self.margin
+        fpar[integrate.F_LO:integrate.F_LO + 3] = cfg.domain_lo
+        fpar[integrate.F_HI:integrate.F_HI + 3] = cfg.domain_hi
+        fpar[integrate.F_WATCH] = cfg.watch_overlap
+        fpar[integrate.F_EFAC] = cfg.energy_factor
+        fpar[integrate.F_TIME] = self.time
+        ipar[integrate.I_CONTACT] = CONTACT_MODELS[cfg.contact]
+        ipar[integrate.I_FLIMIT] = FRICTION_LIMITS[cfg.friction_limit]
+        ipar[integrate.I_INTEG] = INTEGRATORS[cfg.integrator]
+        ipar[integrate.I_NSTEPS] = n_steps
+        ipar[integrate.I_CHECK] = max(1, int(cfg.check_interval))
+        ipar[integrate.I_BUILD] = 1 if self._need_build else 0
+        ipar[integrate.I_FVALID] = 1 if self._forces_valid else 0
+        ipar[integrate.I_NMESH] = self.n_meshes
+        p = self.pairs
+        gam = self._mat_gamma
+        self._clock = np.array([self.time])
+        return (fpar, ipar, self._clock,
+                p.E_star, p.G_star, gam, p.beta, p.mu, p.mu_r,
+                self.x, self.q, self.v, self.L, self.F, self.T, self.Mroll, self.mass, self.inertia,
+                self.body_first, self.s_body, self.s_off, self.s_rad, self.s_mat, self.s_x,
+                self.nbr_ptr, self.nbr_j, self.h_xi, self.h_a, self.h_flag, self.rev_ptr, self.rev_pair, self.p_out,
+                self.x_ref,
+                self.pl_p, self.pl_n, self.pl_v, self.pl_mat, self.pl_xi, self.pl_a, self.pl_flag, self.pl_force,
+                self.tri, self.tri_mesh, self.tri_nbr, self.vt_ptr, self.vt_tri, self.tri_vid, self.mesh_mat,
+                self.prof_ptr, self.prof_t, self.prof_v, self.mesh_off, self.mesh_vel, self.mesh_off_ref,
+                self.mc_ptr, self.mc_tri, self.mc_xi, self.mc_a, self.mc_flag, self.mc_out,
+                self.mesh_force_arr, self.mesh_torque_arr)
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def n_bodies(self) -> int:
+        return len(self.x)
+
+    @property
+    def n_spheres(self) -> int:
+        return len(self.s_rad)
+
+    def omega(self) -> np.ndarray:
+        """World angular velocities (nb, 3) from the angular momentum."""
+        from dem_run.kernels import integrate
+
+        return integrate.omega_all(self.q, self.L, self.inertia)
+
+    def bodies(self) -> dict:
+        """Body state: ``pos, quat, vel, omega`` (world), ``template, scale, material, mass, inertia`` (copies)."""
+        return dict(pos=self.x.copy(), quat=self.q.copy(), vel=self.v.copy(), omega=self.omega(),
+                    template=self.body_template.copy(), scale=self.body_scale.copy(),
+                    material=self.body_material.copy(), mass=self.mass.copy(), inertia=self.inertia.copy())
+
+    def spheres(self) -> dict:
+        """Component spheres: ``pos`` (ns, 3) world centres, ``radius`` (ns,), ``body`` (ns,), ``material`` (ns,)."""
+        from dem_run.kernels import integrate
+
+        pos = np.empty((self.n_spheres, 3))
+        integrate.sphere_positions(self.x, self.q, self.s_body, self.s_off, pos)
+        return dict(pos=pos, radius=self.s_rad.copy(), body=self.s_body.copy(), material=self.s_mat.copy())
+
+    def kinetic_energy(self) -> float:
+        """Translational + rotational kinetic energy of all bodies [J]."""
+        w = self.omega()
+        return float(0.5 * np.sum(self.mass * np.sum(self.v**2, axis=1)) + 0.5 * np.sum(w * self.L))
+
+    def _mesh_index(self, k):
+        if not 0 <= int(k) < self.n_meshes:
+            raise InputError(f"engine: mesh {k} does not exist ({self.n_meshes} meshes)")
+        return int(k)
+
+    def mesh_force(self, k) -> np.ndarray:
+        """Force on mesh k at the last step [N] (minus the sum of its contact forces on the particles)."""
+        return self.mesh_force_arr[self._mesh_index(k)].copy()
+
+    def mesh_torque(self, k) -> np.ndarray:
+        """Torque on mesh k about its moving origin at the last step [N m] (rolling torque excluded)."""
+        return self.mesh_torque_arr[self._mesh_index(k)].copy()
+
+    def mesh_offset(self, k) -> np.ndarray:
+        """Current translation of mesh k from its vertex coordinates [m]."""
+        return self.mesh_off[self._mesh_index(k)].copy()
+
+    def mesh_velocity(self, k) -> np.ndarray:
+        """Velocity of mesh k at the last step [m/s]."""
+        return self.mesh_vel[self._mesh_index(k)].copy()
+
+    def wall_force(self, k) -> np.ndarray:
+        """Force on plane k at the last step [N]."""
+        if not 0 <= int(k) < len(self.pl_p):
+            raise InputError(f"engine: plane {k} does not exist ({len(self.pl_p)} planes)")
+        return self.pl_force[int(k)].copy()
+
+    def contact_pairs(self):
+        """Sphere pairs with a non-zero contact force: ``(pairs (nc, 2) sphere ids, overlap (nc,) [m])``.
+
+        Overlap is r_i + r_j - distance (negative inside the JKR attraction range).
+        """
+        from dem_run.kernels import neighbors
+
+        pos = self.spheres()["pos"]
+        ii, jj, dd = neighbors.active_pairs(self.nbr_ptr, self.nbr_j, self.h_flag, pos, self.s_rad)
+        return np.stack([ii, jj], axis=1), dd
+
+    def bodies_touching_mesh(self, k, extra_range: float = 0.0) -> np.ndarray:
+        """Ids of bodies with a sphere within the JKR attraction range (+ ``extra_range`` [m]) of mesh k's surface."""
+        from dem_run.kernels import mesh as kmesh
+
+        k = self._mesh_index(k)
+        sel = self.tri_mesh == k
+        tri = self.tri[sel] + self.mesh_off[k][None, None, :]
+        sp = self.spheres()
+        m = self.mesh_mat[k]
+        rng = np.array([self._pair_range(self.s_mat[s], m, self.s_rad[s]) for s in range(self.n_spheres)])
+        hit = kmesh.spheres_near_triangles(sp["pos"], self.s_rad + rng + float(extra_range), tri)
+        return np.unique(self.s_body[hit])
+
+    def _pair_range(self, mi, mj, rstar):
+        """|delta_c| for one material pair and effective radius (0 without cohesion)."""
+        g = self._mat_gamma[mi, mj]
+        if g <= 0:
+            return 0.0
+        E = self.pairs.E_star[mi, mj]
+        ac = np.cbrt(9 * np.pi * g * rstar * rstar / (2 * E) * (0.75 - 1 / np.sqrt(2)))
+        return float(-(ac * ac / rstar - np.sqrt(4 * np.pi * g * ac / E)))
+
+    # ------------------------------------------------------------------ changing the scene
+    def set_mesh_motion(self, k, times, velocities) -> None:
+        """Replace mesh k's velocity profile (times in engine time [s]); the mesh keeps its current offset."""
+        k = self._mesh_index(k)
+        t, vv = self._check_motion(k, times, velocities)
+        pt, pv = [], []
+        for j in range(self.n_meshes):
+            a, b = self.prof_ptr[j], self.prof_ptr[j + 1]
+            pt.append(t if j == k else self.prof_t[a:b])
+            pv.append(vv if j == k else self.prof_v[a:b])
+        self.prof_t = np.concatenate(pt)
+        self.prof_v = np.ascontiguousarray(np.concatenate(pv))
+        self.prof_ptr = np.concatenate([[0], np.cumsum([len(a) for a in pt])]).astype(np.int64)
+
+    def set_plane(self, k, point, normal, velocity=(0.0, 0.0, 0.0)) -> None:
+        """Move plane k to ``point`` with unit ``normal``; it then translates with ``velocity`` [m/s]."""
+        p = np.asarray(point, float).reshape(3)
+        n = np.asarray(normal, float).reshape(3)
+        nn = np.linalg.norm(n)
+        if not nn > 0:
+            raise InputError(f"engine: plane {k} normal is zero")
+        self.pl_p[k] = p
+        self.pl_n[k] = n / nn
+        self.pl_v[k] = np.asarray(velocity, float).reshape(3)
+
+    # ------------------------------------------------------------------ checkpoints
+    _STATE_KEYS = ("x", "q", "v", "L", "F", "T", "Mroll", "pl_p", "pl_n", "pl_v", "pl_xi", "pl_a", "pl_flag",
+                   "pl_force", "mesh_off", "mesh_vel", "mesh_force_arr", "mesh_torque_arr", "prof_ptr", "prof_t",
+                   "prof_v")
+
+    def get_state(self) -> dict:
+        """Everything needed to resume bit-identically: body state, contact history, walls, meshes, clock."""
+        d = {k: np.array(getattr(self, k), copy=True) for k in self._STATE_KEYS}
+        d.update(self._history_snapshot())
+        d["clock"] = np.array([self.time, float(self.step)])
+        d["flags"] = np.array([int(self._need_build), int(self._forces_valid)], np.int64)
+        return d
+
+    def set_state(self, d: dict) -> None:
+        """Restore a state from :meth:`get_state` (same bodies, planes and meshes)."""
+        try:
+            for k in self._STATE_KEYS:
+                a = np.asarray(d[k])
+                cur = getattr(self, k)
+                if k not in ("prof_ptr", "prof_t", "prof_v") and a.shape != cur.shape:
+                    raise InputError(f"engine state: {k} has shape {a.shape}, this system needs {cur.shape}")
+                setattr(self, k, np.ascontiguousarray(a.astype(cur.dtype, copy=True)))
+            self._history_restore({k: np.asarray(d[k]) for k in ("nbr_ptr", "nbr_j", "h_xi", "h_a", "h_flag",
+                                                                  "mc_ptr", "mc_tri", "mc_xi", "mc_a", "mc_flag",
+                                                                  "x_ref", "mesh_off_ref")})
+            self.time = float(d["clock"][0])
+            self.step = int(d["clock"][1])
+            self._need_build = bool(d["flags"][0])
+            self._forces_valid = bool(d["flags"][1])
+        except KeyError as exc:
+            raise InputError(f"engine state: missing {exc.args[0]!r}; the checkpoint is incomplete") from None

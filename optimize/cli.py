@@ -1,11 +1,233 @@
-"""The `optimize` command."""
+"""The `optimize` command: desirability optimum, Pareto front, verification.
 
+``optimize MODEL.json... [options]`` is short for ``optimize solve MODEL.json... [options]``: the group routes
+any first argument that is not a subcommand name to ``solve``.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+
+import click
+
+from beakplanter import __version__, provenance
 from beakplanter import cli as opts
+from beakplanter.errors import InputError
+
+log = logging.getLogger(__name__)
+
+_NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 
 
-@opts.group("optimize")
+class DefaultGroup(click.Group):
+    """A group whose first positional argument, if not a subcommand name, goes to a default command."""
+
+    default_command = "solve"
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        group_flags = {o for p in self.params for o in (*p.opts, *p.secondary_opts)}
+        i = 0
+        while i < len(args) and (args[i] in group_flags or re.fullmatch(r"-[vq]+", args[i])):
+            i += 1
+        if i < len(args) and args[i] not in self.commands and args[i] not in ("-h", "--help"):
+            args = [*args[:i], self.default_command, *args[i:]]
+        return super().parse_args(ctx, args)
+
+
+@click.group(name="optimize", cls=DefaultGroup, context_settings={"help_option_names": ["-h", "--help"]},
+             help="""Desirability optimum of response models, its Pareto front and its verification.
+
+\b
+  optimize MODEL.json... --goal Y1=min --goal Y2=min -o optimum.json
+  optimize pareto MODEL1.json MODEL2.json -o front.csv --plot front.png
+  optimize verify optimum.json metrics.json --reference conventional.json -o verify.json
+
+The first form is 'optimize solve'. Y1/Y2 are aliases of peak_resistance_N/adhered_mass_g.""")
+@click.version_option(__version__, "--version", prog_name="optimize", message="%(prog)s %(version)s")
+@opts.common
 def cli():
-    """optimize: stage of the beakplanter toolchain (see the README)."""
+    pass
+
+
+def _split(value: str, opt: str) -> tuple[str, str]:
+    name, sep, rest = value.partition("=")
+    if not sep or not name or not rest:
+        raise click.BadParameter(f"{value!r} is not NAME=VALUE", param_hint=opt)
+    return name.strip(), rest.strip()
+
+
+def _float(text: str, value: str, opt: str) -> float:
+    if not re.fullmatch(_NUM, text.strip()):
+        raise click.BadParameter(f"{value!r}: {text!r} is not a number", param_hint=opt)
+    return float(text)
+
+
+def _goals(ctx, param, values):
+    out = {}
+    for v in values:
+        name, spec = _split(v, "--goal")
+        if name in out:
+            raise click.BadParameter(f"{name} has more than one --goal", param_hint="--goal")
+        kind, _, target = spec.partition(":")
+        if kind not in ("min", "max", "target", "range"):
+            raise click.BadParameter(f"{v!r}: goal must be min, max, target:T or range", param_hint="--goal")
+        if kind == "target":
+            if not target:
+                raise click.BadParameter(f"{v!r}: a target goal needs a value, e.g. {name}=target:15",
+                                         param_hint="--goal")
+            out[name] = (kind, _float(target, v, "--goal"))
+        else:
+            if target:
+                raise click.BadParameter(f"{v!r}: only target takes a value", param_hint="--goal")
+            out[name] = (kind, None)
+    return out
+
+
+def _pairs(ctx, param, values):
+    out = {}
+    opt = "--" + param.name.replace("_", "-")
+    for v in values:
+        name, spec = _split(v, opt)
+        parts = spec.split(":")
+        if param.name == "limits":
+            if len(parts) != 2:
+                raise click.BadParameter(f"{v!r} is not NAME=L:U", param_hint=opt)
+            out[name] = (_float(parts[0], v, opt), _float(parts[1], v, opt))
+        elif param.name == "weight" and len(parts) == 2:  # a target goal's two ramps
+            out[name] = (_float(parts[0], v, opt), _float(parts[1], v, opt))
+        elif len(parts) == 1:
+            out[name] = _float(parts[0], v, opt)
+        else:
+            raise click.BadParameter(f"{v!r} is not NAME=NUMBER", param_hint=opt)
+    return out
+
+
+def _goal_options(f):
+    f = click.option("--importance", multiple=True, callback=_pairs, metavar="NAME=I",
+                     help="relative importance of a response (Design-Expert: 1..5) [default: 3 for all]")(f)
+    f = click.option("--weight", multiple=True, callback=_pairs, metavar="NAME=W",
+                     help="ramp exponent (W1:W2 for the two sides of a target) [default: 1]")(f)
+    f = click.option("--limits", multiple=True, callback=_pairs, metavar="NAME=L:U",
+                     help="desirability limits [default: the observed min and max of the design runs]")(f)
+    f = click.option("--goal", multiple=True, callback=_goals, metavar="NAME=min|max|target:T|range",
+                     help="goal of a response (repeatable) [default: minimise every response]")(f)
+    return f
+
+
+def _read_models(paths):
+    from doe.formats import read_model
+    from optimize.solve import ModelSet
+
+    return ModelSet([read_model(p) for p in paths], [str(p) for p in paths])
+
+
+@cli.command()
+@opts.common
+@click.argument("models", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@_goal_options
+@opts.out_opt()
+@opts.seed_opt
+@click.option("--starts", type=click.IntRange(0, 10_000), default=32, show_default=True,
+              help="Latin-hypercube starting points for the local searches (plus a 3-level grid)")
+@click.option("--alpha", type=click.FloatRange(0, 1, min_open=True, max_open=True), default=0.05,
+              show_default=True, help="prediction intervals are 100(1-alpha) %")
+@click.option("--solutions", "max_solutions", type=click.IntRange(1, 1000), default=20, show_default=True,
+              help="how many distinct solutions to list")
+def solve(models, goal, limits, weight, importance, out, seed, starts, alpha, max_solutions):
+    """Maximise the overall desirability of MODEL.json files (from 'doe fit') and write the optimum."""
+    from optimize import formats
+    from optimize.solve import build_desirability
+    from optimize.solve import solve as run_solve
+
+    ms = _read_models(models)
+    desir = build_desirability(ms, goal, limits, weight, importance)
+    opt = run_solve(ms, desir, seed=seed, n_starts=starts, alpha=alpha, max_solutions=max_solutions)
+    formats.write_optimum(out, opt, provenance.make(seed=seed, inputs=list(models)))
+    metrics = {"D": opt.D, **{f"factor_{k}": v for k, v in opt.factors.items()},
+               **{f"predicted_{k}": v for k, v in opt.predicted.items()},
+               "on_boundary": [f"{b['factor']}={b['side']}" for b in opt.on_boundary],
+               "plateau_fraction": None if opt.plateau is None else opt.plateau["fraction_of_box"]}
+    log.info("D = %.4f at %s", opt.D, ", ".join(f"{k} = {v:.4g}" for k, v in opt.factors.items()))
+    opts.emit_summary(outputs=[out], metrics=metrics)
+
+
+@cli.command()
+@opts.common
+@click.argument("models", nargs=2, type=click.Path(dir_okay=False))
+@_goal_options
+@opts.out_opt(help="front CSV (written atomically)")
+@click.option("--plot", type=click.Path(dir_okay=False, writable=True), default=None,
+              help="also draw the front with the optimum and the design points (PNG)")
+@click.option("--points", type=click.IntRange(2, 10_000), default=40, show_default=True,
+              help="epsilon-constraint levels along the front")
+@opts.seed_opt
+def pareto(models, goal, limits, weight, importance, out, plot, points, seed):
+    """The Pareto front of the two responses of MODEL1.json and MODEL2.json over the design box."""
+    from optimize import formats
+    from optimize.pareto import pareto_front
+    from optimize.solve import build_desirability, resolve_name
+    from optimize.solve import solve as run_solve
+
+    if plot is not None and plot == "-":
+        raise click.BadParameter("the plot needs a file path, not '-'", param_hint="--plot")
+    ms = _read_models(models)
+    names = ms.names
+    full = {n: ("min", None) for n in names}
+    given = set()
+    for name, (kind, target) in goal.items():
+        if kind not in ("min", "max"):
+            raise InputError(f"--goal {name}={kind}: a Pareto front needs a min or max goal for each response")
+        key = resolve_name(name, names)
+        if key in given:
+            raise InputError(f"goal for {key} given more than once (as {name!r}); give one --goal per response")
+        given.add(key)
+        full[key] = (kind, target)
+    desir = build_desirability(ms, full, limits, weight, importance)
+    front = pareto_front(lambda x: ms.predict(x, names), ms.lower, ms.upper, senses=[full[n][0] for n in names],
+                         n_points=points)
+    dvals = desir(front.y)
+    formats.write_front_csv(out, list(ms.factors), names, front.x, front.y, dvals, front.refined)
+    outputs = [out]
+    if plot is not None:
+        from optimize.plot import plot_front
+
+        opt = run_solve(ms, desir, seed=seed)
+        plot_front(plot, names, front.y, dvals, [opt.predicted[n] for n in names],
+                   [ms.model(n).observed for n in names], opt.D, desir.goals)
+        outputs.append(plot)
+    opts.emit_summary(outputs=outputs, metrics={"n_points": int(len(front.y)),
+                                                **{f"min_{n}": float(front.y[:, i].min())
+                                                   for i, n in enumerate(names)}})
+
+
+@cli.command()
+@opts.common
+@click.argument("optimum", type=click.Path(dir_okay=False))
+@click.argument("metrics", type=click.Path(dir_okay=False))
+@click.option("--reference", type=click.Path(dir_okay=False), default=None,
+              help="metrics JSON of a reference run (the conventional planter) for the reductions")
+@opts.out_opt()
+def verify(optimum, metrics, reference, out):
+    """Compare the predicted optimum with its simulation (the paper's Table 9) and a reference run."""
+    from dem_run.formats import read_metrics
+    from optimize import formats
+    from optimize.solve import verify as run_verify
+
+    opt = formats.read_optimum(optimum)
+    sim = read_metrics(metrics)
+    ref = read_metrics(reference) if reference is not None else None
+    ver = run_verify(opt, sim, metrics, ref, reference)
+    inputs = [optimum, metrics] + ([reference] if reference else [])
+    formats.write_verify(out, ver, provenance.make(inputs=inputs))
+    m = {}
+    for r in ver.rows:
+        m[f"relative_error_pct_{r.response}"] = r.relative_error_pct
+        if r.reduction_pct is not None:
+            m[f"reduction_pct_{r.response}"] = r.reduction_pct
+        log.info("%s: predicted %.4g, simulated %.4g, relative error %.2f %%", r.response, r.predicted,
+                 r.simulated, r.relative_error_pct)
+    opts.emit_summary(outputs=[out], metrics=m)
 
 
 main = opts.entry(cli, "optimize")

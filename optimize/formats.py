@@ -1,0 +1,215 @@
+"""Files that ``optimize`` writes, with their readers.
+
+- ``optimize.optimum/1`` (JSON): the desirability optimum. Keys: ``factors`` (real units, in the models'
+  factor order), ``fixed`` (the parameters the design held constant), ``D``, ``d`` and ``predicted``
+  (per response), ``prediction_interval`` (per response: ``low``, ``high``, ``alpha``), ``goals`` (the
+  desirability set-up actually used, limits included), ``solutions`` (the distinct solutions, best first,
+  each ``{rank, factors, predicted, d, D, on_boundary, source}``), ``on_boundary`` (the optimum's factors
+  that sit on a face of the design box: ``{factor, side}``), ``plateau`` (null, or the extent of the
+  ``D = max`` set when it has volume), ``search`` (evaluations, seed, the differential-evolution end point),
+  ``models`` (the model files), ``provenance``.
+  :meth:`Optimum.parameters` gives factors + fixed, which is what ``planter-mesh OPTIMUM.json`` needs.
+- ``optimize.verify/1`` (JSON): the verification table (paper's Table 9) and the reductions against a
+  reference run, per response.
+- Pareto front (CSV): the factor columns, one column per response, ``desirability``, ``refined``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from beakplanter.atomic import atomic_open
+from beakplanter.errors import InputError
+from beakplanter.provenance import check_schema
+
+OPTIMUM_SCHEMA = "optimize.optimum/1"
+VERIFY_SCHEMA = "optimize.verify/1"
+
+
+@dataclass
+class Optimum:
+    factors: dict[str, float]
+    fixed: dict[str, float]
+    D: float
+    d: dict[str, float]
+    predicted: dict[str, float]
+    prediction_interval: dict[str, dict] = field(default_factory=dict)
+    goals: dict[str, dict] = field(default_factory=dict)
+    solutions: list[dict] = field(default_factory=list)
+    on_boundary: list[dict] = field(default_factory=list)
+    plateau: dict | None = None
+    search: dict = field(default_factory=dict)
+    models: list[dict] = field(default_factory=list)
+    factor_ranges: dict[str, list[float]] = field(default_factory=dict)
+    provenance: dict = field(default_factory=dict)
+
+    def parameters(self) -> dict[str, float]:
+        """Every curve parameter of the optimum design: the optimised factors and the fixed ones."""
+        return {**{k: float(v) for k, v in self.fixed.items()}, **{k: float(v) for k, v in self.factors.items()}}
+
+
+@dataclass
+class VerifyRow:
+    response: str
+    predicted: float
+    simulated: float
+    difference: float  # simulated - predicted
+    relative_error_pct: float  # |simulated - predicted| / |predicted| * 100 (the paper's Table 9)
+    pi_low: float | None = None
+    pi_high: float | None = None
+    within_pi: bool | None = None
+    reference: float | None = None
+    reduction_pct: float | None = None  # (reference - simulated) / reference * 100
+
+
+@dataclass
+class Verification:
+    rows: list[VerifyRow]
+    factors: dict[str, float]
+    run_id: str | None = None
+    reference_run_id: str | None = None
+    provenance: dict = field(default_factory=dict)
+
+
+def _clean(obj):
+    """JSON-ready copy: numpy scalars/arrays to Python, non-finite floats to None (JSON has no NaN)."""
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _clean(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def _dump(path, doc: dict) -> None:
+    with atomic_open(path) as fh:
+        json.dump(_clean(doc), fh, indent=2, allow_nan=False)
+        fh.write("\n")
+
+
+def _load(path, schema: str, what: str, how: str) -> dict:
+    try:
+        with open(path, encoding="utf-8") as fh:
+            doc = json.load(fh)
+    except FileNotFoundError as exc:
+        raise InputError(f"{path}: no such {what} file; {how}") from exc
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno}); regenerate it ({how})") from exc
+    if not isinstance(doc, dict):
+        raise InputError(f"{path}: expected a JSON object with schema {schema!r}")
+    check_schema(doc.get("schema"), schema, str(path))
+    return doc
+
+
+def write_optimum(path: str | os.PathLike, opt: Optimum, provenance: dict) -> None:
+    doc = {
+        "schema": OPTIMUM_SCHEMA,
+        "factors": opt.factors,
+        "fixed": opt.fixed,
+        "D": opt.D,
+        "d": opt.d,
+        "predicted": opt.predicted,
+        "prediction_interval": opt.prediction_interval,
+        "goals": opt.goals,
+        "solutions": opt.solutions,
+        "on_boundary": opt.on_boundary,
+        "plateau": opt.plateau,
+        "search": opt.search,
+        "factor_ranges": opt.factor_ranges,
+        "models": opt.models,
+        "provenance": provenance,
+    }
+    _dump(path, doc)
+
+
+def _floats(doc: dict, key: str, path) -> dict[str, float]:
+    value = doc.get(key)
+    if not isinstance(value, dict):
+        raise InputError(f"{path}: '{key}' must be an object of numbers; regenerate with 'optimize'")
+    try:
+        return {str(k): float(v) for k, v in value.items()}
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{path}: '{key}' has a non-numeric value ({exc}); regenerate with 'optimize'") from exc
+
+
+def read_optimum(path: str | os.PathLike) -> Optimum:
+    doc = _load(path, OPTIMUM_SCHEMA, "optimum", "run 'optimize MODEL.json... -o OPTIMUM.json'")
+    factors = _floats(doc, "factors", path)
+    if not factors:
+        raise InputError(f"{path}: 'factors' is empty; regenerate with 'optimize'")
+    fixed = _floats(doc, "fixed", path) if doc.get("fixed") is not None else {}
+    predicted = _floats(doc, "predicted", path)
+    d = _floats(doc, "d", path) if doc.get("d") is not None else {}
+    D = doc.get("D")
+    try:
+        D = float("nan") if D is None else float(D)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{path}: 'D' is not a number; regenerate with 'optimize'") from exc
+    return Optimum(factors=factors, fixed=fixed, D=D, d=d, predicted=predicted,
+                   prediction_interval=dict(doc.get("prediction_interval") or {}),
+                   goals=dict(doc.get("goals") or {}), solutions=list(doc.get("solutions") or []),
+                   on_boundary=list(doc.get("on_boundary") or []), plateau=doc.get("plateau"),
+                   search=dict(doc.get("search") or {}), models=list(doc.get("models") or []),
+                   factor_ranges=dict(doc.get("factor_ranges") or {}), provenance=dict(doc.get("provenance") or {}))
+
+
+def write_verify(path: str | os.PathLike, ver: Verification, provenance: dict) -> None:
+    doc = {
+        "schema": VERIFY_SCHEMA,
+        "factors": ver.factors,
+        "run_id": ver.run_id,
+        "reference_run_id": ver.reference_run_id,
+        "responses": {r.response: {k: v for k, v in r.__dict__.items() if k != "response"} for r in ver.rows},
+        "provenance": provenance,
+    }
+    _dump(path, doc)
+
+
+def read_verify(path: str | os.PathLike) -> Verification:
+    doc = _load(path, VERIFY_SCHEMA, "verification", "run 'optimize verify OPTIMUM.json METRICS.json -o VERIFY.json'")
+    rows = []
+    try:
+        for name, r in dict(doc["responses"]).items():
+            rows.append(VerifyRow(response=name, **{k: r.get(k) for k in VerifyRow.__dataclass_fields__
+                                                  if k != "response"}))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"{path}: malformed 'responses' ({exc}); regenerate with 'optimize verify'") from exc
+    return Verification(rows=rows, factors=dict(doc.get("factors") or {}), run_id=doc.get("run_id"),
+                        reference_run_id=doc.get("reference_run_id"), provenance=dict(doc.get("provenance") or {}))
+
+
+def write_front_csv(path: str | os.PathLike, factor_names: list[str], response_names: list[str],
+                    x: np.ndarray, y: np.ndarray, desirability: np.ndarray, refined: np.ndarray) -> None:
+    """One row per front point, sorted by the first response; ``refined`` is 1 for epsilon-constraint points."""
+    with atomic_open(path) as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow([*factor_names, *response_names, "desirability", "refined"])
+        for xi, yi, di, ri in zip(x, y, desirability, refined, strict=True):
+            w.writerow([*(f"{v:.10g}" for v in xi), *(f"{v:.10g}" for v in yi), f"{di:.10g}", int(bool(ri))])
+
+
+def read_front_csv(path: str | os.PathLike) -> tuple[list[str], np.ndarray]:
+    """The header and the numeric rows of a front CSV (for tests and plotting scripts)."""
+    try:
+        with open(path, encoding="utf-8", newline="") as fh:
+            rows = list(csv.reader(fh))
+    except FileNotFoundError as exc:
+        raise InputError(f"{path}: no such front file; run 'optimize pareto'") from exc
+    if not rows or "desirability" not in rows[0]:
+        raise InputError(f"{path}: not a Pareto front CSV (no 'desirability' column); run 'optimize pareto'")
+    try:
+        data = np.array([[float(v) for v in r] for r in rows[1:]], dtype=float).reshape(-1, len(rows[0]))
+    except ValueError as exc:
+        raise InputError(f"{path}: non-numeric value in the front ({exc}); regenerate it") from exc
+    return rows[0], data

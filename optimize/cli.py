@@ -190,11 +190,15 @@ def pareto(models, goal, limits, weight, importance, out, plot, points, seed):
     formats.write_front_csv(out, list(ms.factors), names, front.x, front.y, dvals, front.refined)
     outputs = [out]
     if plot is not None:
+        import numpy as np
+
         from optimize.plot import plot_front
 
         opt = run_solve(ms, desir, seed=seed)
+        rng = np.random.default_rng(seed)
+        cloud = ms.predict(ms.lower + rng.random((4000, len(ms.factors))) * (ms.upper - ms.lower), names)
         plot_front(plot, names, front.y, dvals, [opt.predicted[n] for n in names],
-                   [ms.model(n).observed for n in names], opt.D, desir.goals)
+                   [ms.model(n).observed for n in names], opt.D, desir.goals, cloud=cloud)
         outputs.append(plot)
     opts.emit_summary(outputs=outputs, metrics={"n_points": int(len(front.y)),
                                                 **{f"min_{n}": float(front.y[:, i].min())

@@ -193,7 +193,7 @@ def solve(ms: ModelSet, desir: Desirability, *, seed: int = 0, n_starts: int = 3
         lo, hi = _t_interval(m, best.x, alpha)
         pis[str(m.response)] = {"low": lo, "high": hi, "alpha": alpha}
     if top["on_boundary"]:
-        log.info("the optimum lies on the design-box boundary (%s): the models are not valid beyond it",
+        log.warning("the optimum lies on the design-box boundary (%s): the models are not valid beyond it",
                  ", ".join(f"{b['factor']} {b['side']}" for b in top["on_boundary"]))
     plateau = None
     if res.plateau is not None:

@@ -1,11 +1,273 @@
-"""The `doe` command."""
+"""The `doe` command: designs, effects, response-surface models (Design-Expert conventions)."""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+
+import click
 
 from beakplanter import cli as opts
+from beakplanter import provenance
+from beakplanter.errors import InputError
+
+log = logging.getLogger(__name__)
+
+_alpha_opt = click.option("--alpha", type=click.FloatRange(0, 1, min_open=True, max_open=True), default=0.05,
+                          show_default=True, help="significance level")
+
+
+def _prov(seed=None, inputs=()):
+    return provenance.make(tool="doe", seed=seed, inputs=list(inputs))
 
 
 @opts.group("doe")
 def cli():
-    """doe: stage of the beakplanter toolchain (see the README)."""
+    """doe: Plackett-Burman and Box-Behnken designs, main effects, ANOVA and response surfaces.
+
+    Typical flow: levels -> pb -> (runs) -> collect -> effects -> select -> bbd -> (runs) -> collect -> fit.
+    """
+
+
+@cli.command()
+@opts.common
+@click.argument("fits", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@opts.out_opt()
+@click.option("--digits", type=click.IntRange(0, 12), default=None,
+              help="round the levels outward to this many decimals (4 reproduces the paper's Table 2)")
+def levels(fits, out, digits):
+    """Factor levels (low/high) from the range of each Gaussian parameter across FITS (beakfit.fit/1)."""
+    from beakfit.formats import read_fit
+    from doe import design, formats
+
+    loaded = []
+    for f in fits:
+        fit = read_fit(f)
+        if not fit.converged:
+            raise InputError(f"{f}: the fit did not converge; refit that beak before taking levels from it")
+        loaded.append(fit)
+    space = design.levels_from_fits(loaded, list(fits), digits=digits)
+    formats.write_factors(out, space, _prov(inputs=fits))
+    opts.emit_summary(outputs=[out], metrics={"factors": space.levels})
+
+
+def _write_design(out, table, factors_path, seed):
+    from doe import formats
+
+    formats.write_design(out, table)
+    log.info("%s: %d runs over %s (fixed: %s)", out, table.n_runs, ", ".join(table.names),
+             ", ".join(table.fixed) or "none")
+    opts.emit_summary(outputs=[out], metrics={"runs": table.n_runs, "factors": table.names,
+                                              "fixed": list(table.fixed), "seed": seed})
+
+
+@cli.command()
+@opts.common
+@opts.input_arg
+@opts.out_opt()
+@click.option("--randomize", is_flag=True, help="shuffle the rows into a random run order (see --seed)")
+@opts.seed_opt
+def pb(input, out, randomize, seed):
+    """The 12-run Plackett-Burman design over the factors of INPUT (factor TOML), Table 4 standard order."""
+    from doe import design, formats
+
+    table = design.plackett_burman(formats.read_factors(input), randomize=randomize, seed=seed)
+    _write_design(out, table, input, seed if randomize else None)
+
+
+@cli.command()
+@opts.common
+@opts.input_arg
+@opts.out_opt()
+@click.option("--center", type=click.IntRange(0, 50), default=5, show_default=True, help="centre runs")
+@click.option("--randomize", is_flag=True, help="shuffle the rows into a random run order (see --seed)")
+@opts.seed_opt
+def bbd(input, out, center, randomize, seed):
+    """The Box-Behnken design over the factors of INPUT (factor TOML), Table 7 standard order."""
+    from doe import design, formats
+
+    table = design.box_behnken(formats.read_factors(input), center=center, randomize=randomize, seed=seed)
+    _write_design(out, table, input, seed if randomize else None)
+
+
+@cli.command()
+@opts.common
+@opts.input_arg
+@click.option("--make-var", default="RUNS", show_default=True, help="make variable to assign")
+@opts.out_opt(required=False)
+def ids(input, make_var, out):
+    """Write the run ids of the design INPUT as a make include (`RUNS := pb01 pb02 ...`)."""
+    from beakplanter.atomic import atomic_open
+    from doe import formats
+
+    if not make_var.replace("_", "").isalnum() or make_var[0].isdigit():
+        raise click.BadParameter(f"{make_var!r} is not a make variable name", param_hint="--make-var")
+    table = formats.read_design(input)
+    with atomic_open(out or "-") as fh:
+        fh.write(f"{make_var} := {' '.join(table.run_ids)}\n")
+    opts.emit_summary(outputs=[out] if out else [], metrics={"runs": table.n_runs})
+
+
+@cli.command()
+@opts.common
+@opts.input_arg
+@click.argument("sources", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@opts.out_opt()
+def collect(input, sources, out):
+    """Join the responses in SOURCES (dem_run.metrics/1 JSON, or CSV with run_id) to the design INPUT."""
+    from doe import collect as col
+    from doe import formats
+
+    table = formats.read_design(input)
+    records = []
+    for s in sources:
+        if s.lower().endswith(".csv"):
+            records += col.records_from_csv(s, table)
+        else:
+            records.append(col.records_from_metrics(s, table.run_ids))
+    joined = col.join(table, records)
+    formats.write_design(out, joined)
+    opts.emit_summary(outputs=[out], metrics={"runs": joined.n_runs, "responses": list(joined.responses)})
+
+
+@cli.command()
+@opts.common
+@opts.input_arg
+@opts.out_opt()
+@click.option("--response", "responses", multiple=True, help="response column (Y1/Y2 aliases); default: all")
+@click.option("--pareto", type=click.Path(dir_okay=False), default=None, help="standardized Pareto chart PNG")
+@_alpha_opt
+def effects(input, out, responses, pareto, alpha):
+    """Main effects and percentage contributions of a two-level design's results (Table 5)."""
+    from doe import effects as eff
+    from doe import formats
+
+    table = formats.read_design(input)
+    names = list(responses) or list(table.responses)
+    if not names:
+        raise InputError(f"{input}: no response columns; join the results first with 'doe collect'")
+    results = [eff.main_effects(table, r, alpha=alpha) for r in names]
+    doc = eff.effects_document(table, results, alpha)
+    formats.write_json(out, {"schema": formats.EFFECTS_SCHEMA, **doc, "provenance": _prov(inputs=[input])})
+    outputs = [out]
+    if pareto:
+        if pareto == "-":
+            raise click.BadParameter("the Pareto chart needs a file path, not '-'", param_hint="--pareto")
+        from doe.plots import pareto_chart
+
+        outputs.append(pareto_chart(pareto, results))
+    opts.emit_summary(outputs=outputs, metrics={r.response: {f: round(v, 6) for f, v in r.effects.items()}
+                                                for r in results})
+
+
+@cli.command()
+@opts.common
+@opts.input_arg
+@opts.out_opt()
+@click.option("--top", type=click.IntRange(1, 50), default=3, show_default=True, help="factors to keep")
+@click.option("--response", default=None, help="rank by this response only (default: mean contribution)")
+def select(input, out, top, response):
+    """The factors file for the next design: the TOP factors of INPUT (effects JSON), others fixed at centre."""
+    from doe import effects as eff
+    from doe import formats
+
+    space, ranking = eff.select_factors(formats.read_effects(input), top, response)
+    formats.write_factors(out, space, _prov(inputs=[input]))
+    log.info("kept %s; fixed %s", ", ".join(space.names), ", ".join(space.fixed) or "none")
+    opts.emit_summary(outputs=[out], metrics={"selected": space.names, "ranking": ranking})
+
+
+def _parse_points(values, where: str) -> list[dict[str, float]]:
+    pts = []
+    for v in values:
+        pt = {}
+        for item in v.split(","):
+            name, sep, num = item.partition("=")
+            try:
+                if not sep:
+                    raise ValueError
+                pt[name.strip()] = float(num)
+            except ValueError:
+                raise click.BadParameter(f"{v!r}: expected NAME=VALUE,NAME=VALUE", param_hint=where) from None
+        pts.append(pt)
+    return pts
+
+
+@cli.command()
+@opts.common
+@opts.input_arg
+@click.option("--response", required=True, help="response column (Y1, Y2 or a column name)")
+@click.option("--model", type=click.Choice(["linear", "2fi", "quadratic", "auto"]), default="auto",
+              show_default=True, help="model order; auto = the fit summary's suggestion")
+@opts.out_opt()
+@click.option("--report", type=click.Path(dir_okay=False), default=None, help="Markdown ANOVA report")
+@click.option("--plots", type=click.Path(file_okay=False), default=None,
+              help="folder for diagnostic and response-surface PNGs (created)")
+@click.option("--predict", "points", multiple=True, metavar="a2=V,b2=V,...",
+              help="also predict at this point (repeatable); outside the design space it warns")
+@_alpha_opt
+def fit(input, response, model, out, report, plots, points, alpha):
+    """Least-squares model of one response of INPUT (results CSV) with Design-Expert's ANOVA."""
+    from beakplanter.atomic import atomic_open
+    from doe import anova, formats
+
+    table = formats.read_design(input)
+    res = anova.fit_model(table, response, model, alpha=alpha)
+    if points:
+        anova.predict_points(res, _parse_points(points, "--predict"))
+    formats.write_model(out, anova.model_document(res), _prov(inputs=[input]))
+    outputs = [out]
+    if report:
+        from doe.report import render
+
+        with atomic_open(report) as fh:
+            fh.write(render(res, source=input))
+        outputs.append(report)
+    if plots:
+        from doe import plots as pl
+
+        os.makedirs(plots, exist_ok=True)
+        outputs += pl.diagnostic_plots(Path(plots), res) + pl.surface_plots(Path(plots), res)
+    for w in res.warnings:
+        log.warning("%s: %s", res.response, w)
+    for n in res.notices:
+        log.info("%s: notice: %s", res.response, n)
+    s = res.stats
+    opts.emit_summary(outputs=outputs, metrics={"response": res.response, "model": res.model,
+                                                **{k: s[k] for k in ("r2", "adj_r2", "pred_r2", "press",
+                                                                     "adeq_precision")},
+                                                "warnings": len(res.warnings)})
+
+
+@cli.command()
+@opts.common
+@opts.input_arg
+@click.option("--at", "points", multiple=True, required=True, metavar="a2=V,b2=V,...",
+              help="point to predict at, in real units (repeatable)")
+@opts.out_opt(required=False, help="output JSON (default: stdout)")
+def predict(input, points, out):
+    """Predictions and 95 % prediction intervals of the model INPUT (doe.model/1) at the given points."""
+    import numpy as np
+
+    from doe import formats
+
+    m = formats.read_model(input)
+    pts = _parse_points(points, "--at")
+    rows = []
+    for pt in pts:
+        if set(pt) != set(m.names):
+            raise click.BadParameter(f"give exactly the factors {', '.join(m.names)}", param_hint="--at")
+        x = np.array([[pt[n] for n in m.names]])
+        lo, hi = m.prediction_interval(x)
+        inside = bool(m.in_design_space(x)[0])
+        if not inside:
+            log.warning("extrapolation: %s is outside the design space %s", pt,
+                        ", ".join(f"{k} {a:g}..{b:g}" for k, (a, b) in m.factors.items()))
+        rows.append({"at": pt, "predicted": float(m.predict(x)[0]), "pi_low": float(lo[0]), "pi_high": float(hi[0]),
+                     "in_design_space": inside})
+    formats.write_json(out or "-", {"response": m.response, "model": m.model, "predictions": rows})
+    opts.emit_summary(outputs=[out] if out else [], metrics={"n": len(rows)})
 
 
 main = opts.entry(cli, "doe")

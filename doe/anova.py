@@ -1,0 +1,458 @@
+"""Least-squares response-surface models with Design-Expert's ANOVA.
+
+Conventions (each checked against the paper's Table 8 and eqs. 3-4 in the tests; research/doe.md):
+
+- the model is fitted in coded units (-1..+1); terms are named ``a2``, ``a2:c2``, ``a2^2``, ``Intercept``;
+- per-term sums of squares are Type III (partial): SSE(model without the term) - SSE(full model), which is
+  what statsmodels' ``anova_lm(typ=3)`` gives; F and p are against the residual mean square;
+- pure error comes from replicated design points, lack of fit = residual - pure error, F_LOF = MS_LOF / MS_PE;
+- PRESS = sum (e_i / (1 - h_ii))^2, predicted R^2 = 1 - PRESS / SS_total (corrected);
+- adequate precision = (max yhat - min yhat) / sqrt(p MSE / n), yhat at the design points, p terms including
+  the intercept (Stat-Ease's definition; mean prediction variance = p sigma^2 / n);
+- real-unit coefficients are the coded polynomial expanded with x_coded = (x - centre) / half-range, using the
+  exact midpoint (the paper's Table 6 prints a rounded c2 centre; only the exact one reproduces eq. 3);
+- the sequential ("fit summary") F test of each model order against the previous one picks the highest
+  order whose added terms are significant and estimable, as Design-Expert's "suggested" model.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import stats
+
+from beakplanter.errors import FitError, InputError
+from doe.formats import DesignTable, ResponseModel, model_matrix, parse_term
+
+log = logging.getLogger(__name__)
+
+MODELS = ("linear", "2fi", "quadratic")
+
+
+def model_terms(names: list[str], model: str) -> list[str]:
+    """Terms of a standard model in Design-Expert order: A, B, C, AB, AC, BC, A^2, B^2, C^2."""
+    if model not in MODELS:
+        raise InputError(f"unknown model {model!r}; use one of {', '.join(MODELS)} or auto")
+    terms = ["Intercept", *names]
+    if model in ("2fi", "quadratic"):
+        terms += [f"{a}:{b}" for i, a in enumerate(names) for b in names[i + 1:]]
+    if model == "quadratic":
+        terms += [f"{a}^2" for a in names]
+    return terms
+
+
+def aliased_terms(X: np.ndarray, terms: list[str]) -> list[str]:
+    """Terms whose columns are linear combinations of earlier ones (cannot be estimated)."""
+    out, kept = [], []
+    for j, t in enumerate(terms):
+        trial = X[:, kept + [j]]
+        if np.linalg.matrix_rank(trial) == len(kept) + 1:
+            kept.append(j)
+        else:
+            out.append(t)
+    return out
+
+
+def _check_estimable(X: np.ndarray, terms: list[str], model: str, where: str) -> None:
+    n, p = X.shape
+    if p >= n:
+        raise FitError(f"{where}: the {model} model has {p} terms but the design has {n} runs; it needs more runs "
+                       f"than terms (use a smaller model or a larger design)")
+    bad = aliased_terms(X, terms)
+    if bad:
+        shown = ", ".join(bad[:5]) + (", ..." if len(bad) > 5 else "")
+        raise FitError(f"{where}: the design cannot estimate the {model} model: term(s) {shown} are aliased "
+                       f"with others (a two-level design has no curvature; use a smaller model or a "
+                       f"response surface design)")
+
+
+def _sse(X: np.ndarray, y: np.ndarray) -> float:
+    beta, *_ = np.linalg.lstsq(X, y, rcond=None)
+    r = y - X @ beta
+    return float(r @ r)
+
+
+def _f_row(ss: float, df: int, ms_err: float, df_err: int) -> dict:
+    ms = ss / df if df > 0 else math.nan
+    if df_err > 0 and ms_err > 0 and df > 0:
+        F = ms / ms_err
+        p = float(stats.f.sf(F, df, df_err))
+    else:
+        F = p = math.nan
+    return {"df": int(df), "ss": float(ss), "ms": float(ms), "F": float(F), "p": p}
+
+
+def replicate_groups(coded: np.ndarray) -> list[np.ndarray]:
+    """Indices of runs at the same design point, for groups with more than one run."""
+    keys = [tuple(np.round(row, 9)) for row in coded]
+    groups: dict[tuple, list[int]] = {}
+    for i, k in enumerate(keys):
+        groups.setdefault(k, []).append(i)
+    return [np.array(v) for v in groups.values() if len(v) > 1]
+
+
+def pure_error(coded: np.ndarray, y: np.ndarray) -> tuple[float, int]:
+    ss, df = 0.0, 0
+    for g in replicate_groups(coded):
+        yy = y[g]
+        ss += float(np.sum((yy - yy.mean()) ** 2))
+        df += len(g) - 1
+    return ss, df
+
+
+def real_coefficients(terms: list[str], names: list[str], factors: dict[str, tuple[float, float]],
+                      coef: dict[str, float]) -> dict[str, float]:
+    """Expand the coded polynomial into real units: z_f = x_f / h_f - m_f / h_f, m exact midpoint."""
+    index = {n: j for j, n in enumerate(names)}
+    slope = {n: 2.0 / (hi - lo) for n, (lo, hi) in factors.items()}
+    shift = {n: -(lo + hi) / (hi - lo) for n, (lo, hi) in factors.items()}
+    out: dict[tuple, float] = {}
+    for t in terms:
+        poly: dict[tuple, float] = {(): coef[t]}
+        for f in parse_term(t):
+            nxt: dict[tuple, float] = {}
+            for mono, c in poly.items():
+                up = tuple(sorted((*mono, f), key=index.__getitem__))
+                nxt[up] = nxt.get(up, 0.0) + c * slope[f]
+                nxt[mono] = nxt.get(mono, 0.0) + c * shift[f]
+            poly = nxt
+        for mono, c in poly.items():
+            out[mono] = out.get(mono, 0.0) + c
+    by_name = {parse_term(t): t for t in terms}
+    real = {}
+    for mono, c in out.items():
+        if mono not in by_name:
+            if abs(c) > 1e-12:
+                raise FitError(f"the model is not hierarchical (real-unit term {'*'.join(mono)} has no coded term)")
+            continue
+        real[by_name[mono]] = float(c)
+    return {t: real.get(t, 0.0) for t in terms}
+
+
+@dataclass
+class Fit:
+    """A fitted model with its ANOVA, fit statistics, coefficients and diagnostics."""
+
+    response: str
+    model: str
+    names: list[str]
+    factors: dict[str, tuple[float, float]]
+    fixed: dict[str, float]
+    terms: list[str]
+    coef: dict[str, float]
+    se: dict[str, float]
+    ci95: dict[str, tuple[float, float]]
+    vif: dict[str, float]
+    coef_real: dict[str, float]
+    anova: dict[str, dict | None]
+    stats: dict[str, float | None]
+    run_ids: list[str]
+    std_order: list[int]
+    coded: np.ndarray
+    observed: np.ndarray
+    fitted: np.ndarray
+    residual: np.ndarray
+    leverage: np.ndarray
+    student_int: np.ndarray
+    student_ext: np.ndarray
+    cooks: np.ndarray
+    sigma2: float
+    df_resid: int
+    xtx_inv: np.ndarray
+    alpha: float
+    fit_summary: dict | None = None
+    warnings: list[str] = field(default_factory=list)
+    notices: list[str] = field(default_factory=list)
+    predictions: list[dict] = field(default_factory=list)
+
+    def response_model(self) -> ResponseModel:
+        return ResponseModel(self.response, self.model, dict(self.factors), dict(self.fixed), list(self.terms),
+                             dict(self.coef), dict(self.coef_real), self.observed.copy(), self.sigma2,
+                             self.df_resid, self.xtx_inv.copy())
+
+    def influential(self, threshold: float) -> list[str]:
+        return [self.run_ids[i] for i in np.flatnonzero(np.nan_to_num(self.cooks, nan=0.0) > threshold)]
+
+
+def _design_y(table: DesignTable, response: str) -> tuple[str, np.ndarray]:
+    col = table.response_name(response)
+    return col, table.response(col)
+
+
+def fit_model(table: DesignTable, response: str, model: str = "auto", alpha: float = 0.05) -> Fit:
+    """Fit ``model`` (linear, 2fi, quadratic, or auto = the fit summary's suggestion) to one response."""
+    if not 0 < alpha < 1:
+        raise InputError(f"alpha must be between 0 and 1, got {alpha}")
+    col, y = _design_y(table, response)
+    where = f"{table.source}: {col}"
+    if np.ptp(y) == 0:
+        raise FitError(f"{where}: the response is the same in every run; there is nothing to model")
+    pre_warnings = []
+    if model == "auto":
+        summary = fit_summary(table, col, alpha)
+        chosen = summary["suggested"]
+        if summary.get("note"):
+            pre_warnings.append(summary["note"])
+        log.info("%s: fit summary suggests the %s model", where, chosen)
+        fit = _fit(table, col, y, chosen, alpha)
+    else:
+        fit = _fit(table, col, y, model, alpha)
+        summary = fit_summary(table, col, alpha)
+    fit.fit_summary = summary
+    fit.warnings[:0] = pre_warnings
+    return fit
+
+
+def _fit(table: DesignTable, col: str, y: np.ndarray, model: str, alpha: float) -> Fit:
+    where = f"{table.source}: {col}"
+    names = table.names
+    terms = model_terms(names, model)
+    Z = table.coded
+    X = model_matrix(terms, names, Z)
+    _check_estimable(X, terms, model, where)
+    n, p = X.shape
+    xtx_inv = np.linalg.inv(X.T @ X)
+    beta = xtx_inv @ X.T @ y
+    fitted = X @ beta
+    resid = y - fitted
+    sse = float(resid @ resid)
+    df_res = n - p
+    mse = sse / df_res
+    ybar = float(y.mean())
+    sst = float(np.sum((y - ybar) ** 2))
+    warnings: list[str] = []
+    notices: list[str] = []
+
+    anova: dict[str, dict | None] = {}
+    ss_model = sst - sse
+    anova["model"] = _f_row(ss_model, p - 1, mse, df_res)
+    for j, t in enumerate(terms):
+        if t == "Intercept":
+            continue
+        ss = _sse(np.delete(X, j, axis=1), y) - sse
+        anova[t] = _f_row(max(ss, 0.0), 1, mse, df_res)
+    anova["residual"] = {"df": df_res, "ss": sse, "ms": mse}
+    ss_pe, df_pe = pure_error(Z, y)
+    df_lof = df_res - df_pe
+    if df_pe == 0:
+        anova["lack_of_fit"] = anova["pure_error"] = None
+        notices.append("no replicated design points: pure error and the lack-of-fit test cannot be computed")
+    elif df_lof <= 0:
+        anova["lack_of_fit"] = None
+        anova["pure_error"] = {"df": df_pe, "ss": ss_pe, "ms": ss_pe / df_pe}
+        notices.append("the residual is all pure error (no lack-of-fit degrees of freedom); lack of fit is not tested")
+    else:
+        ms_pe = ss_pe / df_pe
+        anova["lack_of_fit"] = _f_row(max(sse - ss_pe, 0.0), df_lof, ms_pe, df_pe)
+        anova["pure_error"] = {"df": df_pe, "ss": ss_pe, "ms": ms_pe}
+        lof = anova["lack_of_fit"]
+        if math.isfinite(lof["p"]) and lof["p"] < alpha:
+            warnings.append(f"lack of fit is significant (F = {lof['F']:.2f}, p = {lof['p']:.4f} < {alpha:g}): "
+                            f"the model misses structure that the replicates resolve; treat predictions as "
+                            f"empirical within the design space")
+        elif ss_pe == 0:
+            notices.append("the replicates agree exactly (pure error 0); the lack-of-fit F is undefined")
+    anova["total"] = {"df": n - 1, "ss": sst}
+
+    lev = np.einsum("ij,jk,ik->i", X, xtx_inv, X)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        one_minus = 1.0 - lev
+        press_terms = resid / one_minus
+        full_lev = one_minus < 1e-10
+        if np.any(full_lev):
+            press = pred_r2 = None
+            ids = ", ".join(table.run_ids[i] for i in np.flatnonzero(full_lev))
+            notices.append(f"run(s) {ids} have leverage 1: PRESS and predicted R2 are undefined")
+        else:
+            press = float(np.sum(press_terms**2))
+            pred_r2 = 1.0 - press / sst
+        r_int = resid / np.sqrt(mse * one_minus)
+        dfe1 = df_res - 1
+        r_ext = r_int * np.sqrt(dfe1 / np.maximum(df_res - r_int**2, 1e-300)) if dfe1 > 0 else np.full(n, np.nan)
+        cooks = r_int**2 * lev / (p * one_minus)
+    r_int[full_lev] = np.nan
+    r_ext[full_lev] = np.nan
+    cooks[full_lev] = np.nan
+    adeq = float(np.ptp(fitted) / math.sqrt(p * mse / n)) if mse > 0 else math.nan
+    r2 = 1.0 - sse / sst
+    adj = 1.0 - (sse / df_res) / (sst / (n - 1))
+    sd = math.sqrt(mse)
+    stat = {"r2": r2, "adj_r2": adj, "pred_r2": pred_r2, "press": press, "adeq_precision": adeq, "std_dev": sd,
+            "mean": ybar, "cv_pct": 100.0 * sd / abs(ybar) if ybar != 0 else math.nan}
+
+    se = np.sqrt(mse * np.diag(xtx_inv))
+    tq = stats.t.ppf(1 - alpha / 2, df_res)
+    vif = {}
+    for j, t in enumerate(terms):
+        if t == "Intercept":
+            continue
+        xc = X[:, j] - X[:, j].mean()
+        vif[t] = float(xtx_inv[j, j] * (xc @ xc))
+    coef = {t: float(b) for t, b in zip(terms, beta, strict=True)}
+    fit = Fit(
+        response=col, model=model, names=list(names), factors=dict(table.factors), fixed=dict(table.fixed),
+        terms=terms, coef=coef, se={t: float(s) for t, s in zip(terms, se, strict=True)},
+        ci95={t: (float(b - tq * s), float(b + tq * s)) for t, b, s in zip(terms, beta, se, strict=True)},
+        vif=vif, coef_real=real_coefficients(terms, names, table.factors, coef), anova=anova, stats=stat,
+        run_ids=list(table.run_ids), std_order=list(table.std_order), coded=Z.copy(), observed=y.copy(),
+        fitted=fitted, residual=resid, leverage=lev, student_int=r_int, student_ext=r_ext, cooks=cooks,
+        sigma2=mse, df_resid=df_res, xtx_inv=xtx_inv, alpha=alpha, warnings=warnings, notices=notices)
+    _diagnostic_warnings(fit)
+    return fit
+
+
+def _diagnostic_warnings(fit: Fit) -> None:
+    n = len(fit.run_ids)
+    big = fit.influential(1.0)
+    if big:
+        fit.warnings.append(f"influential run(s) with Cook's distance > 1: {', '.join(big)} "
+                            f"(max {np.nanmax(fit.cooks):.3f}); check them before trusting the model")
+    mid = [r for r in fit.influential(4.0 / n) if r not in big]
+    if mid:
+        fit.warnings.append(f"run(s) with Cook's distance > 4/n = {4.0 / n:.3f}: {', '.join(mid)}")
+    ap = fit.stats["adeq_precision"]
+    if ap is not None and math.isfinite(ap) and ap < 4:
+        fit.warnings.append(f"adequate precision {ap:.2f} is below 4: the signal is too weak to navigate the "
+                            f"design space")
+    pr, ar = fit.stats["pred_r2"], fit.stats["adj_r2"]
+    if pr is not None and ar - pr > 0.2:
+        fit.notices.append(f"predicted R2 {pr:.4f} is not within 0.2 of adjusted R2 {ar:.4f}; consider a "
+                           f"smaller model or look for a problem with the data")
+    if fit.df_resid <= 1:
+        fit.notices.append(f"only {fit.df_resid} residual degree(s) of freedom; the tests have little power")
+
+
+def fit_summary(table: DesignTable, response: str, alpha: float = 0.05) -> dict:
+    """Design-Expert's sequential model sums of squares: each order against the one below it."""
+    col, y = _design_y(table, response)
+    n = len(y)
+    names = table.names
+    sst = float(np.sum((y - y.mean()) ** 2))
+    ss_pe, df_pe = pure_error(table.coded, y)
+    prev_sse, prev_p = sst, 1
+    rows: dict[str, dict] = {}
+    suggested = None
+    for order in MODELS:
+        terms = model_terms(names, order)
+        X = model_matrix(terms, names, table.coded)
+        p = len(terms)
+        if p >= n or aliased_terms(X, terms):
+            rows[order] = {"aliased": True, "terms": p}
+            continue
+        sse = _sse(X, y)
+        df_res = n - p
+        mse = sse / df_res
+        seq_ss = max(prev_sse - sse, 0.0)
+        seq = _f_row(seq_ss, p - prev_p, mse, df_res)
+        lev = np.einsum("ij,jk,ik->i", X, np.linalg.inv(X.T @ X), X)
+        beta, *_ = np.linalg.lstsq(X, y, rcond=None)
+        e = y - X @ beta
+        press = float(np.sum((e / (1 - lev)) ** 2)) if np.all(lev < 1 - 1e-10) else None
+        lof = None
+        if df_pe > 0 and df_res - df_pe > 0:
+            lof = _f_row(max(sse - ss_pe, 0.0), df_res - df_pe, ss_pe / df_pe, df_pe)
+        rows[order] = {"aliased": False, "terms": p, "sequential": seq, "lack_of_fit": lof,
+                       "std_dev": math.sqrt(mse), "r2": 1 - sse / sst, "adj_r2": 1 - mse / (sst / (n - 1)),
+                       "pred_r2": None if press is None else 1 - press / sst, "press": press}
+        if math.isfinite(seq["p"]) and seq["p"] < alpha:
+            suggested = order
+        prev_sse, prev_p = sse, p
+    note = None
+    if suggested is None:
+        estimable = [o for o in MODELS if not rows[o]["aliased"]]
+        if not estimable:
+            raise FitError(f"{table.source}: {col}: the design has too few runs for even a linear model "
+                           f"({n} runs, {len(names) + 1} terms)")
+        suggested = estimable[0]
+        note = (f"no model order adds significant terms at alpha = {alpha:g} (the mean may be as good); "
+                f"using the {suggested} model")
+    return {"models": rows, "suggested": suggested, "note": note}
+
+
+def _clean(v):
+    """JSON has no NaN/inf: undefined figures become null."""
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _clean(v.tolist())
+    if isinstance(v, (float, np.floating)):
+        return float(v) if math.isfinite(v) else None
+    if isinstance(v, np.integer):
+        return int(v)
+    return v
+
+
+def predict_points(fit: Fit, points: list[dict[str, float]]) -> list[dict]:
+    """Predictions with 95 % prediction intervals; a point outside the design space gets a warning."""
+    rm = fit.response_model()
+    out = []
+    for pt in points:
+        unknown = set(pt) - set(fit.names)
+        missing = [n for n in fit.names if n not in pt]
+        if unknown or missing:
+            raise InputError(f"prediction point {pt}: give exactly the factors {', '.join(fit.names)}"
+                             + (f" (unknown: {', '.join(sorted(unknown))})" if unknown else "")
+                             + (f" (missing: {', '.join(missing)})" if missing else ""))
+        x = np.array([[pt[n] for n in fit.names]])
+        yhat = float(rm.predict(x)[0])
+        lo, hi = rm.prediction_interval(x, alpha=fit.alpha)
+        inside = bool(rm.in_design_space(x)[0])
+        rec = {"at": {n: float(pt[n]) for n in fit.names}, "predicted": yhat, "pi_low": float(lo[0]),
+               "pi_high": float(hi[0]), "in_design_space": inside}
+        out.append(rec)
+        if not inside:
+            outside = [f"{n}={pt[n]:g} not in [{a:g}, {b:g}]" for n, (a, b) in fit.factors.items()
+                       if not a - 1e-12 <= pt[n] <= b + 1e-12]
+            fit.warnings.append(f"extrapolation: the prediction at {', '.join(f'{n}={pt[n]:g}' for n in fit.names)} "
+                                f"is outside the design space ({'; '.join(outside)}); it is not supported by the data")
+    fit.predictions.extend(out)
+    return out
+
+
+def model_document(fit: Fit) -> dict:
+    """The ``doe.model/1`` body: what ``optimize`` needs plus the full ANOVA and diagnostics."""
+    doc = {
+        "response": fit.response,
+        "model": fit.model,
+        "factors": {k: {"low": lo, "high": hi} for k, (lo, hi) in fit.factors.items()},
+        "fixed": fit.fixed,
+        "terms": fit.terms,
+        "alpha": fit.alpha,
+        "n_runs": len(fit.run_ids),
+        "anova": fit.anova,
+        **{k: fit.stats[k] for k in ("r2", "adj_r2", "pred_r2", "press", "adeq_precision", "std_dev", "mean",
+                                     "cv_pct")},
+        "coefficients": {
+            "coded": fit.coef,
+            "real": fit.coef_real,
+            "se": fit.se,
+            "ci95_low": {t: v[0] for t, v in fit.ci95.items()},
+            "ci95_high": {t: v[1] for t, v in fit.ci95.items()},
+            "vif": fit.vif,
+        },
+        "observed": fit.observed,
+        "sigma2": fit.sigma2,
+        "df_resid": fit.df_resid,
+        "xtx_inv": fit.xtx_inv,
+        "diagnostics": {
+            "run_id": fit.run_ids,
+            "std_order": fit.std_order,
+            "observed": fit.observed,
+            "predicted": fit.fitted,
+            "residual": fit.residual,
+            "leverage": fit.leverage,
+            "internally_studentized": fit.student_int,
+            "externally_studentized": fit.student_ext,
+            "cooks_distance": fit.cooks,
+        },
+        "fit_summary": fit.fit_summary,
+        "predictions": fit.predictions,
+        "warnings": fit.warnings,
+        "notices": fit.notices,
+    }
+    return _clean(doc)

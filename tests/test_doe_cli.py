@@ -1,0 +1,165 @@
+"""doe collect / fit / predict through the shared CLI policy: outputs, one-line errors, warnings."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from beakplanter import provenance
+from doe import formats
+from doe.cli import cli
+from tests.helpers import invoke
+
+DATA = Path(__file__).parent / "data"
+T4 = DATA / "doe_table4.csv"
+T7 = DATA / "doe_table7.csv"
+
+
+def _design_only(tmp_path, src=T7) -> Path:
+    d = formats.read_design(src)
+    d.responses = {}
+    p = tmp_path / "design.csv"
+    formats.write_design(p, d)
+    return p
+
+
+def _metrics(tmp_path, src=T7, skip=(), run_id_in_file=True) -> list[str]:
+    from dem_run.formats import Metrics, write_metrics
+
+    d = formats.read_design(src)
+    y1, y2 = d.response("Y1"), d.response("Y2")
+    paths = []
+    for i, rid in enumerate(d.run_ids):
+        if rid in skip:
+            continue
+        folder = tmp_path / "run" / rid
+        folder.mkdir(parents=True)
+        m = Metrics(float(y1[i]), 40.0, {"contact": float(y2[i]), "layer": 1.0, "cluster": 2.0},
+                    run_id=rid if run_id_in_file else None)
+        p = folder / "metrics.json"
+        write_metrics(p, m, provenance.make(tool="dem-run"))
+        paths.append(str(p))
+    return paths
+
+
+def test_collect_metrics_reproduces_the_results_table(tmp_path):
+    design = _design_only(tmp_path)
+    out = tmp_path / "results.csv"
+    code, _, err = invoke(cli, "doe", ["collect", str(design), *_metrics(tmp_path), "-o", str(out)])
+    assert code == 0, err
+    assert out.read_text() == T7.read_text()
+
+
+def test_collect_infers_run_id_from_folder(tmp_path):
+    design = _design_only(tmp_path)
+    out = tmp_path / "results.csv"
+    code, _, err = invoke(cli, "doe", ["collect", str(design), *_metrics(tmp_path, run_id_in_file=False),
+                                       "-o", str(out)])
+    assert code == 0, err
+    assert formats.read_design(out).response("Y2")[16] == 16.55
+
+
+def test_collect_missing_and_duplicate_runs_are_named(tmp_path):
+    design = _design_only(tmp_path)
+    out = tmp_path / "results.csv"
+    paths = _metrics(tmp_path, skip=("bbd03", "bbd11"))
+    code, _, err = invoke(cli, "doe", ["collect", str(design), *paths, "-o", str(out)])
+    assert code == 1 and not out.exists()
+    assert err == (f"doe: error: no results for run(s) bbd03, bbd11 of {design}; run them (or pass their files) "
+                   f"and collect again\n")
+    code, _, err = invoke(cli, "doe", ["collect", str(design), *paths, paths[0], "-o", str(out)])
+    assert code == 1 and err.startswith("doe: error: run bbd01 has results in both") and err.count("\n") == 1
+
+
+def test_collect_from_csv_and_unknown_run(tmp_path):
+    design = _design_only(tmp_path, T4)
+    res = tmp_path / "res.csv"
+    d = formats.read_design(T4)
+    with open(res, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["run_id", "peak_resistance_N", "adhered_mass_g"])
+        for i, rid in enumerate(d.run_ids):
+            w.writerow([rid, repr(float(d.response("Y1")[i])), repr(float(d.response("Y2")[i]))])
+    out = tmp_path / "results.csv"
+    code, _, err = invoke(cli, "doe", ["collect", str(design), str(res), "-o", str(out)])
+    assert code == 0, err
+    assert out.read_text() == T4.read_text()
+    with open(res, "a", newline="") as fh:
+        csv.writer(fh).writerow(["pb99", "1", "2"])
+    code, _, err = invoke(cli, "doe", ["collect", str(design), str(res), "-o", str(out)])
+    assert code == 1 and f"{res}: run 'pb99' is not in the design" in err
+
+
+def test_fit_cli_report_plots_and_model(tmp_path):
+    out = tmp_path / "model.json"
+    report = tmp_path / "anova.md"
+    plots = tmp_path / "plots"
+    code, stdout, err = invoke(cli, "doe", ["fit", str(T7), "--response", "Y1", "--model", "auto", "-o", str(out),
+                                            "--report", str(report), "--plots", str(plots),
+                                            "--predict", "a2=0.30,b2=0.35,c2=0.19", "--json"])
+    assert code == 0, err
+    summary = json.loads(stdout)
+    assert summary["metrics"]["model"] == "quadratic" and round(summary["metrics"]["adeq_precision"], 4) == 30.7602
+    assert "doe: warning: peak_resistance_N: lack of fit is significant" in err
+    assert "extrapolation" in err
+    m = formats.read_model(out)
+    assert m.model == "quadratic" and m.response == "peak_resistance_N"
+    assert any("extrapolation" in w for w in m.doc["warnings"])
+    assert m.doc["predictions"][0]["in_design_space"] is False
+    text = report.read_text()
+    for needle in ("| Model | 452.1404 | 9 | 50.2378 | 91.62 | < 0.0001 | significant |",
+                   "| Lack of fit | 3.7673 | 3 | 1.2558 | 70.67 | 0.0006 | significant |",
+                   "| Adeq precision | 30.7602 |", "| PRESS | 60.39 |", "- 63.2738"[2:], "**warning:** influential",
+                   "| quadratic | 63.24 | < 0.0001 |"):
+        assert needle in text, needle
+    names = sorted(p.name for p in plots.iterdir())
+    assert names == ["peak_resistance_N_cooks_distance.png", "peak_resistance_N_normal_probability.png",
+                     "peak_resistance_N_residuals_vs_predicted.png", "peak_resistance_N_surface_a2_b2.png",
+                     "peak_resistance_N_surface_a2_c2.png", "peak_resistance_N_surface_b2_c2.png"]
+    assert all(p.read_bytes()[:4] == b"\x89PNG" for p in plots.iterdir())
+
+
+def test_fit_cli_errors_are_one_line(tmp_path):
+    out = tmp_path / "m.json"
+    code, _, err = invoke(cli, "doe", ["fit", str(T4), "--response", "Y1", "--model", "quadratic", "-o", str(out)])
+    assert code == 1 and err.count("\n") == 1 and "28 terms but the design has 12 runs" in err
+    assert not out.exists()
+    code, _, err = invoke(cli, "doe", ["fit", str(T4), "--response", "Y9", "-o", str(out)])
+    assert code == 1 and "no response column 'Y9'" in err
+    code, _, err = invoke(cli, "doe", ["fit", str(T4), "--response", "Y1", "--model", "cubic", "-o", str(out)])
+    assert code == 2
+
+
+def test_fit_pb_linear_gives_no_replicates_notice(tmp_path):
+    out = tmp_path / "m.json"
+    report = tmp_path / "r.md"
+    code, _, err = invoke(cli, "doe", ["fit", str(T4), "--response", "Y2", "--model", "linear", "-o", str(out),
+                                       "--report", str(report), "-v"])
+    assert code == 0, err
+    assert "no replicated design points" in report.read_text()
+    assert json.loads(out.read_text())["anova"]["lack_of_fit"] is None
+
+
+def test_predict_cli(tmp_path):
+    out = tmp_path / "m.json"
+    assert invoke(cli, "doe", ["fit", str(T7), "--response", "Y2", "-o", str(out)])[0] == 0
+    pred = tmp_path / "p.json"
+    code, _, err = invoke(cli, "doe", ["predict", str(out), "--at", "a2=0.3048,b2=0.3532,c2=0.1861",
+                                       "--at", "a2=0.30,b2=0.35,c2=0.19", "-o", str(pred)])
+    assert code == 0, err
+    rows = json.loads(pred.read_text())["predictions"]
+    assert round(rows[0]["predicted"], 3) == 12.263 and rows[0]["in_design_space"]
+    assert not rows[1]["in_design_space"] and "doe: warning: extrapolation" in err
+    code, _, err = invoke(cli, "doe", ["predict", str(out), "--at", "a2=0.3"])
+    assert code == 2
+
+
+@pytest.mark.parametrize("bad", ["a2", "a2=x,b2=1"])
+def test_predict_point_syntax(tmp_path, bad):
+    out = tmp_path / "m.json"
+    assert invoke(cli, "doe", ["fit", str(T7), "--response", "Y2", "-o", str(out)])[0] == 0
+    code, _, err = invoke(cli, "doe", ["predict", str(out), "--at", bad])
+    assert code == 2 and "NAME=VALUE" in err

@@ -1,17 +1,134 @@
-"""The `planter-mesh` command."""
+"""The `planter-mesh` command: one design -> a watertight duckbill planter STL (plus valves, info, preview)."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
 
 import click
 
 from beakplanter import __version__
 from beakplanter import cli as opts
 
+log = logging.getLogger(__name__)
+
+_MM = click.FloatRange(min=0, min_open=True)
+
 
 @click.command("planter-mesh", context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, "--version", prog_name="planter-mesh", message="%(prog)s %(version)s")
 @opts.common
-def cli():
-    """Build a watertight duckbill planter STL from a beak profile (see the README)."""
-    raise click.UsageError("not implemented yet")
+@click.argument("input", required=False, type=click.Path(dir_okay=False))
+@click.option("--params", metavar="A1,B1,C1,A2,B2,C2", help="profile parameters (Gaussian a, b, c per term)")
+@click.option("--design", type=click.Path(dir_okay=False), help="a DOE design table (CSV); needs --run")
+@click.option("--run", "run_id", metavar="ID", help="the run of the design table to build")
+@click.option("--conventional", is_flag=True, help="the conventional prototype: straight sides (a cone)")
+@opts.path_out_opt(help="the body as binary STL [mm] (written atomically)")
+@click.option("--valves", type=click.Path(file_okay=False), metavar="DIR",
+              help="also write the two valves: DIR/<stem>_valve_a.stl (x>0) and _valve_b.stl (x<0)")
+@click.option("--info", type=click.Path(dir_okay=False), metavar="JSON",
+              help="write mass, volume, area, bbox, triangles, wall thickness, plug seat, hash")
+@click.option("--preview", type=click.Path(dir_okay=False), metavar="PNG",
+              help="draw a 3-D view and the two sections")
+@click.option("--max-edge", type=_MM, default=None, metavar="MM",
+              help="longest triangle edge [mm]; a coarse mesh for DEM (chord/angle limits off unless given)")
+@click.option("--chord-tol", type=_MM, default=None, metavar="MM",
+              help="chord deviation [mm]  [default: 0.154 without --max-edge]")
+@click.option("--angle-tol", type=click.FloatRange(0, 90, min_open=True), default=None, metavar="DEG",
+              help="tangent turn per facet [deg]  [default: 10 without --max-edge]")
+@click.option("--width-x", type=_MM, default=110.0, show_default=True, help="width across the split plane [mm]")
+@click.option("--width-y", type=_MM, default=100.0, show_default=True, help="width along the hinge [mm]")
+@click.option("--height", type=_MM, default=250.0, show_default=True, help="tip to rim [mm]")
+@click.option("--bill-length", type=_MM, default=238.0, show_default=True,
+              help="length the beak profile spans from the tip [mm] (above it the wall is vertical)")
+@click.option("--wall", type=_MM, default=2.0, show_default=True, help="wall thickness [mm]")
+@click.option("--density", type=_MM, default=7850.0, show_default=True, help="material density [kg/m^3]")
+def cli(input, params, design, run_id, conventional, out, valves, info, preview, max_edge, chord_tol, angle_tol,
+        width_x, width_y, height, bill_length, wall, density):
+    """Build a watertight duckbill planter STL from a beak profile.
+
+    INPUT is a beakfit fit JSON, an optimize optimum JSON, or a design CSV with --run ID. Instead of INPUT
+    give --params a1,b1,c1,a2,b2,c2, --design CSV --run ID, or --conventional. The mesh is in millimetres,
+    tip at the origin, body along +z, x across the valve split plane (see docs/planter_mesh.md).
+    """
+    from beakplanter import provenance
+    from planter_mesh import formats, inputs
+    from planter_mesh.mesh import Resolution, make_planter
+    from planter_mesh.profile import Geometry, Profile
+
+    if input and design:
+        raise click.UsageError("give the design table either as INPUT or with --design, not both")
+    table = design or (input if run_id is not None else None)
+    sources = [s for s in (input if table is None else None, params, table, conventional or None) if s]
+    if len(sources) != 1:
+        raise click.UsageError("give exactly one design: INPUT (fit/optimum JSON), --params, --design CSV --run ID, "
+                               "or --conventional")
+    if design and run_id is None:
+        raise click.UsageError("--design needs --run ID (list the ids with 'doe ids DESIGN.csv')")
+    if run_id is not None and table is None:
+        raise click.UsageError("--run needs a design table (INPUT or --design)")
+
+    read = []
+    if conventional:
+        profile = Profile.cone()
+    elif params:
+        try:
+            profile = inputs.parse_params(params)
+        except ValueError as exc:
+            raise click.BadParameter(str(exc), param_hint="--params") from None
+    elif table:
+        profile = inputs.profile_from_design(table, run_id)
+        read.append(table)
+    else:
+        profile = inputs.profile_from_file(input)
+        read.append(input)
+
+    geometry = Geometry(width_x_mm=width_x, width_y_mm=width_y, height_mm=height, bill_length_mm=bill_length,
+                        wall_mm=wall, density_kg_m3=density)
+    resolution = Resolution.make(chord_tol, angle_tol, max_edge)
+    planter = make_planter(profile, geometry, resolution)
+    digest = formats.params_sha256(profile, geometry, resolution)
+
+    plug = planter.shape.plug
+    log.info("mass %.4f kg, volume %.0f mm^3, %d triangles, wall %.3f-%.3f mm, plug seated at z %.1f-%.1f mm",
+             planter.mass_kg, planter.volume_mm3, planter.body.n_triangles, planter.wall_thickness_mm["min"],
+             planter.wall_thickness_mm["max"], plug.bottom_z_mm, plug.top_z_mm)
+    if plug.blocked_by_waist:
+        log.warning("the plug stops at z %.1f-%.1f mm above a cavity waist (half-width %.1f mm at z=%.1f mm)",
+                    plug.bottom_z_mm, plug.top_z_mm, plug.waist_half_width_mm, plug.waist_z_mm)
+
+    outputs = {"body": out}
+    if valves:
+        stem = Path(out).stem
+        outputs.update({f"valve_{k}": str(Path(valves) / f"{stem}_valve_{k}.stl") for k in planter.valves})
+    if preview:
+        outputs["preview"] = preview
+    png = None
+    if preview:
+        from planter_mesh.preview import render
+
+        png = render(planter, title=f"{profile.label or 'design'}: {planter.mass_kg:.3f} kg, "
+                                    f"{planter.body.n_triangles} triangles, plug at z {plug.bottom_z_mm:.0f}-"
+                                    f"{plug.top_z_mm:.0f} mm")
+
+    formats.write_stl(out, planter.body.vertices, planter.body.faces, digest)
+    if valves:
+        Path(valves).mkdir(parents=True, exist_ok=True)
+        for k, mesh in planter.valves.items():
+            formats.write_stl(outputs[f"valve_{k}"], mesh.vertices, mesh.faces, digest)
+    if png is not None:
+        from beakplanter.atomic import atomic_open
+
+        with atomic_open(preview, "wb") as fh:
+            fh.write(png)
+    if info:
+        record = formats.info_from_planter(planter, profile, digest, outputs)
+        formats.write_info(info, record, provenance.make(tool="planter-mesh", inputs=read, params_sha256=digest))
+        outputs["info"] = info
+    opts.emit_summary(outputs=list(outputs.values()), metrics={
+        "mass_kg": planter.mass_kg, "volume_mm3": planter.volume_mm3, "triangles": planter.body.n_triangles,
+        "wall_min_mm": planter.wall_thickness_mm["min"], "plug_bottom_z_mm": plug.bottom_z_mm,
+        "params_sha256": digest})
 
 
 main = opts.entry(cli, "planter-mesh")

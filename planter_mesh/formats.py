@@ -1,0 +1,199 @@
+"""planter-mesh file formats: the binary STL it writes and the info JSON (schema ``planter_mesh.info/1``).
+
+STL: binary, little-endian, millimetres; the 80-byte header is ``planter-mesh X.Y.Z params-sha256:<16hex>``
+padded with spaces, where the hash is the first 16 hex digits of :func:`params_sha256` (every input that
+determines the mesh: profile, geometry and resolution). Facet normals are the unit normals of the
+outward-wound triangles.
+
+Info JSON: what ``--info`` writes (mass, volume, surface area, bounding box, triangle counts, measured wall
+thickness, plug seat, parameter hash, provenance); read it back with :func:`read_info`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from beakplanter import __version__
+from beakplanter.atomic import atomic_open
+from beakplanter.errors import InputError
+from beakplanter.provenance import check_schema
+
+INFO_SCHEMA = "planter_mesh.info/1"
+STL_HEADER_PREFIX = "planter-mesh"
+
+_STL_RECORD = np.dtype([("normal", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
+
+
+def design_record(profile, geometry, resolution) -> dict:
+    """The canonical description of a design (what the parameter hash covers)."""
+    return {
+        "profile": "conventional" if profile.conventional else profile.parameters(),
+        "geometry": {k: float(v) for k, v in vars(geometry).items()},
+        "resolution": {k: (None if v is None else float(v)) for k, v in vars(resolution).items()},
+    }
+
+
+def params_sha256(profile, geometry, resolution) -> str:
+    """SHA-256 (hex) of the canonical JSON of :func:`design_record`: equal hashes mean equal meshes."""
+    text = json.dumps(design_record(profile, geometry, resolution), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def stl_header(params_hash: str) -> bytes:
+    text = f"{STL_HEADER_PREFIX} {__version__} params-sha256:{params_hash[:16]}"
+    return text.encode("ascii").ljust(80, b" ")[:80]
+
+
+def stl_bytes(vertices: np.ndarray, faces: np.ndarray, header: bytes) -> bytes:
+    """A binary STL of the triangles ``vertices[faces]`` (float32 on disk, as the format fixes)."""
+    tri = np.asarray(vertices, dtype=np.float64)[np.asarray(faces)]
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    length = np.linalg.norm(normal, axis=1, keepdims=True)
+    normal = np.divide(normal, length, out=np.zeros_like(normal), where=length > 0)
+    rec = np.zeros(len(tri), dtype=_STL_RECORD)
+    rec["normal"] = normal
+    rec["v"] = tri
+    if len(header) != 80:
+        raise ValueError("an STL header is exactly 80 bytes")
+    return header + np.uint32(len(tri)).astype("<u4").tobytes() + rec.tobytes()
+
+
+def write_stl(path: str | os.PathLike, vertices: np.ndarray, faces: np.ndarray, params_hash: str) -> None:
+    """Write a binary STL atomically; the header records the tool version and the parameter hash."""
+    data = stl_bytes(vertices, faces, stl_header(params_hash))
+    with atomic_open(path, "wb") as fh:
+        fh.write(data)
+
+
+@dataclass
+class StlFile:
+    """A binary STL as read back: header text, triangles (m, 3, 3) float64 mm, facet normals."""
+
+    header: str
+    triangles: np.ndarray
+    normals: np.ndarray
+
+    @property
+    def params_hash(self) -> str | None:
+        _, sep, rest = self.header.partition("params-sha256:")
+        return rest.split()[0] if sep and rest.split() else None
+
+    @property
+    def version(self) -> str | None:
+        parts = self.header.split()
+        return parts[1] if len(parts) > 1 and parts[0] == STL_HEADER_PREFIX else None
+
+
+def read_stl(path: str | os.PathLike) -> StlFile:
+    """Read a binary STL (any producer); refuses ASCII STL and truncated files."""
+    with open(path, "rb") as fh:
+        data = fh.read()
+    if len(data) < 84:
+        raise InputError(f"{path}: too short for a binary STL ({len(data)} bytes)")
+    (count,) = np.frombuffer(data, "<u4", 1, 80)
+    if len(data) != 84 + 50 * int(count):
+        hint = "; this looks like an ASCII STL" if data[:5] == b"solid" else ""
+        raise InputError(f"{path}: binary STL with {count} triangles should be {84 + 50 * int(count)} bytes, "
+                         f"is {len(data)}{hint}")
+    rec = np.frombuffer(data, _STL_RECORD, int(count), 84)
+    header = data[:80].rstrip(b" \0").decode("ascii", "replace")
+    return StlFile(header, rec["v"].astype(np.float64), rec["normal"].astype(np.float64))
+
+
+@dataclass
+class PlanterInfo:
+    """The ``--info`` record of one planter (lengths mm, areas mm², volumes mm³, masses kg)."""
+
+    params_sha256: str
+    profile: dict | str
+    geometry: dict
+    resolution: dict
+    mass_kg: float
+    volume_mm3: float
+    surface_area_mm2: float
+    bbox_min_mm: list[float]
+    bbox_max_mm: list[float]
+    bbox_size_mm: list[float]
+    triangles: int
+    vertices: int
+    segments_per_ring: int
+    rings: dict
+    valves: dict
+    wall_thickness_mm: dict
+    plug: dict
+    cavity_floor_z_mm: float
+    profile_peak_z_mm: float
+    outputs: dict = field(default_factory=dict)
+    provenance: dict = field(default_factory=dict)
+
+    @property
+    def conventional(self) -> bool:
+        return self.profile == "conventional"
+
+
+def info_from_planter(planter, profile, params_hash: str, outputs: dict | None = None) -> PlanterInfo:
+    shape = planter.shape
+    lo, hi = planter.bbox_min_mm, planter.bbox_max_mm
+    rec = design_record(profile, shape.geometry, planter.resolution)
+    rho = shape.geometry.density_kg_m3 * 1e-9
+    valves = {}
+    for name, mesh in planter.valves.items():
+        vol = planter.valve_volumes_mm3[name]
+        valves[name] = {"side": "x>0" if name == "a" else "x<0", "volume_mm3": vol, "mass_kg": vol * rho,
+                        "triangles": mesh.n_triangles}
+    return PlanterInfo(
+        params_sha256=params_hash, profile=rec["profile"], geometry=rec["geometry"], resolution=rec["resolution"],
+        mass_kg=planter.mass_kg, volume_mm3=planter.volume_mm3, surface_area_mm2=planter.surface_area_mm2,
+        bbox_min_mm=[float(v) for v in lo], bbox_max_mm=[float(v) for v in hi],
+        bbox_size_mm=[float(v) for v in hi - lo], triangles=planter.body.n_triangles,
+        vertices=int(len(planter.body.vertices)), segments_per_ring=planter.n_segments,
+        rings={"outer": int(len(planter.outer_rings_z)), "inner": int(len(planter.inner_rings_z))},
+        valves=valves, wall_thickness_mm=dict(planter.wall_thickness_mm), plug=shape.plug.to_dict(),
+        cavity_floor_z_mm=shape.z_floor, profile_peak_z_mm=shape.z_junction, outputs=dict(outputs or {}),
+    )
+
+
+def _clean(obj):
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def write_info(path: str | os.PathLike, info: PlanterInfo, provenance: dict) -> None:
+    doc = {"schema": INFO_SCHEMA}
+    doc.update({k: v for k, v in vars(info).items() if k != "provenance"})
+    doc["provenance"] = provenance
+    with atomic_open(path, "w") as fh:
+        json.dump(_clean(doc), fh, indent=2, allow_nan=False)
+        fh.write("\n")
+
+
+def read_info(path: str | os.PathLike) -> PlanterInfo:
+    """Read an info JSON written by ``planter-mesh --info``; refuses other schemas and missing fields."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            doc = json.load(fh)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: not JSON ({exc.msg} at line {exc.lineno}); is this a planter-mesh --info file?"
+                         ) from None
+    if not isinstance(doc, dict):
+        raise InputError(f"{path}: expected a JSON object with schema {INFO_SCHEMA!r}")
+    check_schema(doc.get("schema"), INFO_SCHEMA, str(path))
+    names = [f for f in PlanterInfo.__dataclass_fields__ if f not in ("outputs", "provenance")]
+    missing = [f for f in names if f not in doc]
+    if missing:
+        raise InputError(f"{path}: missing field(s) {', '.join(missing)}; rewrite it with 'planter-mesh --info'")
+    return PlanterInfo(**{f: doc[f] for f in names}, outputs=doc.get("outputs", {}),
+                       provenance=doc.get("provenance", {}))

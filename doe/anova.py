@@ -25,7 +25,7 @@ import numpy as np
 from scipy import stats
 
 from beakplanter.errors import FitError, InputError
-from doe.formats import DesignTable, ResponseModel, model_matrix, parse_term
+from doe.formats import ALIASES, DesignTable, ResponseModel, model_matrix, parse_term
 
 log = logging.getLogger(__name__)
 
@@ -416,8 +416,10 @@ def predict_points(fit: Fit, points: list[dict[str, float]]) -> list[dict]:
 
 def model_document(fit: Fit) -> dict:
     """The ``doe.model/1`` body: what ``optimize`` needs plus the full ANOVA and diagnostics."""
+    alias = {v: k for k, v in ALIASES.items()}.get(fit.response)
     doc = {
         "response": fit.response,
+        **({"response_alias": alias} if alias else {}),
         "model": fit.model,
         "factors": {k: {"low": lo, "high": hi} for k, (lo, hi) in fit.factors.items()},
         "fixed": fit.fixed,

@@ -45,11 +45,17 @@ _RUN_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 _LEVEL_RTOL = 1e-6
 
 
-def check_name(name: str, where: str) -> str:
+#: Keys of the ANOVA table and CSV columns that a factor may not be called.
+RESERVED = frozenset({"Intercept", "model", "residual", "lack_of_fit", "pure_error", "total", "run_id", "std_order"})
+
+
+def check_name(name: str, where: str, factor: bool = False) -> str:
     """Factor and parameter names become CSV columns and model terms (``a2:c2``, ``a2^2``)."""
     if not isinstance(name, str) or not _NAME.match(name) or name.endswith("_coded"):
-        raise InputError(f"{where}: factor name {name!r} must be a letter then letters, digits or '_' "
+        raise InputError(f"{where}: name {name!r} must be a letter then letters, digits or '_' "
                          f"(and not end in '_coded'); rename it")
+    if factor and name in RESERVED:
+        raise InputError(f"{where}: {name!r} is reserved (ANOVA rows, CSV columns); rename the factor")
     return name
 
 
@@ -97,7 +103,7 @@ class FactorSpace:
         if not self.factors:
             raise InputError(f"{where}: no factors; add a [factors.<name>] table with low and high")
         for name, f in self.factors.items():
-            check_name(name, where)
+            check_name(name, where, factor=True)
             if not (math.isfinite(f.low) and math.isfinite(f.high)):
                 raise InputError(f"{where}: factor {name}: low and high must be finite numbers")
             if not f.low < f.high:
@@ -188,7 +194,7 @@ def read_factors(path: str | os.PathLike) -> FactorSpace:
         raise InputError(f"{path}: no [factors.<name>] tables; add one per factor with low and high")
     factors: dict[str, Factor] = {}
     for name, tab in raw.items():
-        check_name(name, str(path))
+        check_name(name, str(path), factor=True)
         if not isinstance(tab, dict) or "low" not in tab or "high" not in tab:
             raise InputError(f"{path}: [factors.{name}] needs both low and high")
         unknown = set(tab) - {"low", "high", "name", "unit"}
@@ -386,6 +392,7 @@ def read_design(path: str | os.PathLike) -> DesignTable:
     real = np.empty((n, len(names)))
     factors: dict[str, tuple[float, float]] = {}
     for jj, name in enumerate(names):
+        check_name(name, where, factor=True)
         for arr, col in ((coded, f"{name}_coded"), (real, name)):
             vals = [_parse_float(s) for s in cols[col]]
             bad = [k for k, v in enumerate(vals) if not math.isfinite(v)]

@@ -18,7 +18,7 @@ import numpy as np
 
 from beakplanter.errors import InputError
 
-#: the templates of PHYSICS.md: single; double = two equal spheres 1.0 r apart; triple = equilateral triangle, side 1.0 r
+#: PHYSICS.md templates: single; double = two equal spheres 1.0 r apart; triple = triangle of side 1.0 r
 TEMPLATE_NAMES = ("single", "double", "triple")
 
 
@@ -122,7 +122,7 @@ def make_template(name: str, centres, radii, n_grid: int = 1200) -> Template:
     return Template(name=name, offsets=offsets, radii=r.copy(), volume=vol, inertia=evals.copy())
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def template(name: str) -> Template:
     """The named template of PHYSICS.md: ``single``, ``double`` (1.0 r apart) or ``triple`` (triangle of side 1.0 r)."""
     if name == "single":

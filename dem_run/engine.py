@@ -190,6 +190,41 @@ class EngineConfig:
             raise InputError("solver: watch_overlap must be > 0")
 
 
+def mesh_topology(tri, tri_mesh):
+    """Adjacency of a triangle soup: ``(tri_nbr (nt, 3), vt_ptr, vt_tri, tri_vid (nt, 3))``.
+
+    Vertices closer than 1e-9 of the mesh size are welded (STL stores each triangle's corners separately).
+    ``tri_nbr[t, e]`` is the triangle across edge e (0: v0v1, 1: v1v2, 2: v2v0) of the same mesh, -1 on a boundary
+    (or a non-manifold edge); ``vt_tri[vt_ptr[v]:vt_ptr[v + 1]]`` are the triangles around welded vertex v.
+    """
+    nt = len(tri)
+    if nt == 0:
+        return np.zeros((0, 3), np.int64), np.zeros(1, np.int64), np.zeros(0, np.int64), np.zeros((0, 3), np.int64)
+    pts = tri.reshape(-1, 3)
+    size = float(np.max(pts.max(axis=0) - pts.min(axis=0))) or 1.0
+    key = np.round(pts / (1e-9 * size)).astype(np.int64)
+    key = np.concatenate([np.repeat(tri_mesh, 3)[:, None], key], axis=1)
+    _, vid = np.unique(key, axis=0, return_inverse=True)
+    vid = vid.reshape(nt, 3).astype(np.int64)
+    nv = int(vid.max()) + 1
+    edges = {}
+    for t in range(nt):
+        for e in range(3):
+            a, b = int(vid[t, e]), int(vid[t, (e + 1) % 3])
+            edges.setdefault((min(a, b), max(a, b)), []).append((t, e))
+    nbr = np.full((nt, 3), -1, np.int64)
+    for lst in edges.values():
+        if len(lst) == 2:
+            (t1, e1), (t2, e2) = lst
+            nbr[t1, e1] = t2
+            nbr[t2, e2] = t1
+    order = np.argsort(vid.ravel(), kind="stable")
+    vt_tri = (order // 3).astype(np.int64)
+    vt_ptr = np.zeros(nv + 1, np.int64)
+    vt_ptr[1:] = np.cumsum(np.bincount(vid.ravel(), minlength=nv))
+    return nbr, vt_ptr, vt_tri, vid
+
+
 def _rotmat(q):
     w, x, y, z = q
     return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
@@ -314,14 +349,13 @@ class Engine:
                 raise InputError(f"engine: plane {k} material {m} is not defined")
             self.pl_mat[k] = int(m)
         ns = len(self.s_rad)
-        self.pl_xi = np.zeros((ns, n, 3))
-        self.pl_a = np.zeros((ns, n))
-        self.pl_flag = np.zeros((ns, n), np.int64)
+        # plane contact history, row i * n_planes + k for sphere i and plane k
+        self.pl_xi = np.zeros((ns * n, 3))
+        self.pl_a = np.zeros(ns * n)
+        self.pl_flag = np.zeros(ns * n, np.int64)
         self.pl_force = np.zeros((n, 3))
 
     def _init_meshes(self, meshes):
-        from dem_run.kernels import mesh as kmesh
-
         meshes = list(meshes)
         self.n_meshes = len(meshes)
         tris, tmesh, mats, pt, pv, pptr = [], [], [], [], [], [0]
@@ -354,7 +388,7 @@ class Engine:
             self.prof_v = np.zeros((0, 3))
         self.prof_ptr = np.asarray(pptr, np.int64)
         self.mesh_mat = np.asarray(mats, np.int64)
-        self.tri_nbr, self.vt_ptr, self.vt_tri, self.tri_vid = kmesh.topology(self.tri)
+        self.tri_nbr, self.vt_ptr, self.vt_tri, self.tri_vid = mesh_topology(self.tri, self.tri_mesh)
         nmesh = max(self.n_meshes, 1)
         self.mesh_off = np.zeros((nmesh, 3))
         self.mesh_vel = np.zeros((nmesh, 3))
@@ -387,7 +421,7 @@ class Engine:
         self.mc_xi = np.zeros((cap_mesh, 3))
         self.mc_a = np.zeros(cap_mesh)
         self.mc_flag = np.zeros(cap_mesh, np.int64)
-        self.mc_out = np.zeros((cap_mesh, 7))
+        self.mc_out = np.zeros((cap_mesh, 8))
         self.x_ref = np.zeros((ns, 3))
         self.mesh_off_ref = np.zeros_like(self.mesh_off)
 

@@ -1,0 +1,175 @@
+"""Contact laws: EDEM Hertz–Mindlin (no slip) with JKR cohesion, plain Hertz–Mindlin, hysteretic JKR.
+
+Scalar ``@njit`` functions only; model ids: 0 = "edem-jkr", 1 = "hertz-mindlin", 2 = "jkr-hysteretic";
+friction limits: 0 = "edem", 1 = "thornton", 2 = "hertz" (the names live in ``dem_run.engine``).
+
+Normal law (PHYSICS.md): contact radius a on the stable (largest) branch of delta = a^2/R - sqrt(4 pi gamma a/E),
+F = 4 E a^3/(3 R) - 4 sqrt(pi gamma E a^3); gamma = 0 is Hertz (a = sqrt(R delta)). The root is found by Newton's
+method warm-started from the previous step's a: delta(a) is convex, so Newton from any point right of the root
+decreases monotonically to it, and one step from a point left of it (but on the stable branch) lands right of it.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+PI = math.pi
+DAMP = 2.0 * math.sqrt(5.0 / 6.0)
+# EDEM's cut-off contact radius: a_c^3 = (9 pi gamma R^2 / (2 E)) (3/4 - 1/sqrt 2)
+AC_COEF = 4.5 * (0.75 - 1.0 / math.sqrt(2.0))
+
+
+@njit(cache=True)
+def jkr_delta_c(R, E, g):
+    """EDEM's most negative overlap with non-zero force (0 for g = 0)."""
+    if g <= 0.0:
+        return 0.0
+    ac = (AC_COEF * PI * g * R * R / E) ** (1.0 / 3.0)
+    return ac * ac / R - math.sqrt(4.0 * PI * g * ac / E)
+
+
+@njit(cache=True)
+def jkr_delta_min(R, E, g):
+    """Minimum overlap of the JKR curve (the turning point c = 1/4): displacement-controlled pull-off."""
+    if g <= 0.0:
+        return 0.0
+    am = (0.25 * PI * g * R * R / E) ** (1.0 / 3.0)
+    return am * am / R - math.sqrt(4.0 * PI * g * am / E)
+
+
+@njit(cache=True)
+def jkr_radius(delta, R, E, g, a_warm):
+    """Contact radius on the stable branch for overlap delta (>= delta_min), Newton from a_warm (<= 0: cold)."""
+    k = math.sqrt(4.0 * PI * g / E)
+    a_min = (0.25 * PI * g * R * R / E) ** (1.0 / 3.0)
+    a = a_warm
+    if not a > a_min * 1.000001:
+        # right of the root by construction: f(sqrt(R d+) + 2 (kR)^(2/3)) >= 0
+        a = math.sqrt(R * max(delta, 0.0)) + 2.0 * (k * R) ** (2.0 / 3.0)
+    for _ in range(60):
+        sa = math.sqrt(a)
+        f = a * a / R - k * sa - delta
+        fp = 2.0 * a / R - 0.5 * k / sa
+        if fp <= 0.0:
+            # below the turning point (delta < delta_min or a bad warm start): restart from the right
+            a = math.sqrt(R * max(delta, 0.0)) + 2.0 * (k * R) ** (2.0 / 3.0)
+            continue
+        step = f / fp
+        a -= step
+        if a < a_min:
+            a = a_min
+        if abs(step) <= 1e-14 * a:
+            break
+    return a
+
+
+@njit(cache=True)
+def normal_law(model, delta, R, E, g, a_warm, touched):
+    """Normal contact state: ``(active, a, F_elastic, F_repulsive, touched)``.
+
+    F_elastic = 4E a^3/(3R) - 4 sqrt(pi g E a^3) (positive = repulsive); F_repulsive is its first term.
+    ``touched`` (0/1) is the hysteretic model's memory of a first touch; other models return 1 while active.
+    """
+    if model == 1 or g <= 0.0:
+        if delta <= 0.0:
+            return False, 0.0, 0.0, 0.0, 0
+        a = math.sqrt(R * delta)
+        f = 4.0 * E * a * a * a / (3.0 * R)
+        return True, a, f, f, 1
+    if model == 2:
+        if touched == 0 and delta < 0.0:
+            return False, 0.0, 0.0, 0.0, 0
+        dmin = jkr_delta_min(R, E, g)
+        if delta <= dmin:
+            return False, 0.0, 0.0, 0.0, 0
+    else:
+        if delta < jkr_delta_c(R, E, g):
+            return False, 0.0, 0.0, 0.0, 0
+    a = jkr_radius(delta, R, E, g, a_warm)
+    a3 = a * a * a
+    frep = 4.0 * E * a3 / (3.0 * R)
+    return True, a, frep - 4.0 * math.sqrt(PI * g * E * a3), frep, 1
+
+
+@njit(cache=True)
+def coulomb_normal(flimit, f_el, f_rep, R, g):
+    """The normal force that sets the Coulomb limit and the rolling torque (>= 0)."""
+    if flimit == 0:
+        return f_rep
+    if flimit == 1:
+        return abs(f_el + 6.0 * PI * g * R)
+    return max(f_el, 0.0)
+
+
+@njit(cache=True)
+def contact_force(model, flimit, dt, n0, n1, n2, delta, vr0, vr1, vr2, R, m, E, G, g, beta, mu,
+                  xi, k, ha, hf):
+    """Force on body i of one contact; updates the history row k of (xi, ha, hf) in place.
+
+    n: unit normal pointing from the other surface to i; delta: overlap; vr: velocity of i's contact point minus
+    the other's; R, m: effective radius and mass; E, G: E*, G*; g: surface energy; beta from e; mu: sliding
+    friction. Returns ``(fx, fy, fz, F_N, active)`` with F_N the Coulomb/rolling normal force.
+    Damping -2 sqrt(5/6) beta sqrt(S m) v with S_n = 2 E a, S_t = 8 G a (no clamp of the total normal force).
+    Tangential: incremental spring kept in the current tangent plane (rotated, magnitude kept), capped at
+    mu F_N with the spring recomputed from the capped force.
+    """
+    active, a, f_el, f_rep, touched = normal_law(model, delta, R, E, g, ha[k], hf[k])
+    if not active:
+        xi[k, 0] = 0.0
+        xi[k, 1] = 0.0
+        xi[k, 2] = 0.0
+        ha[k] = 0.0
+        hf[k] = 0
+        return 0.0, 0.0, 0.0, 0.0, False
+    ha[k] = a
+    hf[k] = touched
+    vn = vr0 * n0 + vr1 * n1 + vr2 * n2
+    sn = 2.0 * E * a
+    st = 8.0 * G * a
+    eta_n = -DAMP * beta * math.sqrt(sn * m)
+    eta_t = -DAMP * beta * math.sqrt(st * m)
+    fn = f_el - eta_n * vn
+    vt0 = vr0 - vn * n0
+    vt1 = vr1 - vn * n1
+    vt2 = vr2 - vn * n2
+    # rotate the stored spring into the current tangent plane, keeping its length
+    x0 = xi[k, 0]
+    x1 = xi[k, 1]
+    x2 = xi[k, 2]
+    old = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+    if old > 0.0:
+        xn = x0 * n0 + x1 * n1 + x2 * n2
+        x0 -= xn * n0
+        x1 -= xn * n1
+        x2 -= xn * n2
+        new = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+        if new > 0.0:
+            s = old / new
+            x0 *= s
+            x1 *= s
+            x2 *= s
+    x0 += vt0 * dt
+    x1 += vt1 * dt
+    x2 += vt2 * dt
+    ft0 = -st * x0 - eta_t * vt0
+    ft1 = -st * x1 - eta_t * vt1
+    ft2 = -st * x2 - eta_t * vt2
+    fN = coulomb_normal(flimit, f_el, f_rep, R, g)
+    cap = mu * fN
+    ftm = math.sqrt(ft0 * ft0 + ft1 * ft1 + ft2 * ft2)
+    if ftm > cap:
+        if ftm > 0.0:
+            s = cap / ftm
+            ft0 *= s
+            ft1 *= s
+            ft2 *= s
+        if st > 0.0:
+            x0 = -(ft0 + eta_t * vt0) / st
+            x1 = -(ft1 + eta_t * vt1) / st
+            x2 = -(ft2 + eta_t * vt2) / st
+    xi[k, 0] = x0
+    xi[k, 1] = x1
+    xi[k, 2] = x2
+    return fn * n0 + ft0, fn * n1 + ft1, fn * n2 + ft2, fN, True

@@ -1,0 +1,736 @@
+"""The step loop: forces, integration, neighbour rebuilds and the stability watch, many steps per call.
+
+``run_steps`` is the only entry point the engine calls; it advances up to ``ipar[I_NSTEPS]`` steps and returns
+``(status, steps_done, info)``. Nothing in the loop allocates except a list rebuild (every few tens of steps).
+
+Integrators (``ipar[I_INTEG]``):
+* 0 ``euler`` (semi-implicit): F(x_n, v_n); v_{n+1} = v_n + F dt/m; x_{n+1} = x_n + v_{n+1} dt;
+  L_{n+1} = L_n + T dt; q_{n+1} = exp(omega(q_n, L_{n+1}) dt) q_n.
+* 1 ``verlet`` (velocity Verlet): half kick with F_n, drift, F_{n+1} (velocity-dependent terms see v_{n+1/2}),
+  half kick; rotation by the midpoint rule q_{n+1} = exp(omega(q_{n+1/2}, L_{n+1/2}) dt) q_n.
+* 2 ``explicit-euler``: F(x_n, v_n); x_{n+1} = x_n + v_n dt; q by omega_n; then v, L updated.
+omega = R I^-1 R^T L (world angular momentum L, principal inertia I); the quaternion update is the exact
+exponential of the rotation vector omega dt, renormalised.
+
+Rolling friction (EDEM standard): each contact adds mu_r F_N |arm| to the body's rolling magnitude M; the torque
+-M u acts along the unit angular velocity u the body would have after this step's other torques, and is limited so
+that it never reverses the angular velocity along u within the step (it brings it to rest at most).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from dem_run.kernels import neighbors
+from dem_run.kernels.contact import contact_force, jkr_delta_c
+from dem_run.kernels.mesh import closest_point, contact_kept
+
+N_FPAR = 16
+F_DT, F_GX, F_SKIN, F_MARGIN, F_LO, F_HI, F_WATCH, F_EFAC, F_TIME = 0, 1, 4, 5, 6, 9, 12, 13, 14
+N_IPAR = 12
+I_CONTACT, I_FLIMIT, I_INTEG, I_NSTEPS, I_CHECK, I_BUILD, I_FVALID, I_NMESH = 0, 1, 2, 3, 4, 5, 6, 7
+
+OK, NAN, OVERLAP, ESCAPE, ENERGY, OVERFLOW_PAIRS, OVERFLOW_MESH = 0, 1, 2, 3, 4, 5, 6
+
+
+@njit(cache=True)
+def rotate(q, b, v0, v1, v2):
+    """R(q_b) v."""
+    w, x, y, z = q[b, 0], q[b, 1], q[b, 2], q[b, 3]
+    # v + 2 w (u x v) + 2 u x (u x v), u = (x, y, z)
+    c0 = y * v2 - z * v1
+    c1 = z * v0 - x * v2
+    c2 = x * v1 - y * v0
+    return (v0 + 2.0 * (w * c0 + y * c2 - z * c1),
+            v1 + 2.0 * (w * c1 + z * c0 - x * c2),
+            v2 + 2.0 * (w * c2 + x * c1 - y * c0))
+
+
+@njit(cache=True)
+def rotate_inv(q, b, v0, v1, v2):
+    """R(q_b)^T v."""
+    w, x, y, z = q[b, 0], -q[b, 1], -q[b, 2], -q[b, 3]
+    c0 = y * v2 - z * v1
+    c1 = z * v0 - x * v2
+    c2 = x * v1 - y * v0
+    return (v0 + 2.0 * (w * c0 + y * c2 - z * c1),
+            v1 + 2.0 * (w * c1 + z * c0 - x * c2),
+            v2 + 2.0 * (w * c2 + x * c1 - y * c0))
+
+
+@njit(cache=True)
+def omega_of(q, L, inertia, b):
+    """World angular velocity of body b: R I^-1 R^T L."""
+    l0, l1, l2 = rotate_inv(q, b, L[b, 0], L[b, 1], L[b, 2])
+    return rotate(q, b, l0 / inertia[b, 0], l1 / inertia[b, 1], l2 / inertia[b, 2])
+
+
+@njit(cache=True)
+def omega_all(q, L, inertia):
+    nb = q.shape[0]
+    out = np.empty((nb, 3))
+    for b in range(nb):
+        out[b, 0], out[b, 1], out[b, 2] = omega_of(q, L, inertia, b)
+    return out
+
+
+@njit(cache=True)
+def quat_advance(q, b, w0, w1, w2, h, out, ob):
+    """out[ob] = exp(omega h) q[b] (world-frame rotation applied on the left), renormalised."""
+    wn = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+    qw, qx, qy, qz = q[b, 0], q[b, 1], q[b, 2], q[b, 3]
+    if wn * h > 0.0:
+        half = 0.5 * wn * h
+        s = math.sin(half) / wn
+        dw, dx, dy, dz = math.cos(half), w0 * s, w1 * s, w2 * s
+        nw = dw * qw - dx * qx - dy * qy - dz * qz
+        nx = dw * qx + dx * qw + dy * qz - dz * qy
+        ny = dw * qy - dx * qz + dy * qw + dz * qx
+        nz = dw * qz + dx * qy - dy * qx + dz * qw
+    else:
+        nw, nx, ny, nz = qw, qx, qy, qz
+    nn = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+    out[ob, 0] = nw * nn
+    out[ob, 1] = nx * nn
+    out[ob, 2] = ny * nn
+    out[ob, 3] = nz * nn
+
+
+@njit(cache=True, parallel=True)
+def sphere_positions(x, q, s_body, s_off, s_x):
+    for s in prange(s_x.shape[0]):
+        b = s_body[s]
+        o0, o1, o2 = rotate(q, b, s_off[s, 0], s_off[s, 1], s_off[s, 2])
+        s_x[s, 0] = x[b, 0] + o0
+        s_x[s, 1] = x[b, 1] + o1
+        s_x[s, 2] = x[b, 2] + o2
+
+
+@njit(cache=True)
+def profile_velocity(prof_ptr, prof_t, prof_v, m, t):
+    """Velocity of mesh m at time t: linear between knots, constant outside."""
+    a = prof_ptr[m]
+    e = prof_ptr[m + 1]
+    if t <= prof_t[a]:
+        return prof_v[a, 0], prof_v[a, 1], prof_v[a, 2]
+    if t >= prof_t[e - 1]:
+        return prof_v[e - 1, 0], prof_v[e - 1, 1], prof_v[e - 1, 2]
+    k = a
+    while k + 1 < e and prof_t[k + 1] <= t:
+        k += 1
+    dtk = prof_t[k + 1] - prof_t[k]
+    s = (t - prof_t[k]) / dtk if dtk > 0.0 else 1.0
+    return (prof_v[k, 0] + s * (prof_v[k + 1, 0] - prof_v[k, 0]),
+            prof_v[k, 1] + s * (prof_v[k + 1, 1] - prof_v[k, 1]),
+            prof_v[k, 2] + s * (prof_v[k + 1, 2] - prof_v[k, 2]))
+
+
+@njit(cache=True)
+def profile_displacement(prof_ptr, prof_t, prof_v, m, ta, tb):
+    """Integral of the velocity profile of mesh m over [ta, tb]: exact, since the velocity is linear between
+    knots and each piece is integrated by its midpoint value."""
+    a = prof_ptr[m]
+    e = prof_ptr[m + 1]
+    d0 = 0.0
+    d1 = 0.0
+    d2 = 0.0
+    t0 = ta
+    for k in range(a, e + 1):
+        t1 = prof_t[k] if k < e else tb
+        if t1 <= t0:
+            continue
+        if t1 > tb:
+            t1 = tb
+        v0, v1, v2 = profile_velocity(prof_ptr, prof_t, prof_v, m, 0.5 * (t0 + t1))
+        d0 += (t1 - t0) * v0
+        d1 += (t1 - t0) * v1
+        d2 += (t1 - t0) * v2
+        t0 = t1
+        if t0 >= tb:
+            break
+    return d0, d1, d2
+
+
+@njit(cache=True)
+def _rebuild(fpar, s_x, s_rad, s_body, nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, x_ref,
+             tri, tri_mesh, mesh_off, mesh_off_ref, mc_ptr, mc_tri, mc_xi, mc_a, mc_flag):
+    """Rebuild both lists around the current positions, carrying the history over; returns a status."""
+    ns = s_x.shape[0]
+    skin = fpar[F_SKIN]
+    margin = fpar[F_MARGIN]
+    rmax = 0.0
+    for i in range(ns):
+        rmax = max(rmax, s_rad[i])
+    extra = margin + skin
+    lo, cs, nc = neighbors.grid_for(s_x, 2.0 * rmax + extra, ns)
+    cell_of, cell_start, cell_items = neighbors.bin_spheres(s_x, lo, cs, nc)
+    new_ptr = np.empty(ns + 1, np.int64)
+    new_j = np.empty(nbr_j.shape[0], np.int64)
+    n = neighbors.build_pairs(s_x, s_rad, s_body, cell_of, cell_start, cell_items, nc, extra, new_ptr, new_j)
+    if n < 0:
+        return OVERFLOW_PAIRS
+    new_xi = np.empty((n, 3))
+    new_a = np.empty(n)
+    new_f = np.empty(n, np.int64)
+    neighbors.merge_history(nbr_ptr, nbr_j, h_xi, h_a, h_flag, new_ptr, new_j, new_xi, new_a, new_f)
+    nt = tri.shape[0]
+    if nt > 0:
+        tstart, titems = neighbors.bin_triangles(tri, tri_mesh, mesh_off, lo, cs, nc, rmax + extra)
+        new_mptr = np.empty(ns + 1, np.int64)
+        new_t = np.empty(mc_tri.shape[0], np.int64)
+        m = neighbors.build_mesh_candidates(s_x, s_rad, cell_of, tstart, titems, tri, tri_mesh, mesh_off, extra,
+                                            new_mptr, new_t)
+        if m < 0:
+            return OVERFLOW_MESH
+        new_mxi = np.empty((m, 3))
+        new_ma = np.empty(m)
+        new_mf = np.empty(m, np.int64)
+        neighbors.merge_history(mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, new_mptr, new_t, new_mxi, new_ma, new_mf)
+        mc_ptr[:] = new_mptr
+        mc_tri[:m] = new_t[:m]
+        mc_xi[:m] = new_mxi
+        mc_a[:m] = new_ma
+        mc_flag[:m] = new_mf
+    nbr_ptr[:] = new_ptr
+    nbr_j[:n] = new_j[:n]
+    h_xi[:n] = new_xi
+    h_a[:n] = new_a
+    h_flag[:n] = new_f
+    neighbors.build_reverse(nbr_ptr, nbr_j, ns, rev_ptr, rev_pair)
+    x_ref[:] = s_x
+    mesh_off_ref[:] = mesh_off
+    return OK
+
+
+@njit(cache=True, parallel=True)
+def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mroll, mass,
+                   body_first, s_body, s_rad, s_mat, s_x, s_ext,
+                   nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
+                   pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_out, pl_force,
+                   tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat, mesh_off, mesh_vel,
+                   mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque):
+    """All contact forces for the current positions; fills F, T (about each COM), Mroll and the wall totals."""
+    dt = fpar[F_DT]
+    margin = fpar[F_MARGIN]
+    model = ipar[I_CONTACT]
+    flim = ipar[I_FLIMIT]
+    ns = s_x.shape[0]
+    nb = x.shape[0]
+    npl = pl_p.shape[0]
+    # --- sphere-sphere: one pass per pair, results stored per pair, gathered per body below (no races)
+    for i in prange(ns):
+        bi = s_body[i]
+        ri = s_rad[i]
+        mi = s_mat[i]
+        for k in range(nbr_ptr[i], nbr_ptr[i + 1]):
+            j = nbr_j[k]
+            d0 = s_x[i, 0] - s_x[j, 0]
+            d1 = s_x[i, 1] - s_x[j, 1]
+            d2 = s_x[i, 2] - s_x[j, 2]
+            dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            rj = s_rad[j]
+            delta = ri + rj - dist
+            if delta < -margin and h_flag[k] == 0:
+                for c in range(11):
+                    p_out[k, c] = 0.0
+                continue
+            bj = s_body[j]
+            mj = s_mat[j]
+            n0 = d0 / dist
+            n1 = d1 / dist
+            n2 = d2 / dist
+            lever = ri - 0.5 * delta
+            c0 = s_x[i, 0] - n0 * lever
+            c1 = s_x[i, 1] - n1 * lever
+            c2 = s_x[i, 2] - n2 * lever
+            ai0, ai1, ai2 = c0 - x[bi, 0], c1 - x[bi, 1], c2 - x[bi, 2]
+            aj0, aj1, aj2 = c0 - x[bj, 0], c1 - x[bj, 1], c2 - x[bj, 2]
+            vr0 = (v[bi, 0] + omg[bi, 1] * ai2 - omg[bi, 2] * ai1) - (v[bj, 0] + omg[bj, 1] * aj2 - omg[bj, 2] * aj1)
+            vr1 = (v[bi, 1] + omg[bi, 2] * ai0 - omg[bi, 0] * ai2) - (v[bj, 1] + omg[bj, 2] * aj0 - omg[bj, 0] * aj2)
+            vr2 = (v[bi, 2] + omg[bi, 0] * ai1 - omg[bi, 1] * ai0) - (v[bj, 2] + omg[bj, 0] * aj1 - omg[bj, 1] * aj0)
+            R = ri * rj / (ri + rj)
+            ms = mass[bi] * mass[bj] / (mass[bi] + mass[bj])
+            fx, fy, fz, fN, act = contact_force(model, flim, dt, n0, n1, n2, delta, vr0, vr1, vr2, R, ms,
+                                                Es[mi, mj], Gs[mi, mj], gam[mi, mj], beta[mi, mj], mu[mi, mj],
+                                                h_xi, k, h_a, h_flag)
+            p_out[k, 0] = fx
+            p_out[k, 1] = fy
+            p_out[k, 2] = fz
+            p_out[k, 3] = ai1 * fz - ai2 * fy
+            p_out[k, 4] = ai2 * fx - ai0 * fz
+            p_out[k, 5] = ai0 * fy - ai1 * fx
+            p_out[k, 6] = -(aj1 * fz - aj2 * fy)
+            p_out[k, 7] = -(aj2 * fx - aj0 * fz)
+            p_out[k, 8] = -(aj0 * fy - aj1 * fx)
+            mr = mur[mi, mj] * fN
+            p_out[k, 9] = mr * math.sqrt(ai0 * ai0 + ai1 * ai1 + ai2 * ai2)
+            p_out[k, 10] = mr * math.sqrt(aj0 * aj0 + aj1 * aj1 + aj2 * aj2)
+    # --- planes and meshes, per sphere (each sphere owns its rows)
+    for i in prange(ns):
+        for c in range(7):
+            s_ext[i, c] = 0.0
+        b = s_body[i]
+        r = s_rad[i]
+        mi = s_mat[i]
+        for p in range(npl):
+            kk = i * npl + p
+            dist = ((s_x[i, 0] - pl_p[p, 0]) * pl_n[p, 0] + (s_x[i, 1] - pl_p[p, 1]) * pl_n[p, 1]
+                    + (s_x[i, 2] - pl_p[p, 2]) * pl_n[p, 2])
+            delta = r - dist
+            pl_out[kk, 0] = 0.0
+            pl_out[kk, 1] = 0.0
+            pl_out[kk, 2] = 0.0
+            if delta < -margin and pl_flag[kk] == 0:
+                continue
+            n0, n1, n2 = pl_n[p, 0], pl_n[p, 1], pl_n[p, 2]
+            c0 = s_x[i, 0] - n0 * dist
+            c1 = s_x[i, 1] - n1 * dist
+            c2 = s_x[i, 2] - n2 * dist
+            a0, a1, a2 = c0 - x[b, 0], c1 - x[b, 1], c2 - x[b, 2]
+            vr0 = v[b, 0] + omg[b, 1] * a2 - omg[b, 2] * a1 - pl_v[p, 0]
+            vr1 = v[b, 1] + omg[b, 2] * a0 - omg[b, 0] * a2 - pl_v[p, 1]
+            vr2 = v[b, 2] + omg[b, 0] * a1 - omg[b, 1] * a0 - pl_v[p, 2]
+            mp = pl_mat[p]
+            fx, fy, fz, fN, act = contact_force(model, flim, dt, n0, n1, n2, delta, vr0, vr1, vr2, r, mass[b],
+                                                Es[mi, mp], Gs[mi, mp], gam[mi, mp], beta[mi, mp], mu[mi, mp],
+                                                pl_xi, kk, pl_a, pl_flag)
+            if act:
+                pl_out[kk, 0] = fx
+                pl_out[kk, 1] = fy
+                pl_out[kk, 2] = fz
+                s_ext[i, 0] += fx
+                s_ext[i, 1] += fy
+                s_ext[i, 2] += fz
+                s_ext[i, 3] += a1 * fz - a2 * fy
+                s_ext[i, 4] += a2 * fx - a0 * fz
+                s_ext[i, 5] += a0 * fy - a1 * fx
+                s_ext[i, 6] += mur[mi, mp] * fN * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+        tol2 = (1e-8 * r) ** 2
+        for k in range(mc_ptr[i], mc_ptr[i + 1]):
+            for c in range(8):
+                mc_out[k, c] = 0.0
+            t = mc_tri[k]
+            m = tri_mesh[t]
+            px = s_x[i, 0] - mesh_off[m, 0]
+            py = s_x[i, 1] - mesh_off[m, 1]
+            pz = s_x[i, 2] - mesh_off[m, 2]
+            cx, cy, cz, reg = closest_point(px, py, pz, tri, t)
+            e0, e1, e2 = px - cx, py - cy, pz - cz
+            dist = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            delta = r - dist
+            keep = dist > 0.0 and (delta >= -margin or mc_flag[k] != 0)
+            if keep:
+                keep = contact_kept(px, py, pz, tri, t, reg, cx, cy, cz, tri_nbr, tri_vid, vt_ptr, vt_tri, tol2)
+            if keep:
+                for k2 in range(mc_ptr[i], k):
+                    if mc_out[k2, 6] != 0.0:
+                        q0 = mc_out[k2, 3] - cx
+                        q1 = mc_out[k2, 4] - cy
+                        q2 = mc_out[k2, 5] - cz
+                        if q0 * q0 + q1 * q1 + q2 * q2 <= tol2:
+                            keep = False
+                            break
+            if not keep:
+                mc_xi[k, 0] = 0.0
+                mc_xi[k, 1] = 0.0
+                mc_xi[k, 2] = 0.0
+                mc_a[k] = 0.0
+                mc_flag[k] = 0
+                continue
+            n0, n1, n2 = e0 / dist, e1 / dist, e2 / dist
+            a0 = cx + mesh_off[m, 0] - x[b, 0]
+            a1 = cy + mesh_off[m, 1] - x[b, 1]
+            a2 = cz + mesh_off[m, 2] - x[b, 2]
+            vr0 = v[b, 0] + omg[b, 1] * a2 - omg[b, 2] * a1 - mesh_vel[m, 0]
+            vr1 = v[b, 1] + omg[b, 2] * a0 - omg[b, 0] * a2 - mesh_vel[m, 1]
+            vr2 = v[b, 2] + omg[b, 0] * a1 - omg[b, 1] * a0 - mesh_vel[m, 2]
+            mm = mesh_mat[m]
+            fx, fy, fz, fN, act = contact_force(model, flim, dt, n0, n1, n2, delta, vr0, vr1, vr2, r, mass[b],
+                                                Es[mi, mm], Gs[mi, mm], gam[mi, mm], beta[mi, mm], mu[mi, mm],
+                                                mc_xi, k, mc_a, mc_flag)
+            if not act:
+                continue
+            mc_out[k, 0] = fx
+            mc_out[k, 1] = fy
+            mc_out[k, 2] = fz
+            mc_out[k, 3] = cx
+            mc_out[k, 4] = cy
+            mc_out[k, 5] = cz
+            mc_out[k, 6] = 1.0
+            mc_out[k, 7] = mur[mi, mm] * fN * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+            s_ext[i, 0] += fx
+            s_ext[i, 1] += fy
+            s_ext[i, 2] += fz
+            s_ext[i, 3] += a1 * fz - a2 * fy
+            s_ext[i, 4] += a2 * fx - a0 * fz
+            s_ext[i, 5] += a0 * fy - a1 * fx
+            s_ext[i, 6] += mc_out[k, 7]
+    # --- gather per body (sequential order inside a body: results independent of the thread count)
+    g0, g1, g2 = fpar[F_GX], fpar[F_GX + 1], fpar[F_GX + 2]
+    for b in prange(nb):
+        f0 = mass[b] * g0
+        f1 = mass[b] * g1
+        f2 = mass[b] * g2
+        t0 = 0.0
+        t1 = 0.0
+        t2 = 0.0
+        mr = 0.0
+        for s in range(body_first[b], body_first[b + 1]):
+            for k in range(nbr_ptr[s], nbr_ptr[s + 1]):
+                f0 += p_out[k, 0]
+                f1 += p_out[k, 1]
+                f2 += p_out[k, 2]
+                t0 += p_out[k, 3]
+                t1 += p_out[k, 4]
+                t2 += p_out[k, 5]
+                mr += p_out[k, 9]
+            for kk in range(rev_ptr[s], rev_ptr[s + 1]):
+                k = rev_pair[kk]
+                f0 -= p_out[k, 0]
+                f1 -= p_out[k, 1]
+                f2 -= p_out[k, 2]
+                t0 += p_out[k, 6]
+                t1 += p_out[k, 7]
+                t2 += p_out[k, 8]
+                mr += p_out[k, 10]
+            f0 += s_ext[s, 0]
+            f1 += s_ext[s, 1]
+            f2 += s_ext[s, 2]
+            t0 += s_ext[s, 3]
+            t1 += s_ext[s, 4]
+            t2 += s_ext[s, 5]
+            mr += s_ext[s, 6]
+        F[b, 0] = f0
+        F[b, 1] = f1
+        F[b, 2] = f2
+        T[b, 0] = t0
+        T[b, 1] = t1
+        T[b, 2] = t2
+        Mroll[b] = mr
+    # --- totals on the geometry (sequential: deterministic sums)
+    for p in range(npl):
+        pl_force[p, 0] = 0.0
+        pl_force[p, 1] = 0.0
+        pl_force[p, 2] = 0.0
+    if npl > 0:
+        for i in range(ns):
+            for p in range(npl):
+                kk = i * npl + p
+                pl_force[p, 0] -= pl_out[kk, 0]
+                pl_force[p, 1] -= pl_out[kk, 1]
+                pl_force[p, 2] -= pl_out[kk, 2]
+    nmesh = mesh_force.shape[0]
+    for m in range(nmesh):
+        for c in range(3):
+            mesh_force[m, c] = 0.0
+            mesh_torque[m, c] = 0.0
+    for k in range(mc_ptr[ns]):
+        if mc_out[k, 6] != 0.0:
+            m = tri_mesh[mc_tri[k]]
+            fx, fy, fz = -mc_out[k, 0], -mc_out[k, 1], -mc_out[k, 2]
+            cx, cy, cz = mc_out[k, 3], mc_out[k, 4], mc_out[k, 5]
+            mesh_force[m, 0] += fx
+            mesh_force[m, 1] += fy
+            mesh_force[m, 2] += fz
+            mesh_torque[m, 0] += cy * fz - cz * fy
+            mesh_torque[m, 1] += cz * fx - cx * fz
+            mesh_torque[m, 2] += cx * fy - cy * fx
+
+
+@njit(cache=True, parallel=True)
+def kick(x, q, v, L, F, T, Mroll, mass, inertia, h):
+    """v += F h/m; L += T h, then the limited rolling torque (see the module docstring)."""
+    for b in prange(x.shape[0]):
+        im = h / mass[b]
+        v[b, 0] += F[b, 0] * im
+        v[b, 1] += F[b, 1] * im
+        v[b, 2] += F[b, 2] * im
+        L[b, 0] += T[b, 0] * h
+        L[b, 1] += T[b, 1] * h
+        L[b, 2] += T[b, 2] * h
+        M = Mroll[b]
+        if M > 0.0:
+            w0, w1, w2 = omega_of(q, L, inertia, b)
+            wn = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+            if wn > 0.0:
+                u0, u1, u2 = w0 / wn, w1 / wn, w2 / wn
+                b0, b1, b2 = rotate_inv(q, b, u0, u1, u2)
+                c = b0 * b0 / inertia[b, 0] + b1 * b1 / inertia[b, 1] + b2 * b2 / inertia[b, 2]
+                mmax = wn / (h * c)
+                if M > mmax:
+                    M = mmax
+                L[b, 0] -= M * h * u0
+                L[b, 1] -= M * h * u1
+                L[b, 2] -= M * h * u2
+
+
+@njit(cache=True, parallel=True)
+def drift(x, q, v, L, inertia, dt, midpoint, qtmp):
+    """x += v dt; q advanced by the exact exponential (midpoint omega for ``midpoint``)."""
+    for b in prange(x.shape[0]):
+        x[b, 0] += v[b, 0] * dt
+        x[b, 1] += v[b, 1] * dt
+        x[b, 2] += v[b, 2] * dt
+        w0, w1, w2 = omega_of(q, L, inertia, b)
+        if midpoint:
+            quat_advance(q, b, w0, w1, w2, 0.5 * dt, qtmp, b)
+            w0, w1, w2 = omega_of(qtmp, L, inertia, b)
+        quat_advance(q, b, w0, w1, w2, dt, q, b)
+
+
+@njit(cache=True)
+def _advance_meshes(prof_ptr, prof_t, prof_v, mesh_off, mesh_vel, nmesh, t, dt):
+    for m in range(nmesh):
+        d0, d1, d2 = profile_displacement(prof_ptr, prof_t, prof_v, m, t, t + dt)
+        mesh_off[m, 0] += d0
+        mesh_off[m, 1] += d1
+        mesh_off[m, 2] += d2
+
+
+@njit(cache=True)
+def _set_mesh_vel(prof_ptr, prof_t, prof_v, mesh_vel, nmesh, t):
+    for m in range(nmesh):
+        mesh_vel[m, 0], mesh_vel[m, 1], mesh_vel[m, 2] = profile_velocity(prof_ptr, prof_t, prof_v, m, t)
+
+
+@njit(cache=True)
+def _need_rebuild(s_x, x_ref, v, omg, F, mass, s_body, s_off, s_rad, mesh_off, mesh_off_ref, prof_ptr, prof_t,
+                  prof_v, nmesh, t, dt, skin, predict):
+    """Whether the lists must be rebuilt now so that they stay valid for this step's force evaluation.
+
+    With ``predict`` (velocity Verlet, forces after the drift) the bound includes this step's motion."""
+    dmax = 0.0
+    for s in range(s_x.shape[0]):
+        d = math.sqrt((s_x[s, 0] - x_ref[s, 0]) ** 2 + (s_x[s, 1] - x_ref[s, 1]) ** 2
+                      + (s_x[s, 2] - x_ref[s, 2]) ** 2)
+        if predict:
+            b = s_body[s]
+            h = 0.5 * dt / mass[b]
+            u = math.sqrt((v[b, 0] + F[b, 0] * h) ** 2 + (v[b, 1] + F[b, 1] * h) ** 2 + (v[b, 2] + F[b, 2] * h) ** 2)
+            w = math.sqrt(omg[b, 0] ** 2 + omg[b, 1] ** 2 + omg[b, 2] ** 2)
+            o = math.sqrt(s_off[s, 0] ** 2 + s_off[s, 1] ** 2 + s_off[s, 2] ** 2)
+            d += 1.05 * (u + 2.0 * w * o) * dt
+        if d > dmax:
+            dmax = d
+    mmax = 0.0
+    for m in range(nmesh):
+        e0 = mesh_off[m, 0] - mesh_off_ref[m, 0]
+        e1 = mesh_off[m, 1] - mesh_off_ref[m, 1]
+        e2 = mesh_off[m, 2] - mesh_off_ref[m, 2]
+        if predict:
+            d0, d1, d2 = profile_displacement(prof_ptr, prof_t, prof_v, m, t, t + dt)
+            e0 += d0
+            e1 += d1
+            e2 += d2
+        mmax = max(mmax, math.sqrt(e0 * e0 + e1 * e1 + e2 * e2))
+    return dmax + mmax > 0.5 * skin
+
+
+@njit(cache=True)
+def _watch(fpar, ipar, Es, gam, x, v, L, q, inertia, mass, s_body, s_rad, s_mat, s_x, nbr_ptr, nbr_j, h_flag,
+           pl_p, pl_n, pl_flag, tri, tri_mesh, mesh_off, mc_ptr, mc_tri, mc_flag, info, ke_ref, w_in):
+    """Stability checks; returns ``(status, ke, store)`` (store: elastic + cohesive energy bound of the pairs)."""
+    lo = fpar[F_LO:F_LO + 3]
+    hi = fpar[F_HI:F_HI + 3]
+    watch = fpar[F_WATCH]
+    nb = x.shape[0]
+    ns = s_x.shape[0]
+    ke = 0.0
+    for b in range(nb):
+        for d in range(3):
+            if not (math.isfinite(x[b, d]) and math.isfinite(v[b, d]) and math.isfinite(L[b, d])):
+                return NAN, 0.0, 0.0
+        w0, w1, w2 = omega_of(q, L, inertia, b)
+        ke += 0.5 * mass[b] * (v[b, 0] ** 2 + v[b, 1] ** 2 + v[b, 2] ** 2)
+        ke += 0.5 * (w0 * L[b, 0] + w1 * L[b, 1] + w2 * L[b, 2])
+    for s in range(ns):
+        for d in range(3):
+            if s_x[s, d] < lo[d] or s_x[s, d] > hi[d]:
+                info[1] = s
+                info[3] = s_x[s, 0]
+                info[4] = s_x[s, 1]
+                info[5] = s_x[s, 2]
+                return ESCAPE, ke, 0.0
+    store = 0.0
+    for i in range(ns):
+        for k in range(nbr_ptr[i], nbr_ptr[i + 1]):
+            if h_flag[k] == 0:
+                continue
+            j = nbr_j[k]
+            d = math.sqrt((s_x[i, 0] - s_x[j, 0]) ** 2 + (s_x[i, 1] - s_x[j, 1]) ** 2 + (s_x[i, 2] - s_x[j, 2]) ** 2)
+            delta = s_rad[i] + s_rad[j] - d
+            rmin = min(s_rad[i], s_rad[j])
+            if delta > watch * rmin:
+                info[0] = delta / rmin
+                info[1] = i
+                info[2] = j
+                return OVERLAP, ke, 0.0
+            R = s_rad[i] * s_rad[j] / (s_rad[i] + s_rad[j])
+            E = Es[s_mat[i], s_mat[j]]
+            g = gam[s_mat[i], s_mat[j]]
+            dp = max(delta, 0.0)
+            store += 8.0 / 15.0 * E * math.sqrt(R) * dp ** 2.5
+            if g > 0.0:
+                dc = -jkr_delta_c(R, E, g)
+                store += 3.0 * math.pi * g * R * 3.0 * dc
+    npl = pl_p.shape[0]
+    for i in range(ns):
+        for p in range(npl):
+            if pl_flag[i * npl + p] == 0:
+                continue
+            dist = ((s_x[i, 0] - pl_p[p, 0]) * pl_n[p, 0] + (s_x[i, 1] - pl_p[p, 1]) * pl_n[p, 1]
+                    + (s_x[i, 2] - pl_p[p, 2]) * pl_n[p, 2])
+            if s_rad[i] - dist > watch * s_rad[i]:
+                info[0] = (s_rad[i] - dist) / s_rad[i]
+                info[1] = i
+                info[2] = -1
+                return OVERLAP, ke, 0.0
+        for k in range(mc_ptr[i], mc_ptr[i + 1]):
+            if mc_flag[k] == 0:
+                continue
+            t = mc_tri[k]
+            m = tri_mesh[t]
+            px = s_x[i, 0] - mesh_off[m, 0]
+            py = s_x[i, 1] - mesh_off[m, 1]
+            pz = s_x[i, 2] - mesh_off[m, 2]
+            cx, cy, cz, reg = closest_point(px, py, pz, tri, t)
+            dist = math.sqrt((px - cx) ** 2 + (py - cy) ** 2 + (pz - cz) ** 2)
+            if s_rad[i] - dist > watch * s_rad[i]:
+                info[0] = (s_rad[i] - dist) / s_rad[i]
+                info[1] = i
+                info[2] = -2
+                return OVERLAP, ke, 0.0
+    if ke_ref >= 0.0 and ke > fpar[F_EFAC] * (ke_ref + max(w_in, 0.0)) + 1e-300:
+        info[0] = ke
+        info[1] = ke_ref
+        return ENERGY, ke, store
+    return OK, ke, store
+
+
+@njit(cache=True)
+def _potential(x, mass, fpar):
+    pe = 0.0
+    for b in range(x.shape[0]):
+        pe -= mass[b] * (fpar[F_GX] * x[b, 0] + fpar[F_GX + 1] * x[b, 1] + fpar[F_GX + 2] * x[b, 2])
+    return pe
+
+
+@njit(cache=True)
+def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
+              x, q, v, L, F, T, Mroll, mass, inertia,
+              body_first, s_body, s_off, s_rad, s_mat, s_x,
+              nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out, x_ref,
+              pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_force,
+              tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat,
+              prof_ptr, prof_t, prof_v, mesh_off, mesh_vel, mesh_off_ref,
+              mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque):
+    """Advance up to ipar[I_NSTEPS] steps; returns ``(status, steps_done, info (8,))``; clock[0] is the time."""
+    info = np.zeros(8)
+    dt = fpar[F_DT]
+    skin = fpar[F_SKIN]
+    integ = ipar[I_INTEG]
+    nsteps = ipar[I_NSTEPS]
+    check = ipar[I_CHECK]
+    nmesh = ipar[I_NMESH]
+    nb = x.shape[0]
+    ns = s_x.shape[0]
+    npl = pl_p.shape[0]
+    t = clock[0]
+    omg = np.empty((nb, 3))
+    s_ext = np.empty((ns, 7))
+    pl_out = np.empty((ns * npl, 3))
+    qtmp = np.empty((nb, 4))
+    sphere_positions(x, q, s_body, s_off, s_x)
+    for b in range(nb):
+        omg[b, 0], omg[b, 1], omg[b, 2] = omega_of(q, L, inertia, b)
+    _set_mesh_vel(prof_ptr, prof_t, prof_v, mesh_vel, nmesh, t)
+    if ipar[I_BUILD] != 0:
+        st = _rebuild(fpar, s_x, s_rad, s_body, nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, x_ref,
+                      tri, tri_mesh, mesh_off, mesh_off_ref, mc_ptr, mc_tri, mc_xi, mc_a, mc_flag)
+        if st != OK:
+            return st, 0, info
+    if integ == 1 and ipar[I_FVALID] == 0:
+        compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mroll, mass,
+                       body_first, s_body, s_rad, s_mat, s_x, s_ext,
+                       nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
+                       pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_out, pl_force,
+                       tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat, mesh_off, mesh_vel,
+                       mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque)
+    ke_ref = -1.0
+    pe_ref = _potential(x, mass, fpar)
+    w_in = 0.0
+    store = 0.0
+    done = 0
+    for _step in range(nsteps):
+        if _need_rebuild(s_x, x_ref, v, omg, F, mass, s_body, s_off, s_rad, mesh_off, mesh_off_ref, prof_ptr,
+                         prof_t, prof_v, nmesh, t, dt, skin, integ == 1):
+            st = _rebuild(fpar, s_x, s_rad, s_body, nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, x_ref,
+                          tri, tri_mesh, mesh_off, mesh_off_ref, mc_ptr, mc_tri, mc_xi, mc_a, mc_flag)
+            if st != OK:
+                clock[0] = t
+                return st, done, info
+        if integ == 1:
+            kick(x, q, v, L, F, T, Mroll, mass, inertia, 0.5 * dt)
+            drift(x, q, v, L, inertia, dt, True, qtmp)
+            _advance_meshes(prof_ptr, prof_t, prof_v, mesh_off, mesh_vel, nmesh, t, dt)
+            for p in range(npl):
+                for c in range(3):
+                    pl_p[p, c] += pl_v[p, c] * dt
+            t += dt
+            _set_mesh_vel(prof_ptr, prof_t, prof_v, mesh_vel, nmesh, t)
+            sphere_positions(x, q, s_body, s_off, s_x)
+            for b in range(nb):
+                omg[b, 0], omg[b, 1], omg[b, 2] = omega_of(q, L, inertia, b)
+            compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mroll, mass,
+                           body_first, s_body, s_rad, s_mat, s_x, s_ext,
+                           nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
+                           pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_out, pl_force,
+                           tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat, mesh_off, mesh_vel,
+                           mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque)
+            kick(x, q, v, L, F, T, Mroll, mass, inertia, 0.5 * dt)
+        else:
+            compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mroll, mass,
+                           body_first, s_body, s_rad, s_mat, s_x, s_ext,
+                           nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
+                           pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_out, pl_force,
+                           tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat, mesh_off, mesh_vel,
+                           mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque)
+            if integ == 0:
+                kick(x, q, v, L, F, T, Mroll, mass, inertia, dt)
+                drift(x, q, v, L, inertia, dt, False, qtmp)
+            else:
+                drift(x, q, v, L, inertia, dt, False, qtmp)
+                kick(x, q, v, L, F, T, Mroll, mass, inertia, dt)
+            _advance_meshes(prof_ptr, prof_t, prof_v, mesh_off, mesh_vel, nmesh, t, dt)
+            for p in range(npl):
+                for c in range(3):
+                    pl_p[p, c] += pl_v[p, c] * dt
+            t += dt
+            _set_mesh_vel(prof_ptr, prof_t, prof_v, mesh_vel, nmesh, t)
+            sphere_positions(x, q, s_body, s_off, s_x)
+            for b in range(nb):
+                omg[b, 0], omg[b, 1], omg[b, 2] = omega_of(q, L, inertia, b)
+        # work done on the particles by moving walls and meshes (the watch's energy budget)
+        for p in range(npl):
+            w_in -= (pl_force[p, 0] * pl_v[p, 0] + pl_force[p, 1] * pl_v[p, 1] + pl_force[p, 2] * pl_v[p, 2]) * dt
+        for m in range(nmesh):
+            w_in -= (mesh_force[m, 0] * mesh_vel[m, 0] + mesh_force[m, 1] * mesh_vel[m, 1]
+                     + mesh_force[m, 2] * mesh_vel[m, 2]) * dt
+        done += 1
+        if done % check == 0 or done == nsteps:
+            pe = _potential(x, mass, fpar)
+            budget = w_in + (pe_ref - pe) + store
+            st, ke, store = _watch(fpar, ipar, Es, gam, x, v, L, q, inertia, mass, s_body, s_rad, s_mat, s_x,
+                                   nbr_ptr, nbr_j, h_flag, pl_p, pl_n, pl_flag, tri, tri_mesh, mesh_off, mc_ptr,
+                                   mc_tri, mc_flag, info, ke_ref, budget)
+            if st != OK:
+                clock[0] = t
+                return st, done, info
+            ke_ref = ke
+            pe_ref = pe
+            w_in = 0.0
+    clock[0] = t
+    return OK, done, info

@@ -25,7 +25,7 @@ import numpy as np
 from scipy import stats
 
 from beakplanter.errors import FitError, InputError
-from doe.formats import ALIASES, DesignTable, ResponseModel, model_matrix, parse_term
+from doe.formats import ALIASES, DesignTable, ResponseModel, clean_json, model_matrix, parse_term
 
 log = logging.getLogger(__name__)
 
@@ -256,6 +256,9 @@ def _fit(table: DesignTable, col: str, y: np.ndarray, model: str, alpha: float) 
         elif ss_pe == 0:
             notices.append("the replicates agree exactly (pure error 0); the lack-of-fit F is undefined")
     anova["total"] = {"df": n - 1, "ss": sst}
+    if sse <= 1e-24 * sst:
+        notices.append("the model reproduces every run exactly (residual 0): F, p and the studentized residuals "
+                       "are undefined")
 
     lev = np.einsum("ij,jk,ik->i", X, xtx_inv, X)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -372,21 +375,6 @@ def fit_summary(table: DesignTable, response: str, alpha: float = 0.05) -> dict:
     return {"models": rows, "suggested": suggested, "note": note}
 
 
-def _clean(v):
-    """JSON has no NaN/inf: undefined figures become null."""
-    if isinstance(v, dict):
-        return {k: _clean(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_clean(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _clean(v.tolist())
-    if isinstance(v, (float, np.floating)):
-        return float(v) if math.isfinite(v) else None
-    if isinstance(v, np.integer):
-        return int(v)
-    return v
-
-
 def predict_points(fit: Fit, points: list[dict[str, float]]) -> list[dict]:
     """Predictions with 95 % prediction intervals; a point outside the design space gets a warning."""
     rm = fit.response_model()
@@ -457,4 +445,4 @@ def model_document(fit: Fit) -> dict:
         "warnings": fit.warnings,
         "notices": fit.notices,
     }
-    return _clean(doc)
+    return clean_json(doc)

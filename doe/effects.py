@@ -40,7 +40,8 @@ class ResponseEffects:
     method: str  # "residual" or "lenth"
 
     def ranked(self) -> list[str]:
-        return sorted(self.effects, key=lambda f: -abs(self.t[f]))
+        # ties (an exact fit makes every t infinite) are broken by the size of the effect
+        return sorted(self.effects, key=lambda f: (-abs(self.t[f]), -abs(self.effects[f])))
 
 
 def _lenth_pse(c: np.ndarray) -> float:
@@ -75,13 +76,18 @@ def main_effects(table: DesignTable, response: str, alpha: float = 0.05) -> Resp
     beta, *_ = np.linalg.lstsq(X, y, rcond=None)
     resid = y - X @ beta
     df_resid = n - k - 1
+    ss_total = float(np.sum((y - y.mean()) ** 2))
     xtx_inv = np.linalg.inv(X.T @ X)
     coef = {f: float(beta[j + 1]) for j, f in enumerate(names)}
-    ss_total = float(np.sum((y - y.mean()) ** 2))
     if df_resid > 0:
         ms = float(resid @ resid / df_resid)
+        if ms * df_resid <= 1e-24 * ss_total:  # round-off of an exact fit, not an error estimate
+            ms = 0.0
+            log.warning("%s: %s: the main effects reproduce every run exactly; standardized effects are undefined",
+                        table.source, col)
         se = np.sqrt(ms * np.diag(xtx_inv)[1:])
-        t = beta[1:] / se if ms > 0 else np.full(k, np.inf) * np.sign(beta[1:])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = beta[1:] / se if ms > 0 else np.where(beta[1:] == 0, 0.0, np.inf * np.sign(beta[1:]))
         p = 2 * stats.t.sf(np.abs(t), df_resid)
         t_crit = float(stats.t.ppf(1 - alpha / 2, df_resid))
         method = "residual"

@@ -454,9 +454,26 @@ def _levels_from_columns(coded, real, name, run_ids, where) -> tuple[float, floa
 # ------------------------------------------------------------------------------------------- effects (JSON)
 
 
+def clean_json(v):
+    """JSON has no NaN/inf: undefined figures become null; numpy scalars and arrays become plain values."""
+    if isinstance(v, dict):
+        return {k: clean_json(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [clean_json(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return clean_json(v.tolist())
+    if isinstance(v, (float, np.floating)):
+        return float(v) if math.isfinite(v) else None
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.bool_):
+        return bool(v)
+    return v
+
+
 def write_json(path: str | os.PathLike, doc: dict) -> None:
     with atomic_open(path) as fh:
-        json.dump(doc, fh, indent=2, allow_nan=False, default=_json_default)
+        json.dump(clean_json(doc), fh, indent=2, allow_nan=False, default=_json_default)
         fh.write("\n")
 
 

@@ -38,15 +38,20 @@ def pareto_chart(path: str | os.PathLike, results: list) -> str:
     for ax, r in zip(axes[0], results, strict=True):
         order = r.ranked()[::-1]
         t = np.array([abs(r.t[f]) for f in order])
+        standardized = bool(np.all(np.isfinite(t)))
+        if not standardized:  # no error estimate: show the raw effects instead
+            t = np.array([abs(r.effects[f]) for f in order])
         colors = ["#c0392b" if r.effects[f] > 0 else "#2c6fbb" for f in order]
         ax.barh(order, t, color=colors)
-        ax.axvline(r.t_crit, color="k", ls="--", lw=1)
-        ax.text(r.t_crit, len(order) - 0.4, f" t = {r.t_crit:.3f}", va="top", fontsize=8)
+        if standardized:
+            ax.axvline(r.t_crit, color="k", ls="--", lw=1)
+            ax.text(r.t_crit, len(order) - 0.4, f" t = {r.t_crit:.3f}", va="top", fontsize=8)
         for i, f in enumerate(order):
             ax.text(t[i], i, f" {r.contribution_pct[f]:.2f} %", va="center", fontsize=8)
-        ax.set_xlabel("|standardized effect|" + (" (Lenth PSE)" if r.method == "lenth" else ""))
+        ax.set_xlabel(("|standardized effect|" + (" (Lenth PSE)" if r.method == "lenth" else "")) if standardized
+                      else "|effect| (no error estimate)")
         ax.set_title(f"{r.response}  (red +, blue -)", fontsize=10)
-        ax.set_xlim(0, max(t.max(), r.t_crit) * 1.25 if np.isfinite(t).all() else None)
+        ax.set_xlim(0, max(t.max(), r.t_crit if standardized else 0.0) * 1.25 or 1.0)
     fig.suptitle("Standardized Pareto chart of main effects", fontsize=11)
     return _save(fig, path)
 

@@ -309,3 +309,12 @@ def test_model_document_roundtrip(tmp_path, y1):
     assert m.sigma2 == pytest.approx(0.548347, rel=1e-5)
     assert m.doc["anova"]["lack_of_fit"]["df"] == 3 and m.doc["pred_r2"] == pytest.approx(0.86756, abs=1e-5)
     assert len(m.doc["warnings"]) >= 2
+
+
+def test_exact_fit_is_a_notice(t7):
+    exact = DesignTable(t7.run_ids, t7.std_order, t7.factors, t7.coded, t7.real, t7.fixed,
+                        {"y": 1 + 2 * t7.coded[:, 0]}, source="exact")
+    fit = anova.fit_model(exact, "y", "linear")
+    assert any("reproduces every run exactly" in n for n in fit.notices)
+    doc = anova.model_document(fit)
+    assert doc["anova"]["model"]["F"] is None and doc["r2"] == 1.0

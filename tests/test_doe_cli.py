@@ -6,6 +6,7 @@ import csv
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from beakplanter import provenance
@@ -163,3 +164,58 @@ def test_predict_point_syntax(tmp_path, bad):
     assert invoke(cli, "doe", ["fit", str(T7), "--response", "Y2", "-o", str(out)])[0] == 0
     code, _, err = invoke(cli, "doe", ["predict", str(out), "--at", bad])
     assert code == 2 and "NAME=VALUE" in err
+
+
+def _write_results_csv(path, design_path, fn):
+    d = formats.read_design(design_path)
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["run_id", "peak_resistance_N", "adhered_mass_g"])
+        for rid in d.run_ids:
+            p = d.parameters(rid)
+            w.writerow([rid, *fn(p)])
+
+
+def test_pipeline_pb_select_bbd_fit_recovers_a_known_surface(tmp_path):
+    # a known truth in real units: Y1 depends on a2, c2 (curved) and b2; Y2 on a2 and c2 only
+    def truth(p):
+        za = (p["a2"] - 0.3976) / 0.0942
+        zb = (p["b2"] - 0.2955) / 0.0577
+        zc = (p["c2"] - 0.15915) / 0.02695
+        tiny = 0.01 * (p["a1"] - 0.969)
+        return (repr(24 + 6 * za - 1.5 * zb - 1.4 * zc + 4 * za * za - 0.9 * za * zc + tiny),
+                repr(16.8 + 3.2 * za - 1.3 * zc + 0.2 * zb))
+
+    f = tmp_path / "factors.toml"
+    f.write_text("".join(f"[factors.{k}]\nlow = {lo}\nhigh = {hi}\n" for k, (lo, hi) in {
+        "a1": (0.9486, 0.9894), "b1": (0.8856, 0.99), "c1": (0.3577, 0.4189), "a2": (0.3034, 0.4918),
+        "b2": (0.2378, 0.3532), "c2": (0.1322, 0.1861)}.items()))
+    run = [(["pb", str(f), "--randomize", "--seed", "5", "-o", str(tmp_path / "pb.csv")])]
+    for args in run:
+        assert invoke(cli, "doe", args)[0] == 0
+    _write_results_csv(tmp_path / "pb_res.csv", tmp_path / "pb.csv", truth)
+    for args in (["collect", str(tmp_path / "pb.csv"), str(tmp_path / "pb_res.csv"), "-o", str(tmp_path / "r.csv")],
+                 ["effects", str(tmp_path / "r.csv"), "-o", str(tmp_path / "e.json")],
+                 ["select", str(tmp_path / "e.json"), "--top", "3", "-o", str(tmp_path / "bbd.toml")],
+                 ["bbd", str(tmp_path / "bbd.toml"), "-o", str(tmp_path / "bbd.csv")]):
+        code, _, err = invoke(cli, "doe", args)
+        assert code == 0, (args, err)
+    assert formats.read_factors(tmp_path / "bbd.toml").names == ["a2", "b2", "c2"]
+    _write_results_csv(tmp_path / "bbd_res.csv", tmp_path / "bbd.csv", truth)
+    code, _, err = invoke(cli, "doe", ["collect", str(tmp_path / "bbd.csv"), str(tmp_path / "bbd_res.csv"),
+                                       "-o", str(tmp_path / "rb.csv")])
+    assert code == 0, err
+    out = tmp_path / "y1.json"
+    code, _, err = invoke(cli, "doe", ["fit", str(tmp_path / "rb.csv"), "--response", "Y1", "--model", "quadratic",
+                                       "-o", str(out), "--report", str(tmp_path / "y1.md")])
+    assert code == 0, err
+    m = formats.read_model(out)
+    # the BBD uses a2 low = 0.3034 here, so coded a2 differs from the truth's; compare in real units instead
+    pts = [[0.32, 0.25, 0.14], [0.45, 0.33, 0.18], [0.3976, 0.2955, 0.15915]]
+    expect = [float(truth({"a2": a, "b2": b, "c2": c, "a1": 0.969})[0]) for a, b, c in pts]
+    np.testing.assert_allclose(m.predict(pts), expect, atol=1e-9)
+    # deterministic centre runs: pure error 0, lack of fit undefined -> a notice, not a crash
+    assert m.doc["anova"]["pure_error"]["ss"] == pytest.approx(0, abs=1e-20)
+    assert m.doc["anova"]["lack_of_fit"]["F"] is None
+    assert any("pure error 0" in n for n in m.doc["notices"])
+    assert "pure error 0" in (tmp_path / "y1.md").read_text()

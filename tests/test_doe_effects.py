@@ -77,3 +77,18 @@ def test_cli_effects_pareto_and_select(tmp_path):
     assert formats.read_factors(sel).names == ["a1", "a2", "c2"]
     code, _, err = invoke(cli, "doe", ["select", str(out), "--top", "7", "-o", str(sel)])
     assert code == 1 and "--top must be between 1 and the number of factors (6)" in err
+
+
+def test_exact_responses_give_valid_json(tmp_path):
+    # a response exactly linear in the factors leaves a zero residual: t is infinite, written as null
+    d = formats.read_design(T4)
+    d.responses = {"y_N": 10 + 2 * d.coded[:, 3] - d.coded[:, 5]}
+    src = tmp_path / "exact.csv"
+    formats.write_design(src, d)
+    out = tmp_path / "e.json"
+    code, _, err = invoke(cli, "doe", ["effects", str(src), "-o", str(out), "--pareto", str(tmp_path / "p.png")])
+    assert code == 0, err
+    doc = json.loads(out.read_text())
+    f = doc["responses"]["y_N"]["factors"]
+    assert f["a2"]["effect"] == 4.0 and f["a2"]["t"] is None and f["a1"]["contribution_pct"] == 0.0
+    assert doc["responses"]["y_N"]["ranking"][:2] == ["a2", "c2"]

@@ -112,14 +112,19 @@ def grid_points(lower: np.ndarray, upper: np.ndarray, levels: int) -> np.ndarray
     return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(lower))
 
 
-def grid_maximum(fun: Fun, lower, upper, levels: int, chunk: int = 250_000) -> tuple[np.ndarray, float, float]:
+def grid_maximum(fun: Fun, lower, upper, levels: int, chunk: int = 250_000,
+                 tiebreak: Fun | None = None) -> tuple[np.ndarray, float, float]:
     """Brute force: the best grid point of a ``levels``-per-axis grid, its value and the share of grid
-    points within 1e-9 of that value (a plateau shows up as a share above one point)."""
+    points within 1e-9 of that value (a plateau shows up as a share above one point). Among those, the one
+    with the largest ``tiebreak`` is returned."""
     pts = grid_points(lower, upper, levels)
     vals = np.concatenate([np.asarray(fun(pts[i:i + chunk]), dtype=float) for i in range(0, len(pts), chunk)])
     i = int(np.nanargmax(vals))
-    share = float(np.mean(vals >= vals[i] - 1e-9))
-    return pts[i], float(vals[i]), share
+    top = vals >= vals[i] - 1e-9
+    if tiebreak is not None and top.sum() > 1:
+        cand = np.flatnonzero(top)
+        i = int(cand[np.argmax(np.asarray(tiebreak(pts[cand]), dtype=float))])
+    return pts[i], float(vals[i]), float(np.mean(top))
 
 
 def maximize(
@@ -141,7 +146,11 @@ def maximize(
     max_solutions: int = 20,
     plateau_samples: int = 4000,
 ) -> SearchResult:
-    """Maximise ``fun`` over the box ``[lower, upper]``; see the module docstring."""
+    """Maximise ``fun`` over the box ``[lower, upper]``; see the module docstring.
+
+    ``plateau_samples`` points per round measure a plateau (0: detect it and pick its tiebreak point, but
+    do not measure its volume).
+    """
     lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
     if lower.ndim != 1 or lower.shape != upper.shape or lower.size == 0:
         raise ValueError("lower and upper must be 1-D arrays of the same length")
@@ -270,6 +279,12 @@ def _plateau(ev: _Counted, u_best: np.ndarray, level: float, known: np.ndarray, 
     if np.mean(pv >= thr) < 0.05:
         return None
     inside = np.concatenate([known, probe[pv >= thr], u_best[None]])
+    if n_samples <= 0:  # detection only (benchmarks): no volume estimate
+        cv, _ = ev.values(inside.mean(axis=0))
+        return Plateau(level=float(level), fraction=float("nan"), lower=ev.to_real(inside.min(axis=0)),
+                       upper=ev.to_real(inside.max(axis=0)), centroid=ev.to_real(inside.mean(axis=0)),
+                       centroid_value=float(cv[0]), closest_to_centre=ev.to_real(
+                           inside[np.argmin(np.linalg.norm(inside - 0.5, axis=1))]), n_samples=0, n_inside=0)
     box_lo, box_hi = _expand(inside, 0.25, 0.02)
     for _ in range(10):
         sample_lo, sample_hi = box_lo, box_hi

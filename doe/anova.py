@@ -30,6 +30,9 @@ from doe.formats import ALIASES, DesignTable, ResponseModel, clean_json, model_m
 log = logging.getLogger(__name__)
 
 MODELS = ("linear", "2fi", "quadratic")
+#: A run whose leverage is within this of 1 is fitted exactly by the model (its own parameter, in effect):
+#: its deleted residual, Cook's distance and PRESS term are undefined rather than round-off.
+LEVERAGE_ONE_TOL = 1e-8
 
 
 def model_terms(names: list[str], model: str) -> list[str]:
@@ -264,7 +267,7 @@ def _fit(table: DesignTable, col: str, y: np.ndarray, model: str, alpha: float) 
     with np.errstate(divide="ignore", invalid="ignore"):
         one_minus = 1.0 - lev
         press_terms = resid / one_minus
-        full_lev = one_minus < 1e-10
+        full_lev = one_minus < LEVERAGE_ONE_TOL
         if np.any(full_lev):
             press = pred_r2 = None
             ids = ", ".join(table.run_ids[i] for i in np.flatnonzero(full_lev))
@@ -353,7 +356,7 @@ def fit_summary(table: DesignTable, response: str, alpha: float = 0.05) -> dict:
         lev = np.einsum("ij,jk,ik->i", X, np.linalg.inv(X.T @ X), X)
         beta, *_ = np.linalg.lstsq(X, y, rcond=None)
         e = y - X @ beta
-        press = float(np.sum((e / (1 - lev)) ** 2)) if np.all(lev < 1 - 1e-10) else None
+        press = float(np.sum((e / (1 - lev)) ** 2)) if np.all(lev < 1 - LEVERAGE_ONE_TOL) else None
         lof = None
         if df_pe > 0 and df_res - df_pe > 0:
             lof = _f_row(max(sse - ss_pe, 0.0), df_res - df_pe, ss_pe / df_pe, df_pe)

@@ -201,6 +201,9 @@ def read_factors(path: str | os.PathLike) -> FactorSpace:
         if unknown:
             raise InputError(f"{path}: [factors.{name}] has unknown key(s) {', '.join(sorted(unknown))}; "
                              f"allowed: low, high, name, unit")
+        for key in ("name", "unit"):
+            if key in tab and not isinstance(tab[key], str):
+                raise InputError(f"{path}: factors.{name}.{key} must be a string")
         factors[name] = Factor(_number(tab["low"], f"{path}: factors.{name}.low"),
                                _number(tab["high"], f"{path}: factors.{name}.high"),
                                tab.get("name"), tab.get("unit"))

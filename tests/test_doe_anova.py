@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -231,11 +232,14 @@ def _check_against_statsmodels(table: DesignTable, model: str):
     assert fit.anova["residual"]["ss"] == pytest.approx(ref["Residual"][0], rel=1e-9)
     assert fit.stats["r2"] == pytest.approx(res.rsquared, rel=1e-9)
     assert fit.stats["adj_r2"] == pytest.approx(res.rsquared_adj, rel=1e-9)
-    infl = res.get_influence()
-    ok = fit.leverage < 1 - 1e-8  # leverage-1 runs: statsmodels divides by round-off, we report null
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # leverage-1 runs make statsmodels' leave-one-out fits singular
+        infl = res.get_influence()
+        cooks_ref, ext_ref = infl.cooks_distance[0], infl.resid_studentized_external
+    ok = fit.leverage < 1 - anova.LEVERAGE_ONE_TOL  # leverage-1 runs: statsmodels divides round-off; we say null
     assert np.all(np.isnan(fit.cooks[~ok]))
-    np.testing.assert_allclose(fit.cooks[ok], infl.cooks_distance[0][ok], rtol=1e-6, atol=1e-12)
-    np.testing.assert_allclose(fit.student_ext[ok], infl.resid_studentized_external[ok], rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(fit.cooks[ok], cooks_ref[ok], rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(fit.student_ext[ok], ext_ref[ok], rtol=1e-6, atol=1e-9)
     return fit
 
 
@@ -260,12 +264,7 @@ def _random_table(seed: int, k: int, n_extra: int, model: str) -> DesignTable:
                        coded, real, {}, {"y": y}, source=f"random{seed}")
 
 
-@pytest.mark.filterwarnings("ignore::RuntimeWarning")
-@pytest.mark.filterwarnings("ignore:The design matrix is rank-deficient")
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(seed=st.integers(0, 10_000), k=st.integers(2, 4), extra=st.integers(3, 8),
-       model=st.sampled_from(["linear", "2fi", "quadratic"]))
-def test_random_designs_against_statsmodels_and_loo(seed, k, extra, model):
+def _random_check(seed, k, extra, model):
     table = _random_table(seed, k, extra, model)
     X = formats.model_matrix(anova.model_terms(table.names, model), table.names, table.coded)
     if np.linalg.matrix_rank(X) < X.shape[1]:
@@ -281,8 +280,26 @@ def test_random_designs_against_statsmodels_and_loo(seed, k, extra, model):
         beta, *_ = np.linalg.lstsq(X[keep], y[keep], rcond=None)
         loo.append(y[i] - X[i] @ beta)
     if fit.stats["press"] is None:
+        assert np.any(fit.leverage >= 1 - anova.LEVERAGE_ONE_TOL)
         return
     assert fit.stats["press"] == pytest.approx(float(np.sum(np.square(loo))), rel=1e-7)
+
+
+_random_args = dict(seed=st.integers(0, 10_000), k=st.integers(2, 4), extra=st.integers(3, 8),
+                    model=st.sampled_from(["linear", "2fi", "quadratic"]))
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(**_random_args)
+def test_random_designs_against_statsmodels_and_loo(seed, k, extra, model):
+    _random_check(seed, k, extra, model)
+
+
+@pytest.mark.slow
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(**_random_args)
+def test_random_designs_against_statsmodels_and_loo_many(seed, k, extra, model):
+    _random_check(seed, k, extra, model)
 
 
 def test_prediction_interval_matches_statsmodels(y1, t7):

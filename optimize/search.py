@@ -92,17 +92,34 @@ class _Counted:
         return self.lower + np.clip(u, 0.0, 1.0) * self.span
 
     def values(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The objective and the tiebreak at ``u`` (n, k)."""
         u = np.atleast_2d(u)
         x = self.to_real(u)
-        self.count += len(u)
-        v = np.asarray(self.fun(x), dtype=float).reshape(len(u))
+        v = self._value(x)
         t = np.zeros(len(u)) if self.tiebreak is None else np.asarray(self.tiebreak(x), dtype=float).reshape(len(u))
-        v = np.where(np.isfinite(v), v, -np.inf)
-        t = np.where(np.isfinite(t), t, 0.0)
-        return v, t
+        return v, np.where(np.isfinite(t), t, 0.0)
 
     def value(self, u: np.ndarray) -> np.ndarray:
-        return self.values(u)[0]
+        """The objective alone (what the searches need), at ``u`` (n, k)."""
+        return self._value(self.to_real(np.atleast_2d(u)))
+
+    def neg_with_grad(self, u: np.ndarray, h: float = 1e-7) -> tuple[float, np.ndarray]:
+        """``-value`` and its forward-difference gradient from one batched call of k + 1 points
+        (stepping backwards at an upper face so the box is never left)."""
+        k = u.size
+        steps = np.where(u + h <= 1.0, h, -h)
+        pts = np.repeat(u[None], k + 1, axis=0)
+        pts[1:] += np.diag(steps)
+        v = self.value(pts)
+        if not np.isfinite(v[0]):
+            return np.inf, np.zeros(k)
+        g = (v[1:] - v[0]) / steps
+        return -float(v[0]), -np.where(np.isfinite(g), g, 0.0)
+
+    def _value(self, x: np.ndarray) -> np.ndarray:
+        self.count += len(x)
+        v = np.asarray(self.fun(x), dtype=float).reshape(len(x))
+        return np.where(np.isfinite(v), v, -np.inf)
 
 
 def grid_points(lower: np.ndarray, upper: np.ndarray, levels: int) -> np.ndarray:
@@ -169,7 +186,7 @@ def maximize(
 
     candidates: list[tuple[np.ndarray, str]] = []
     for u0 in starts:
-        res = minimize(lambda u: -ev.value(u)[0], u0, method="L-BFGS-B", bounds=[(0.0, 1.0)] * k)
+        res = minimize(ev.neg_with_grad, u0, jac=True, method="L-BFGS-B", bounds=[(0.0, 1.0)] * k)
         candidates.append((np.clip(res.x, 0.0, 1.0), "local"))
 
     de_u = None
@@ -275,7 +292,7 @@ def _plateau(ev: _Counted, u_best: np.ndarray, level: float, known: np.ndarray, 
     # A strict maximum loses at least ~1e-5 of its value 0.5 % of the range away; a plateau loses nothing.
     lo, hi = np.clip(u_best - 0.01, 0, 1), np.clip(u_best + 0.01, 0, 1)
     probe = lo + rng.random((256, k)) * (hi - lo)
-    pv, _ = ev.values(probe)
+    pv = ev.value(probe)
     if np.mean(pv >= thr) < 0.05:
         return None
     inside = np.concatenate([known, probe[pv >= thr], u_best[None]])
@@ -289,7 +306,7 @@ def _plateau(ev: _Counted, u_best: np.ndarray, level: float, known: np.ndarray, 
     for _ in range(10):
         sample_lo, sample_hi = box_lo, box_hi
         sample = box_lo + qmc.LatinHypercube(d=k, seed=rng).random(n_samples) * (box_hi - box_lo)
-        sv, _ = ev.values(sample)
+        sv = ev.value(sample)
         hit = sample[sv >= thr]
         inside = np.concatenate([inside, hit])
         new_lo, new_hi = _expand(inside, 0.1, 0.005)

@@ -215,7 +215,8 @@ def solve(ms: ModelSet, desir: Desirability, *, seed: int = 0, n_starts: int = 3
                    predicted=predicted, prediction_interval=pis,
                    goals={g.response: g.as_dict() for g in desir.goals}, solutions=solutions,
                    on_boundary=top["on_boundary"], plateau=plateau, search=search,
-                   models=[{"path": p, "response": str(m.response), "model": getattr(m, "model", None)}
+                   models=[{"path": p, "response": str(m.response), "model": getattr(m, "model", None),
+                            "warnings": list((getattr(m, "doc", None) or {}).get("warnings") or [])}
                            for m, p in zip(ms.models, ms.paths, strict=True)],
                    factor_ranges={n: [lo, hi] for n, (lo, hi) in ms.factors.items()})
 

@@ -8,38 +8,26 @@ import numpy as np
 import pytest
 
 from dem_run.formats import Metrics, write_metrics
-from doe.formats import ResponseModel, model_matrix, read_design, read_model, write_model
+from doe.formats import read_model
 from optimize import formats
 from optimize.cli import cli
 from tests.helpers import invoke
 
 TABLE7 = "tests/data/doe_table7.csv"
-QUADRATIC = ["Intercept", "a2", "b2", "c2", "a2:b2", "a2:c2", "b2:c2", "a2^2", "b2^2", "c2^2"]
-LINEAR = ["Intercept", "a2", "b2", "c2"]
 CORNER = {"a2": 0.3048, "b2": 0.3532, "c2": 0.1861}
-
-
-def _fit(table, response: str, terms: list[str], model: str) -> ResponseModel:
-    """Least squares in coded units: the fixture doe fit would write (its numbers are tested in doe's tests)."""
-    y = table.response(response)
-    X = model_matrix(terms, table.names, table.coded)
-    beta, *_ = np.linalg.lstsq(X, y, rcond=None)
-    real_beta, *_ = np.linalg.lstsq(model_matrix(terms, table.names, table.real), y, rcond=None)
-    resid = y - X @ beta
-    df = len(y) - len(terms)
-    return ResponseModel(response=response, model=model, factors=dict(table.factors), fixed=dict(table.fixed),
-                         terms=terms, coef_coded=dict(zip(terms, beta, strict=True)),
-                         coef_real=dict(zip(terms, real_beta, strict=True)), observed=y,
-                         sigma2=float(resid @ resid / df), df_resid=df, xtx_inv=np.linalg.inv(X.T @ X))
 
 
 @pytest.fixture(scope="module")
 def models(tmp_path_factory):
+    """The two models 'doe fit' writes from the paper's Table 7 (eq. 3 quadratic, eq. 4 linear)."""
+    from doe.cli import cli as doe_cli
+
     d = tmp_path_factory.mktemp("models")
-    table = read_design(TABLE7)
     p1, p2 = d / "y1.json", d / "y2.json"
-    write_model(p1, _fit(table, "peak_resistance_N", QUADRATIC, "quadratic"), {"tool": "test"})
-    write_model(p2, _fit(table, "adhered_mass_g", LINEAR, "linear"), {"tool": "test"})
+    for resp, model, path in (("Y1", "quadratic", p1), ("Y2", "linear", p2)):
+        code, _, stderr = invoke(doe_cli, "doe", ["fit", TABLE7, "--response", resp, "--model", model,
+                                                  "-o", str(path), "-q"])
+        assert code == 0, stderr
     return str(p1), str(p2)
 
 
@@ -76,7 +64,7 @@ def test_explicit_solve_and_leading_flags_give_the_same_optimum(optimum_file, mo
     ref = formats.read_optimum(optimum_file[0])
     for args in (["solve", *models], ["-q", *models], ["-v", "solve", *models]):
         out = tmp_path / "o.json"
-        code, _, stderr = invoke(cli, "optimize", [*args, "-o", str(out)])
+        code, _, stderr = invoke(cli, "optimize", [*args, "-o", str(out), "--starts", "4"])
         assert code == 0, stderr
         assert formats.read_optimum(out).factors == pytest.approx(ref.factors, abs=1e-9)
 

@@ -210,15 +210,20 @@ def maximize(
     vals, ties = ev.values(us)
     top = float(vals.max())
     on_top = vals >= top - value_tol
-    plateau = _plateau(ev, us[int(np.argmax(vals))], top, us[on_top], value_tol, plateau_samples, rng)
-    if plateau is not None and tiebreak is not None:
-        # One optimum, not many: replace every plateau end point by the plateau's best tiebreak point.
-        u_tb = _climb_plateau(ev, us[on_top], top - value_tol)
-        keep = ~on_top
-        v_tb, t_tb = ev.values(u_tb)
-        us, vals, ties = np.concatenate([u_tb[None], us[keep]]), np.concatenate([v_tb, vals[keep]]), \
-            np.concatenate([t_tb, ties[keep]])
-        sources = ["plateau"] + [s for s, k in zip(sources, keep, strict=True) if k]
+    plateau = None
+    probe_hits = _probe_plateau(ev, us[int(np.argmax(vals))], top - value_tol, rng) if math.isfinite(top) else None
+    if probe_hits is not None:
+        known = np.concatenate([us[on_top], probe_hits])
+        if tiebreak is not None:
+            # One optimum, not many: every plateau end point is replaced by the plateau's best tiebreak point.
+            u_tb = _climb_plateau(ev, us[on_top], top - value_tol)
+            known = np.concatenate([known, u_tb[None]])
+            keep = ~on_top
+            v_tb, t_tb = ev.values(u_tb)
+            us, vals, ties = np.concatenate([u_tb[None], us[keep]]), np.concatenate([v_tb, vals[keep]]), \
+                np.concatenate([t_tb, ties[keep]])
+            sources = ["plateau"] + [s for s, k in zip(sources, keep, strict=True) if k]
+        plateau = _measure_plateau(ev, top, known, value_tol, plateau_samples, rng)
     order = _rank(vals, ties, value_tol)
     distinct: list[int] = []
     for i in order:
@@ -282,49 +287,52 @@ def _climb_plateau(ev: _Counted, starts: np.ndarray, thr: float, penalty: float 
     return best_u
 
 
-def _plateau(ev: _Counted, u_best: np.ndarray, level: float, known: np.ndarray, value_tol: float,
-             n_samples: int, rng: np.random.Generator) -> Plateau | None:
-    """Measure the level set ``{fun >= level - value_tol}`` around the optimum, or None if it has no volume."""
-    if not math.isfinite(level):
-        return None
-    k = u_best.size
-    thr = level - value_tol
-    # A strict maximum loses at least ~1e-5 of its value 0.5 % of the range away; a plateau loses nothing.
+def _probe_plateau(ev: _Counted, u_best: np.ndarray, thr: float, rng: np.random.Generator) -> np.ndarray | None:
+    """Plateau points near ``u_best`` if ``{value >= thr}`` has volume there, else None.
+
+    A strict maximum loses at least ~1e-5 of its value 0.5 % of the range away; a plateau loses nothing. So
+    5 % of 256 random points within 1 % of the range (clipped to the box) still at the level means a plateau;
+    plateaus thinner than about 1 % of a factor's range are not detected.
+    """
     lo, hi = np.clip(u_best - 0.01, 0, 1), np.clip(u_best + 0.01, 0, 1)
-    probe = lo + rng.random((256, k)) * (hi - lo)
+    probe = lo + rng.random((256, u_best.size)) * (hi - lo)
     pv = ev.value(probe)
     if np.mean(pv >= thr) < 0.05:
         return None
-    inside = np.concatenate([known, probe[pv >= thr], u_best[None]])
-    if n_samples <= 0:  # detection only (benchmarks): no volume estimate
-        cv, _ = ev.values(inside.mean(axis=0))
-        return Plateau(level=float(level), fraction=float("nan"), lower=ev.to_real(inside.min(axis=0)),
-                       upper=ev.to_real(inside.max(axis=0)), centroid=ev.to_real(inside.mean(axis=0)),
-                       centroid_value=float(cv[0]), closest_to_centre=ev.to_real(
-                           inside[np.argmin(np.linalg.norm(inside - 0.5, axis=1))]), n_samples=0, n_inside=0)
-    box_lo, box_hi = _expand(inside, 0.25, 0.02)
-    for _ in range(10):
-        sample_lo, sample_hi = box_lo, box_hi
-        sample = box_lo + qmc.LatinHypercube(d=k, seed=rng).random(n_samples) * (box_hi - box_lo)
-        sv = ev.value(sample)
-        hit = sample[sv >= thr]
-        inside = np.concatenate([inside, hit])
-        new_lo, new_hi = _expand(inside, 0.1, 0.005)
-        if np.all(new_lo >= box_lo - 1e-12) and np.all(new_hi <= box_hi + 1e-12):
-            break
-        box_lo, box_hi = np.minimum(box_lo, new_lo), np.maximum(box_hi, new_hi)
-    else:
-        log.warning("the optimum plateau kept growing after 10 rounds; its extent is a lower bound")
-    if len(hit) == 0:
-        hit = u_best[None]
-    volume = float(np.prod(sample_hi - sample_lo))
+    return probe[pv >= thr]
+
+
+def _measure_plateau(ev: _Counted, level: float, inside: np.ndarray, value_tol: float, n_samples: int,
+                     rng: np.random.Generator) -> Plateau:
+    """Bounding box, volume share, centroid and closest-to-centre point of the plateau through ``inside``."""
+    k = inside.shape[1]
+    thr = level - value_tol
+    hit = inside
+    sample_lo = sample_hi = None
+    if n_samples > 0:
+        box_lo, box_hi = _expand(inside, 0.25, 0.02)
+        for _ in range(10):
+            sample_lo, sample_hi = box_lo, box_hi
+            sample = box_lo + qmc.LatinHypercube(d=k, seed=rng).random(n_samples) * (box_hi - box_lo)
+            hit = sample[ev.value(sample) >= thr]
+            inside = np.concatenate([inside, hit])
+            new_lo, new_hi = _expand(inside, 0.1, 0.005)
+            if np.all(new_lo >= box_lo - 1e-12) and np.all(new_hi <= box_hi + 1e-12):
+                break
+            box_lo, box_hi = np.minimum(box_lo, new_lo), np.maximum(box_hi, new_hi)
+        else:
+            log.warning("the optimum plateau kept growing after 10 rounds; its extent is a lower bound")
+        if len(hit) == 0:
+            hit = inside
+    # Shares and means come from the last uniform sample (unbiased); the bounding box from every point found.
+    fraction = float(np.prod(sample_hi - sample_lo)) * len(hit) / n_samples if n_samples > 0 else float("nan")
     centroid = hit.mean(axis=0)
-    cv, _ = ev.values(centroid)
+    cv = ev.value(centroid)
     nearest = hit[np.argmin(np.linalg.norm(hit - 0.5, axis=1))]
-    return Plateau(level=float(level), fraction=volume * len(hit) / n_samples,
-                   lower=ev.to_real(hit.min(axis=0)), upper=ev.to_real(hit.max(axis=0)),
-                   centroid=ev.to_real(centroid), centroid_value=float(cv[0]),
-                   closest_to_centre=ev.to_real(nearest), n_samples=n_samples, n_inside=len(hit))
+    return Plateau(level=float(level), fraction=fraction, lower=ev.to_real(inside.min(axis=0)),
+                   upper=ev.to_real(inside.max(axis=0)), centroid=ev.to_real(centroid), centroid_value=float(cv[0]),
+                   closest_to_centre=ev.to_real(nearest), n_samples=max(n_samples, 0),
+                   n_inside=len(hit) if n_samples > 0 else 0)
 
 
 def _expand(points: np.ndarray, rel: float, floor: float) -> tuple[np.ndarray, np.ndarray]:

@@ -1,11 +1,197 @@
-"""The `dem-run` command."""
+"""The `dem-run` command: scene presets, the Rayleigh step, runs, beds, penetrations and their metrics."""
+
+from __future__ import annotations
+
+import sys
+
+import click
 
 from beakplanter import cli as opts
+from beakplanter import provenance
+
+set_opt = click.option("--set", "overrides", multiple=True, metavar="SECTION.KEY=VALUE",
+                       help="override a scene value (repeatable), e.g. --set solver.dt_fraction=0.1")
+
+
+def _progress():
+    """A progress printer for stderr (unless -q): a line every output.progress_interval_s of wall time."""
+    if opts.state.verbosity < 0:
+        return None
+
+    def show(p):
+        total = f"/{p.total_steps}" if p.total_steps else ""
+        eta = f", ETA {p.eta_s:.0f} s" if p.eta_s is not None else ""
+        sys.stderr.write(f"dem-run: [{p.phase}] step {p.step}{total}, t = {p.sim_time:.4f} s{eta}, "
+                         f"{p.particles_per_s:.3g} particle-steps/s\n")
+        sys.stderr.flush()
+
+    return show
+
+
+def _done(res, what: str) -> None:
+    if opts.state.verbosity >= 0:
+        sys.stderr.write(f"dem-run: {what} {res.path}: {res.steps} steps, {res.sim_time_s:.4g} s simulated in "
+                         f"{res.wall_time_s:.1f} s ({res.particle_steps_per_s:.3g} particle-steps/s)\n")
 
 
 @opts.group("dem-run")
 def cli():
-    """dem-run: stage of the beakplanter toolchain (see the README)."""
+    """dem-run: multi-sphere DEM (Hertz-Mindlin + JKR) of a soil bin and a moving planter mesh.
+
+    SCENE is a TOML scene file or a preset name (paper, default, test; see 'dem-run presets').
+    """
+
+
+@cli.command()
+@opts.common
+@click.option("--show", metavar="NAME", default=None, help="print this preset as a scene file to start from")
+def presets(show):
+    """List the embedded presets (or print one as a scene file)."""
+    from dem_run import scene as sc
+
+    if show is not None:
+        click.echo(sc.preset_text(show), nl=False)
+        return
+    rows = []
+    for name in sc.PRESETS:
+        s = sc.load(name)
+        rep = s.rayleigh()
+        r0, r1 = s.particles.radius_range_m
+        rows.append(dict(name=name, particles=s.particles.count, coarse_grain=s.particles.coarse_grain,
+                         radius_mm=[r0 * 1e3, r1 * 1e3], dt_s=rep.dt_s, description=s.scene.description))
+        click.echo(f"{name:8s} {s.particles.count:7d} clumps  r = {r0 * 1e3:.2f}-{r1 * 1e3:.2f} mm  "
+                   f"coarse_grain {s.particles.coarse_grain:g}  dt = {rep.dt_s:.3g} s  {s.scene.description}")
+    opts.emit_summary(metrics={"presets": rows})
+
+
+@cli.command()
+@opts.common
+@click.argument("scene")
+@set_opt
+def rayleigh(scene, overrides):
+    """Print the time step SCENE would use and why."""
+    from dem_run import scene as sc
+
+    s = sc.load(scene, list(overrides))
+    rep = s.rayleigh()
+    click.echo(f"Rayleigh step T_R = {rep.rayleigh_s:.6g} s  (pi R sqrt(rho/G)/(0.1631 nu + 0.8766), "
+               f"material {rep.material})")
+    click.echo(f"smallest component radius R = {rep.radius_m * 1e3:.6g} mm")
+    click.echo(f"dt_fraction = {rep.dt_fraction:g}")
+    click.echo(f"dt = {rep.dt_s:.6g} s")
+    opts.emit_summary(metrics={"rayleigh_s": rep.rayleigh_s, "radius_m": rep.radius_m,
+                               "dt_fraction": rep.dt_fraction, "dt_s": rep.dt_s})
+
+
+@cli.command()
+@opts.common
+@click.argument("scene", required=False)
+@opts.path_out_opt(required=False, help="output HDF5 file (H5MD; written atomically, with an .xmf sidecar)")
+@click.option("--resume", "resume", metavar="RUN.h5", default=None,
+              help="continue the interrupted run (run, bed or penetrate) that was writing RUN.h5")
+@opts.seed_opt
+@opts.threads_opt
+@set_opt
+def run(scene, out, resume, seed, threads, overrides):
+    """Run SCENE (particles poured into the bin, walls, meshes) for solver.duration_s."""
+    from dem_run import run as rn
+
+    if resume is not None:
+        if scene is not None or out is not None:
+            raise click.UsageError("--resume RUN.h5 takes no SCENE and no -o (it continues RUN.h5)")
+        res = rn.resume_run(resume, threads=threads, progress=_progress())
+        _done(res, "resumed")
+        opts.emit_summary(outputs=[str(res.path)], metrics=_summary(res))
+        return
+    if scene is None or out is None:
+        raise click.UsageError("give SCENE and -o RUN.h5 (or --resume RUN.h5)")
+    prov = provenance.make(tool="dem-run", seed=seed, inputs=[] if _is_preset(scene) else [scene])
+    res = rn.run_scene(scene, out, seed=seed, threads=threads, overrides=overrides, provenance=prov,
+                       progress=_progress())
+    _done(res, "wrote")
+    opts.emit_summary(outputs=[out], metrics=_summary(res))
+
+
+def _is_preset(ref: str) -> bool:
+    from dem_run import scene as sc
+
+    return sc.is_preset(ref)
+
+
+def _summary(res) -> dict:
+    return {"steps": res.steps, "sim_time_s": res.sim_time_s, "wall_time_s": res.wall_time_s,
+            "particle_steps_per_s": res.particle_steps_per_s, **{k: v for k, v in res.summary.items()
+                                                                  if isinstance(v, (int, float, bool))}}
+
+
+@cli.command()
+@opts.common
+@click.argument("scene")
+@opts.path_out_opt(help="output bed file (HDF5, schema dem_run.bed/1)")
+@opts.seed_opt
+@opts.threads_opt
+@set_opt
+@click.option("--force", is_flag=True, help="rebuild even if OUT holds a bed with the same parameters and seed")
+def bed(scene, out, seed, threads, overrides, force):
+    """Fill, settle, compact and relax the soil bin of SCENE (reused when unchanged)."""
+    from dem_run import bed as bd
+
+    prov = provenance.make(tool="dem-run", seed=seed, inputs=[] if _is_preset(scene) else [scene])
+    res = bd.make_bed(scene, out, seed=seed, threads=threads, overrides=overrides, provenance=prov,
+                      progress=_progress(), force=force)
+    if res is None:
+        if opts.state.verbosity >= 0:
+            sys.stderr.write(f"dem-run: {out}: bed with the same parameters and seed already there; reused\n")
+        opts.emit_summary(status="reused", outputs=[out])
+        return
+    _done(res, "wrote bed")
+    opts.emit_summary(outputs=[out], metrics=_summary(res))
+
+
+@cli.command()
+@opts.common
+@click.argument("bed_file", metavar="BED.h5")
+@click.argument("planter", metavar="PLANTER.stl")
+@opts.path_out_opt(help="output run file (HDF5, schema dem_run.run/1)")
+@opts.seed_opt
+@click.option("--run-id", default=None, help="DOE run id recorded in the run and its metrics")
+@click.option("--offset-seed", is_flag=True,
+              help="replicate: shift the planter sideways by a random offset (up to one particle diameter) "
+                   "drawn from --seed, on the same bed")
+@opts.threads_opt
+def penetrate(bed_file, planter, out, seed, run_id, offset_seed, threads):
+    """Drive PLANTER.stl (mm) into BED.h5: down to depth, dwell, withdraw, hold."""
+    from dem_run import penetrate as pn
+
+    prov = provenance.make(tool="dem-run", seed=seed, inputs=[bed_file, planter])
+    res = pn.penetrate(bed_file, planter, out, seed=seed, offset_seed=offset_seed, run_id=run_id, threads=threads,
+                       provenance=prov, progress=_progress())
+    _done(res, "wrote")
+    opts.emit_summary(outputs=[out], metrics=_summary(res))
+
+
+@cli.command()
+@opts.common
+@click.argument("run_file", metavar="RUN.h5")
+@opts.out_opt(help="metrics JSON (schema dem_run.metrics/1); '-' is stdout")
+@click.option("--csv", "csv_path", type=click.Path(dir_okay=False), default=None,
+              help="also write the force-depth curve as CSV")
+@click.option("--plot", "plot_dir", type=click.Path(file_okay=False), default=None,
+              help="also draw force_depth.png (Fig. 11a) and velocity_field.png (Fig. 10) into this folder")
+def metrics(run_file, out, csv_path, plot_dir):
+    """Peak resistance, adhered mass, energy and cost of a penetration run."""
+    from dem_run import formats
+    from dem_run import metrics as mx
+
+    m, fd, data = mx.compute(run_file)
+    outputs = []
+    if csv_path:
+        mx.write_force_depth_csv(csv_path, fd)
+        outputs.append(csv_path)
+    if plot_dir:
+        outputs += mx.plot(plot_dir, m, fd, data)
+    formats.write_metrics(out, m, provenance.make(tool="dem-run", inputs=[run_file]))
+    opts.emit_summary(outputs=[out, *outputs], metrics=mx.metrics_json_ready(m))
 
 
 main = opts.entry(cli, "dem-run")

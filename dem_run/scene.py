@@ -59,7 +59,7 @@ class ParticlesSpec:
     size_max_mm: float = _opt(3.0, lo=0, lo_open=True, doc="largest size [mm]")
     coarse_grain: float = _opt(1.0, lo=0, lo_open=True, hi=50, doc="scale factor s on radii (γ·s)")
     mix: tuple = _opt((0.60, 0.25, 0.15), doc="fractions of single/double/triple clumps")
-    insert_packing: float = _opt(0.25, lo=0.01, hi=0.35, doc="bounding-sphere packing of random insertion")
+    insert_packing: float = _opt(0.25, lo=0.01, hi=0.4, doc="solid fraction of the random insertion column")
 
     @property
     def radius_range_m(self) -> tuple[float, float]:
@@ -83,12 +83,14 @@ class BinSpec:
 
 @dataclass(frozen=True)
 class BedSpec:
+    fill_max_speed_m_s: float = _opt(0.3, lo=0, lo_open=True,
+                                     doc="speed cap while the poured particles fall (until first calm check)")
     settle_rms_velocity_m_s: float = _opt(0.01, lo=0, lo_open=True,
                                           doc="settled when KE per particle < ½·m̄·v² with this v")
     settle_height_tol_mm: float = _opt(0.5, lo=0, lo_open=True, doc="bed height change per check counted stable")
     settle_check_s: float = _opt(0.05, lo=0, lo_open=True, doc="interval between settling checks [s]")
     settle_max_s: float = _opt(3.0, lo=0, lo_open=True, doc="give up settling after this [s]")
-    compact_pressure_kPa: float = _opt(10.0, lo=0, doc="plate pressure to reach (0 = no compaction) [kPa]")
+    compact_pressure_kPa: float = _opt(5.0, lo=0, doc="plate pressure to reach (0 = no compaction) [kPa]")
     compact_speed_m_s: float = _opt(0.1, lo=0, lo_open=True, doc="plate speed [m/s]")
     compact_hold_s: float = _opt(0.05, lo=0, doc="time at the target pressure [s]")
     compact_max_s: float = _opt(2.0, lo=0, lo_open=True, doc="give up compacting after this [s]")

@@ -1,0 +1,282 @@
+"""``dem-run bed``: fill, settle, compact, lift and relax a soil bin (PHYSICS.md "The penetration experiment").
+
+1. Fill: random non-overlapping insertion of the clumps into a column over the bin (``dem_run.run``); while the
+   column falls, speeds are capped at ``bed.fill_max_speed_m_s`` (a gentle deposition; see ``_cap_speed``).
+2. Settle under gravity until the kinetic energy per particle is below ½·m̄·v² (``bed.settle_rms_velocity_m_s``)
+   and the bed height changed by less than ``bed.settle_height_tol_mm`` since the previous check, at two
+   consecutive checks (the paper's "low and nearly constant kinetic energy and no obvious change in bed height").
+3. Compact: a flat plate (frictionless and non-cohesive, so that it does not lift soil when it retracts) comes down
+   at ``bed.compact_speed_m_s`` until the pressure on it reaches ``bed.compact_pressure_kPa``, stays there for
+   ``bed.compact_hold_s``, then lifts clear of the bed.
+4. Relax for ``bed.relax_s``.
+
+The bed file (schema ``dem_run.bed/1``) records the scene, the seed, every phase's timing and the final state
+(``/bed``); ``bed_key`` is the hash of everything the bed depends on, so a bed with the same parameters and seed
+is reused instead of rebuilt.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from beakplanter import __version__
+from beakplanter.errors import InputError
+from dem_run import h5md
+from dem_run import run as rn
+from dem_run import scene as sc
+
+log = logging.getLogger(__name__)
+
+BED_SECTIONS = ("materials", "interactions", "particles", "bin", "bed")
+PLATE = "plate"
+
+
+def bed_key(scene: sc.Scene, seed: int) -> str:
+    """What a bed depends on: soil, particles, bin, bed protocol, the physics switches of the solver, the seed."""
+    s = scene.solver
+    solver = dict(dt_fraction=s.dt_fraction, integrator=s.integrator, contact=s.contact,
+                  friction_limit=s.friction_limit, skin=s.skin)
+    return scene.digest(BED_SECTIONS, seed=int(seed), solver=solver, version=__version__)
+
+
+def surface_height(pos: np.ndarray, radius: np.ndarray, lo_xy, hi_xy, cell: float) -> float:
+    """Bed surface: the median over a grid of columns (``cell`` wide) of the highest sphere top in each column."""
+    lo_xy = np.asarray(lo_xy, float)
+    hi_xy = np.asarray(hi_xy, float)
+    n = np.maximum(1, ((hi_xy - lo_xy) / cell).astype(int))
+    ij = np.clip(((pos[:, :2] - lo_xy) / (hi_xy - lo_xy) * n).astype(int), 0, n - 1)
+    flat = ij[:, 0] * n[1] + ij[:, 1]
+    top = np.full(n[0] * n[1], -np.inf)
+    np.maximum.at(top, flat, pos[:, 2] + radius)
+    top = top[np.isfinite(top)]
+    return float(np.median(top)) if len(top) else 0.0
+
+
+def bin_xy(scene: sc.Scene):
+    L, W = scene.bin.length_mm * 1e-3, scene.bin.width_mm * 1e-3
+    x0 = 0.0 if scene.bin.half_model else -L / 2
+    return (x0, -W / 2), (L / 2, W / 2), (L / 2 - x0) * W
+
+
+def _cap_speed(eng, vmax: float) -> None:
+    """Scale down bodies faster than ``vmax`` (and their spin with them) while the poured column falls.
+
+    The soil is soft (G = 1.5 MPa): a free fall of the inserted column would hit the floor at several m/s and
+    overlap by more than the stability watch allows, so the fill is a gentle, artificial deposition; the bed
+    then settles, is compacted and relaxes under its own dynamics.
+    """
+    v = eng.v
+    speed = np.linalg.norm(v, axis=1)
+    fast = speed > vmax
+    if np.any(fast):
+        f = vmax / speed[fast]
+        v[fast] *= f[:, None]
+        eng.L[fast] *= f[:, None]
+
+
+def _plane_point(eng, k) -> np.ndarray:
+    return np.array(eng.pl_p[k], dtype=float)
+
+
+class BedProtocol(rn.Protocol):
+    kind = "bed"
+
+    def __init__(self, setup: rn.Setup, mean_mass: float):
+        super().__init__()
+        s = setup.scene
+        self.setup = setup
+        self.spec = s.bed
+        self.dt = setup.rayleigh.dt_s
+        self.plate = setup.plane_names.index(PLATE)
+        self.lo_xy, self.hi_xy, self.area = bin_xy(s)
+        self.cell = 2 * s.particles.mean_diameter_m
+        self.ke_limit = 0.5 * mean_mass * self.spec.settle_rms_velocity_m_s ** 2
+        self.check_steps = max(1, int(round(self.spec.settle_check_s / self.dt)))
+        self.r_max = s.particles.radius_range_m[1]
+        self.state = dict(phase="settle", clamp=True, next_check=self.check_steps, last_height=None, stable=0,
+                          settled=False, settle_time_s=None, phase_until=None, pressure_max_Pa=0.0,
+                          compact_start_s=None, compact_reached_s=None, lift_done_s=None)
+
+    def observables(self, setup):
+        return super().observables(setup) + [h5md.Observable("plate_pressure", (), "Pa")]
+
+    def sample(self, eng, setup):
+        out = super().sample(eng, setup)
+        out["plate_pressure"] = self.pressure(eng)
+        return out
+
+    def pressure(self, eng) -> float:
+        return float(eng.wall_force(self.plate)[2] / self.area)
+
+    def height(self, eng) -> float:
+        sp = eng.spheres()
+        return surface_height(sp["pos"], sp["radius"], self.lo_xy, self.hi_xy, self.cell)
+
+    def top(self, eng) -> float:
+        sp = eng.spheres()
+        return float(np.max(sp["pos"][:, 2] + sp["radius"]))
+
+    def next_steps(self, eng, chunk):
+        st = self.state
+        ph = st["phase"]
+        if ph == "done":
+            return 0
+        if ph == "settle":
+            return int(max(1, min(chunk, st["next_check"] - eng.step)))
+        return chunk
+
+    def _set_plate(self, eng, z: float, vz: float) -> None:
+        eng.set_plane(self.plate, (0.0, 0.0, z), (0.0, 0.0, -1.0), (0.0, 0.0, vz))
+
+    def after(self, eng):
+        st = self.state
+        sp = self.spec
+        t = eng.time
+        ph = st["phase"]
+        if ph == "settle" and st["clamp"]:
+            _cap_speed(eng, sp.fill_max_speed_m_s)
+        if ph == "settle" and eng.step >= st["next_check"]:
+            st["next_check"] = eng.step + self.check_steps
+            h = self.height(eng)
+            ke = eng.kinetic_energy() / eng.n_bodies
+            calm = ke < self.ke_limit
+            steady = st["last_height"] is not None and abs(h - st["last_height"]) < sp.settle_height_tol_mm * 1e-3
+            if st["clamp"] and calm:
+                st["clamp"] = False  # from here on the bed settles by its own dynamics
+                calm = False
+            st["stable"] = st["stable"] + 1 if (calm and steady) else 0
+            st["last_height"] = h
+            log.debug("settle t=%.3f s: KE/particle %.3g J (limit %.3g), height %.4f m", t, ke, self.ke_limit, h)
+            if st["stable"] >= 2 or t >= sp.settle_max_s:
+                st["settled"] = st["stable"] >= 2
+                st["settle_time_s"] = t
+                if not st["settled"]:
+                    log.warning("bed not settled after %.3g s (KE/particle %.3g J, limit %.3g J); continuing",
+                                t, ke, self.ke_limit)
+                if sp.compact_pressure_kPa > 0:
+                    st["phase"] = "compact"
+                    st["compact_start_s"] = t
+                    self._set_plate(eng, self.top(eng) + 0.25 * self.r_max, -sp.compact_speed_m_s)
+                else:
+                    self._start_relax(eng)
+        elif ph == "compact":
+            p = self.pressure(eng)
+            st["pressure_max_Pa"] = max(st["pressure_max_Pa"], p)
+            if p >= sp.compact_pressure_kPa * 1e3:
+                st["phase"] = "hold"
+                st["compact_reached_s"] = t
+                st["phase_until"] = t + sp.compact_hold_s
+                self._set_plate(eng, _plane_point(eng, self.plate)[2], 0.0)
+            elif t - st["compact_start_s"] > sp.compact_max_s:
+                log.warning("plate pressure %.3g kPa below the target %.3g kPa after %.3g s; lifting the plate",
+                            p / 1e3, sp.compact_pressure_kPa, sp.compact_max_s)
+                self._start_lift(eng)
+        elif ph == "hold":
+            st["pressure_max_Pa"] = max(st["pressure_max_Pa"], self.pressure(eng))
+            if t >= st["phase_until"]:
+                self._start_lift(eng)
+        elif ph == "lift":
+            z = _plane_point(eng, self.plate)[2]
+            if z > self.top(eng) + 2 * self.r_max and abs(self.pressure(eng)) < 1e-9:
+                self._set_plate(eng, z, 0.0)
+                st["lift_done_s"] = t
+                self._start_relax(eng)
+        elif ph == "relax" and t >= st["phase_until"]:
+            st["phase"] = "done"
+
+    def _start_lift(self, eng):
+        self.state["phase"] = "lift"
+        self._set_plate(eng, _plane_point(eng, self.plate)[2], self.spec.compact_speed_m_s)
+
+    def _start_relax(self, eng):
+        self.state["phase"] = "relax"
+        self.state["phase_until"] = eng.time + self.spec.relax_s
+
+    def finish(self, eng, rf, setup):
+        st = self.state
+        sp = eng.spheres()
+        b = eng.bodies()
+        h = surface_height(sp["pos"], sp["radius"], self.lo_xy, self.hi_xy, self.cell)
+        mass = float(b["mass"].sum())
+        pairs, overlap = eng.contact_pairs()
+        touching = pairs[overlap > 0]
+        bodies = np.sort(sp["body"][touching], axis=1) if len(touching) else np.zeros((0, 2), np.int64)
+        bodies = bodies[bodies[:, 0] != bodies[:, 1]] if len(bodies) else bodies
+        n_contacts = len(np.unique(bodies, axis=0)) if len(bodies) else 0
+        summary = dict(surface_z_m=h, top_z_m=float(np.max(sp["pos"][:, 2] + sp["radius"])),
+                       bulk_density_kg_m3=mass / (self.area * h) if h > 0 else float("nan"),
+                       coordination_number=2.0 * n_contacts / eng.n_bodies, total_mass_kg=mass,
+                       n_bodies=int(eng.n_bodies), n_spheres=int(eng.n_spheres),
+                       ke_per_particle_J=eng.kinetic_energy() / eng.n_bodies, bed_time_s=float(eng.time),
+                       **{k: v for k, v in st.items() if k not in ("next_check", "stable", "phase_until")})
+        state = eng.get_state()
+        arrays = {f"state/{k}": v for k, v in state.items()}
+        arrays.update({f"body/{k}": v for k, v in b.items()})
+        rf.write_group("bed", arrays, {"summary_json": json.dumps(summary)})
+        return summary
+
+
+def _build(scene: sc.Scene, seed: int, threads):
+    rng = np.random.default_rng(seed)
+    parts = rn.draw_particles(scene, rng)
+    pos, top = rn.insert_particles(scene, parts, rng)
+    setup = rn.bin_setup(scene, top_z=top + scene.particles.radius_range_m[1])
+    eng = rn.make_engine(setup, dict(pos=pos, quat=parts["quat"], template=parts["template"], scale=parts["scale"]),
+                         threads)
+    proto = BedProtocol(setup, float(np.mean(eng.mass)))
+    return setup, eng, proto
+
+
+def existing_bed(out: Path, key: str) -> bool:
+    if not out.is_file():
+        return False
+    try:
+        data = h5md.open_run(out, h5md.BED_SCHEMA)
+    except InputError:
+        return False
+    return data.attrs.get("bed_key") == key
+
+
+def make_bed(scene_ref: str, out: str, *, seed: int = 0, threads: int | None = None, overrides=(),
+             provenance: dict, progress=None, force: bool = False) -> rn.RunResult | None:
+    """Build the bed into ``out``; returns None when ``out`` already holds a bed with the same key (reused)."""
+    scene = sc.load(scene_ref, list(overrides))
+    key = bed_key(scene, seed)
+    outp = Path(out)
+    if not force and existing_bed(outp, key):
+        log.info("%s: a bed with the same parameters and seed exists (bed_key %s...); reusing it", out, key[:12])
+        return None
+    setup, eng, proto = _build(scene, seed, threads)
+    resume = {"command": "bed", "scene": scene.to_dict(), "source": scene.source, "seed": seed}
+
+    def extra(rf):
+        rf.set_attrs("/", resume_json=resume, bed_key=key)
+
+    return rn.execute(out, schema=h5md.BED_SCHEMA, setup=setup, eng=eng, protocol=proto, provenance=provenance,
+                      parameters=rn.run_parameters(setup, seed, bed_key=key), progress=progress, write_extra=extra)
+
+
+def resume_bed(out, info: dict, *, threads=None, progress=None) -> rn.RunResult:
+    import h5py
+
+    scene = sc.from_dict(info["scene"], info.get("source", str(out)))
+    setup, eng, proto = _build(scene, int(info["seed"]), threads)
+    with h5py.File(rn.work_path(out), "r") as f:
+        prov = json.loads(f["parameters"].attrs["provenance_json"])
+    return rn.execute(out, schema=h5md.BED_SCHEMA, setup=setup, eng=eng, protocol=proto, provenance=prov,
+                      parameters={}, progress=progress, resume=True)
+
+
+def read_bed(path) -> tuple[sc.Scene, dict, dict, h5md.RunData]:
+    """(scene, summary, arrays of /bed, run data) of a bed file; refuses other schemas."""
+    data = h5md.open_run(path, h5md.BED_SCHEMA)
+    arrays, attrs = data.group("bed")
+    summary = attrs.get("summary_json", {})
+    if isinstance(summary, str):
+        summary = json.loads(summary)
+    scene = sc.from_dict(data.scene, f"{path}")
+    return scene, summary, arrays, data

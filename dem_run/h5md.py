@@ -1,0 +1,389 @@
+"""HDF5 state files in the H5MD 1.1 layout (STYLE.md §4), their reader, the XDMF sidecar and checkpoints.
+
+Layout (all float data in SI units, ``unit`` attributes on every time series)::
+
+    /h5md                      version = [1, 1]; author/name; creator/{name, version}
+    /particles/soil            the clumps (bodies)
+        box                    dimension = 3, boundary = none x 3; edges [m]
+        position, velocity, orientation, angular_velocity   {step, time, value[T, N, 3|4]}  (float32 frames)
+        id, species, radius, mass                           time-independent (N,) datasets
+    /particles/spheres         the component spheres (what ParaView shows)
+        box, position {step, time, value[T, Ns, 3]}; radius, body (clump id), species
+    /observables/<name>        {step, time, value[T, ...]}: wall/mesh forces and torques, planter position,
+                               kinetic energy, ... sampled every ``force_interval_steps``
+    /parameters                attributes: every scene value (``particles.count``...), dt, T_R, seed, model names;
+                               ``scene_json`` (the whole scene) and ``provenance_json``
+    /checkpoint                the engine state (float64 datasets) + attributes step, time, driver_json
+    /bed                       (bed files only) the relaxed bed's engine state and summary attributes
+
+The root attribute ``schema`` is ``dem_run.run/1`` or ``dem_run.bed/1``; :func:`open_run` refuses anything
+else with a message naming both. Frames are chunked per frame and gzip-4 compressed.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from beakplanter import __version__
+from beakplanter.atomic import atomic_open
+from beakplanter.errors import InputError
+from beakplanter.provenance import check_schema
+
+log = logging.getLogger(__name__)
+
+RUN_SCHEMA = "dem_run.run/1"
+BED_SCHEMA = "dem_run.bed/1"
+COMPRESSION = dict(compression="gzip", compression_opts=4, shuffle=True)
+
+UNITS = {"position": "m", "velocity": "m s-1", "orientation": "1", "angular_velocity": "s-1",
+         "force": "N", "torque": "N m", "offset": "m", "energy": "J", "pressure": "Pa", "height": "m"}
+
+
+def _series(group: h5py.Group, name: str, shape: tuple, dtype, unit: str, chunk_rows: int = 1) -> h5py.Group:
+    """An H5MD time-dependent element: step (int64), time (float64), value[T, *shape]."""
+    g = group.create_group(name)
+    g.create_dataset("step", shape=(0,), maxshape=(None,), dtype=np.int64, chunks=(max(chunk_rows, 64),))
+    g.create_dataset("time", shape=(0,), maxshape=(None,), dtype=np.float64, chunks=(max(chunk_rows, 64),))
+    g["time"].attrs["unit"] = "s"
+    chunks = (chunk_rows, *shape) if shape else (max(chunk_rows, 64),)
+    v = g.create_dataset("value", shape=(0, *shape), maxshape=(None, *shape), dtype=dtype, chunks=chunks,
+                         **COMPRESSION)
+    v.attrs["unit"] = unit
+    return g
+
+
+def _append(g: h5py.Group, steps, times, values) -> None:
+    steps = np.asarray(steps, np.int64).reshape(-1)
+    n = len(steps)
+    if n == 0:
+        return
+    values = np.asarray(values)
+    k = g["step"].shape[0]
+    for name, data in (("step", steps), ("time", np.asarray(times, float).reshape(-1)), ("value", values)):
+        ds = g[name]
+        ds.resize(k + n, axis=0)
+        ds[k:k + n] = data
+
+
+def _truncate(g: h5py.Group, n: int) -> None:
+    for name in ("step", "time", "value"):
+        g[name].resize(n, axis=0)
+
+
+def _flat_attrs(prefix: str, d: dict, out: dict) -> None:
+    for k, v in d.items():
+        key = f"{prefix}.{k}" if prefix else k
+        if isinstance(v, dict):
+            _flat_attrs(key, v, out)
+        elif isinstance(v, list) and v and isinstance(v[0], dict):
+            for i, item in enumerate(v):
+                _flat_attrs(f"{key}[{i}]", item, out)
+        else:
+            out[key] = v
+
+
+def _attr_value(v):
+    if isinstance(v, (list, tuple)):
+        try:
+            return np.asarray(v, dtype=float)
+        except (TypeError, ValueError):
+            return json.dumps(v)
+    if v is None:
+        return "none"
+    return v
+
+
+@dataclass
+class Observable:
+    """A sampled quantity: its name, the shape of one sample and its unit."""
+
+    name: str
+    shape: tuple
+    unit: str
+
+
+class RunFile:
+    """Writer of one run (or bed) file, opened on a working path; see the module docstring for the layout.
+
+    Observables are buffered in memory and flushed at every checkpoint and at :meth:`close`, so that a
+    checkpoint always describes a consistent file.
+    """
+
+    def __init__(self, path: str | os.PathLike, mode: str = "w"):
+        self.path = Path(path)
+        self.h5 = h5py.File(self.path, mode)
+        self._buf: dict[str, list] = {}
+
+    # --- creation ---------------------------------------------------------------------------------------
+    @classmethod
+    def create(cls, path, *, schema: str, scene_dict: dict, parameters: dict, provenance: dict,
+               static: dict, box_lo, box_hi, observables: list[Observable]) -> RunFile:
+        """Create the layout. ``static``: body ``species`` (template), ``radius`` (component radius), ``mass``,
+        ``material``; sphere ``sphere_radius``, ``sphere_body``."""
+        self = cls(path, "w")
+        f = self.h5
+        f.attrs["schema"] = schema
+        h = f.create_group("h5md")
+        h.attrs["version"] = np.array([1, 1], dtype=np.int32)
+        h.create_group("author").attrs["name"] = "beakplanter"
+        c = h.create_group("creator")
+        c.attrs["name"] = "dem-run"
+        c.attrs["version"] = __version__
+        nb = len(static["radius"])
+        ns = len(static["sphere_radius"])
+        lo, hi = np.asarray(box_lo, float), np.asarray(box_hi, float)
+        for group, n in (("soil", nb), ("spheres", ns)):
+            g = f.create_group(f"particles/{group}")
+            box = g.create_group("box")
+            box.attrs["dimension"] = np.int32(3)
+            box.attrs["boundary"] = np.array([b"none"] * 3)
+            box.create_dataset("edges", data=hi - lo).attrs["unit"] = "m"
+            box.create_dataset("offset", data=lo).attrs["unit"] = "m"
+            rows = max(1, min(n, 65536))
+            _series(g, "position", (n, 3), np.float32, "m", 1).attrs["chunk_rows"] = rows
+        soil = f["particles/soil"]
+        _series(soil, "velocity", (nb, 3), np.float32, UNITS["velocity"])
+        _series(soil, "orientation", (nb, 4), np.float32, "1")
+        _series(soil, "angular_velocity", (nb, 3), np.float32, UNITS["angular_velocity"])
+        soil.create_dataset("id", data=np.arange(nb, dtype=np.int64))
+        soil.create_dataset("species", data=np.asarray(static["species"], np.int32))
+        soil["species"].attrs["names"] = np.array([b"single", b"double", b"triple"])
+        soil.create_dataset("radius", data=np.asarray(static["radius"], float)).attrs["unit"] = "m"
+        soil.create_dataset("mass", data=np.asarray(static["mass"], float)).attrs["unit"] = "kg"
+        soil.create_dataset("material", data=np.asarray(static["material"], np.int32))
+        sph = f["particles/spheres"]
+        sph.create_dataset("radius", data=np.asarray(static["sphere_radius"], float)).attrs["unit"] = "m"
+        sph.create_dataset("body", data=np.asarray(static["sphere_body"], np.int64))
+        sph.create_dataset("species", data=np.asarray(static["species"], np.int32)[static["sphere_body"]])
+        obs = f.create_group("observables")
+        for o in observables:
+            _series(obs, o.name, o.shape, np.float64, o.unit, 256)
+        par = f.create_group("parameters")
+        flat: dict = {}
+        _flat_attrs("", scene_dict, flat)
+        _flat_attrs("", parameters, flat)
+        for k, v in flat.items():
+            par.attrs[k] = _attr_value(v)
+        par.attrs["scene_json"] = json.dumps(scene_dict, sort_keys=True)
+        par.attrs["parameters_json"] = json.dumps(parameters, sort_keys=True, default=float)
+        par.attrs["provenance_json"] = json.dumps(provenance, sort_keys=True)
+        return self
+
+    # --- writing ----------------------------------------------------------------------------------------
+    def write_frame(self, step: int, time: float, bodies: dict, spheres: dict) -> None:
+        soil = self.h5["particles/soil"]
+        for name, key in (("position", "pos"), ("velocity", "vel"), ("orientation", "quat"),
+                          ("angular_velocity", "omega")):
+            _append(soil[name], [step], [time], bodies[key][None].astype(np.float32))
+        _append(self.h5["particles/spheres/position"], [step], [time], spheres["pos"][None].astype(np.float32))
+
+    def sample(self, name: str, step: int, time: float, value) -> None:
+        self._buf.setdefault(name, []).append((step, time, np.asarray(value, float)))
+
+    def flush(self) -> None:
+        for name, rows in self._buf.items():
+            if rows:
+                g = self.h5[f"observables/{name}"]
+                _append(g, [r[0] for r in rows], [r[1] for r in rows], np.stack([r[2] for r in rows]))
+        self._buf = {}
+        self.h5.flush()
+
+    def write_checkpoint(self, step: int, time: float, state: dict, driver: dict) -> None:
+        """Flush, then replace /checkpoint with ``state`` (engine arrays) and ``driver`` (JSON-able)."""
+        self.flush()
+        if "checkpoint" in self.h5:
+            del self.h5["checkpoint"]
+        g = self.h5.create_group("checkpoint")
+        for k, v in state.items():
+            g.create_dataset(k, data=np.asarray(v))
+        g.attrs["step"] = int(step)
+        g.attrs["time"] = float(time)
+        g.attrs["driver_json"] = json.dumps(driver, sort_keys=True)
+        g.attrs["frames"] = int(self.h5["particles/soil/position/step"].shape[0])
+        g.attrs["observables_json"] = json.dumps({name: int(self.h5[f"observables/{name}/step"].shape[0])
+                                                  for name in self.h5["observables"]})
+        self.h5.flush()
+
+    def write_group(self, name: str, arrays: dict, attrs: dict) -> None:
+        """A named group of arrays and attributes (the bed state, the metrics inputs)."""
+        if name in self.h5:
+            del self.h5[name]
+        g = self.h5.create_group(name)
+        for k, v in arrays.items():
+            g.create_dataset(k, data=np.asarray(v))
+        for k, v in attrs.items():
+            g.attrs[k] = json.dumps(v) if isinstance(v, (dict, list)) else v
+
+    def set_attrs(self, path: str, **attrs) -> None:
+        g = self.h5[path]
+        for k, v in attrs.items():
+            g.attrs[k] = json.dumps(v) if isinstance(v, (dict, list)) else v
+
+    def close(self) -> None:
+        if self.h5.id.valid:
+            self.flush()
+            self.h5.close()
+
+    # --- resuming ---------------------------------------------------------------------------------------
+    def read_checkpoint(self) -> tuple[int, float, dict, dict]:
+        """(step, time, state, driver) of the last checkpoint; truncates what was written after it."""
+        if "checkpoint" not in self.h5:
+            raise InputError(f"{self.path}: has no checkpoint to resume from; start the run again")
+        g = self.h5["checkpoint"]
+        state = {k: g[k][()] for k in g}
+        nframes = int(g.attrs["frames"])
+        for grp in ("particles/soil", "particles/spheres"):
+            for name in self.h5[grp]:
+                el = self.h5[f"{grp}/{name}"]
+                if isinstance(el, h5py.Group) and "value" in el:
+                    _truncate(el, nframes)
+        for name, n in json.loads(g.attrs["observables_json"]).items():
+            _truncate(self.h5[f"observables/{name}"], n)
+        self._buf = {}
+        return int(g.attrs["step"]), float(g.attrs["time"]), state, json.loads(g.attrs["driver_json"])
+
+
+# --- reading --------------------------------------------------------------------------------------------
+
+@dataclass
+class RunData:
+    """What a finished run or bed file holds (arrays loaded; frames left in the file, read on demand)."""
+
+    path: Path
+    schema: str
+    scene: dict
+    parameters: dict
+    provenance: dict
+    observables: dict  # name -> (step, time, value)
+    attrs: dict  # root attributes beyond the schema (summary figures)
+
+    def frame(self, k: int = -1) -> dict:
+        """Frame ``k`` (default: the last): ``time``, bodies ``pos, vel, quat, omega``, spheres ``sphere_pos``."""
+        with h5py.File(self.path, "r") as f:
+            soil = f["particles/soil"]
+            n = soil["position/step"].shape[0]
+            if n == 0:
+                raise InputError(f"{self.path}: holds no particle frames")
+            k = k % n
+            out = {"time": float(soil["position/time"][k]), "step": int(soil["position/step"][k])}
+            for name, key in (("position", "pos"), ("velocity", "vel"), ("orientation", "quat"),
+                              ("angular_velocity", "omega")):
+                out[key] = soil[f"{name}/value"][k].astype(float)
+            out["sphere_pos"] = f["particles/spheres/position/value"][k].astype(float)
+            out["sphere_radius"] = f["particles/spheres/radius"][()]
+            out["sphere_body"] = f["particles/spheres/body"][()]
+            out["mass"] = soil["mass"][()]
+            out["species"] = soil["species"][()]
+            out["radius"] = soil["radius"][()]
+        return out
+
+    def n_frames(self) -> int:
+        with h5py.File(self.path, "r") as f:
+            return int(f["particles/soil/position/step"].shape[0])
+
+    def group(self, name: str) -> tuple[dict, dict]:
+        """Arrays and attributes of a named group (``bed``, ``checkpoint``, ``adhesion``)."""
+        with h5py.File(self.path, "r") as f:
+            if name not in f:
+                raise InputError(f"{self.path}: has no /{name} group; was it written by this dem-run?")
+            g = f[name]
+            arrays = {}
+            g.visititems(lambda k, obj: arrays.__setitem__(k, obj[()]) if isinstance(obj, h5py.Dataset) else None)
+            attrs = {k: _decode_attr(v) for k, v in g.attrs.items()}
+        return arrays, attrs
+
+
+def _decode_attr(v):
+    if isinstance(v, bytes):
+        v = v.decode()
+    if isinstance(v, str) and v[:1] in "[{":
+        try:
+            return json.loads(v)
+        except json.JSONDecodeError:
+            return v
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def open_run(path: str | os.PathLike, expect: str | tuple[str, ...] = (RUN_SCHEMA, BED_SCHEMA)) -> RunData:
+    """Read a dem-run HDF5 file, refusing files of another schema (one-line InputError/SchemaError)."""
+    path = Path(path)
+    expect = (expect,) if isinstance(expect, str) else tuple(expect)
+    if not path.is_file():
+        raise InputError(f"{path}: no such file")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise InputError(f"{path}: not an HDF5 file ({exc}); give a file written by dem-run") from None
+    with f:
+        schema = f.attrs.get("schema")
+        if isinstance(schema, bytes):
+            schema = schema.decode()
+        if schema is None or "h5md" not in f:
+            raise InputError(f"{path}: not a dem-run H5MD file (no schema attribute); expected {' or '.join(expect)}")
+        if not any(str(schema).partition("/")[0] == e.partition("/")[0] for e in expect):
+            raise InputError(f"{path}: schema {schema!r} is not {' or '.join(repr(e) for e in expect)}; "
+                             f"wrong kind of file")
+        check_schema(schema, next(e for e in expect if e.partition("/")[0] == str(schema).partition("/")[0]),
+                     str(path))
+        par = f["parameters"].attrs
+        scene = json.loads(par["scene_json"])
+        params = json.loads(par["parameters_json"])
+        prov = json.loads(par["provenance_json"])
+        obs = {}
+        for name, g in f["observables"].items():
+            obs[name] = (g["step"][()], g["time"][()], g["value"][()])
+        attrs = {k: _decode_attr(v) for k, v in f.attrs.items() if k != "schema"}
+    return RunData(path, str(schema), scene, params, prov, obs, attrs)
+
+
+# --- XDMF sidecar ---------------------------------------------------------------------------------------
+
+def write_xdmf(xmf_path: str | os.PathLike, h5_name: str, times, n_spheres: int) -> None:
+    """An XDMF 3 temporal collection of the sphere frames (Polyvertex + radius/body attributes) for ParaView.
+
+    ``h5_name`` is the HDF5 file name as seen from the sidecar's folder (the final name, not a temporary one).
+    """
+    times = np.asarray(times, float)
+    n = int(n_spheres)
+    t_all = len(times)
+    src = f"{h5_name}:/particles/spheres"
+    lines = ['<?xml version="1.0" ?>', '<Xdmf Version="3.0">', "  <Domain>",
+             '    <Grid Name="spheres" GridType="Collection" CollectionType="Temporal">']
+    for k, t in enumerate(times):
+        lines += [
+            f'      <Grid Name="frame{k}" GridType="Uniform">',
+            f'        <Time Value="{t:.9g}"/>',
+            f'        <Topology TopologyType="Polyvertex" NumberOfElements="{n}"/>',
+            '        <Geometry GeometryType="XYZ">',
+            f'          <DataItem ItemType="HyperSlab" Dimensions="1 {n} 3" Type="HyperSlab">',
+            f'            <DataItem Dimensions="3 3" Format="XML">{k} 0 0 1 1 1 1 {n} 3</DataItem>',
+            f'            <DataItem Dimensions="{t_all} {n} 3" NumberType="Float" Precision="4" '
+            f'Format="HDF">{src}/position/value</DataItem>',
+            "          </DataItem>",
+            "        </Geometry>",
+            '        <Attribute Name="radius" AttributeType="Scalar" Center="Node">',
+            f'          <DataItem Dimensions="{n}" NumberType="Float" Precision="8" Format="HDF">{src}/radius'
+            "</DataItem>",
+            "        </Attribute>",
+            '        <Attribute Name="body" AttributeType="Scalar" Center="Node">',
+            f'          <DataItem Dimensions="{n}" NumberType="Int" Precision="8" Format="HDF">{src}/body</DataItem>',
+            "        </Attribute>",
+            "      </Grid>",
+        ]
+    lines += ["    </Grid>", "  </Domain>", "</Xdmf>", ""]
+    with atomic_open(xmf_path) as fh:
+        fh.write("\n".join(lines))
+
+
+def xdmf_path(h5_path: str | os.PathLike) -> Path:
+    p = Path(h5_path)
+    return p.with_suffix(".xmf")

@@ -1,0 +1,243 @@
+"""``dem-run metrics``: the responses of a penetration run (peak resistance Y1, adhered mass Y2) and its figures.
+
+* Penetration resistance: the force *on the planter* along +z (opposing its downward motion), × 2 for a half
+  model. Peak = its maximum during the downward stroke; ``peak_resistance_smoothed_N`` is the peak after a
+  centred moving average over ``penetration.moving_average_mm`` of tip travel.
+* Depth: bed surface (median of the column tops, ``dem_run.bed.surface_height``) minus tip height.
+* Adhered mass: the three definitions of PHYSICS.md, found at the end of the run (``/adhesion``), × 2 for a half
+  model; ``contact`` is the response.
+* Energy: work done by the planter on the soil, Σ −F·Δx over the samples of the whole stroke.
+* Checks: the force before the tip reaches the surface (clear of it by one mean particle diameter) should be zero
+  within noise; every particle is still in the bin (mass conserved).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from beakplanter.atomic import atomic_open, atomic_path
+from beakplanter.errors import InputError
+from dem_run import h5md
+from dem_run.formats import Metrics
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class ForceDepth:
+    time_s: np.ndarray
+    tip_z_m: np.ndarray
+    depth_m: np.ndarray
+    force_N: np.ndarray  # (T, 3) on the planter (full-model equivalent)
+    resistance_N: np.ndarray
+    descending: np.ndarray  # bool mask: the downward stroke
+
+
+def load_penetration(path) -> tuple[h5md.RunData, ForceDepth]:
+    data = h5md.open_run(path, h5md.RUN_SCHEMA)
+    if data.attrs.get("driver_kind") != "penetrate" or "planter_force" not in data.observables:
+        raise InputError(f"{path}: not a penetration run (made by '{data.attrs.get('driver_kind', '?')}'); "
+                         f"run 'dem-run penetrate BED.h5 PLANTER.stl -o {Path(path).name}' first")
+    p = data.parameters
+    st = p["stroke"]
+    k = float(p.get("symmetry_factor", 1.0))
+    _, t, f = data.observables["planter_force"]
+    _, _, off = data.observables["planter_offset"]
+    tip = st["tip_start_z"] + off[:, 2]
+    depth = st["surface_z"] - tip
+    force = f * k
+    desc = t <= st["t_reach_depth"] + 1e-12
+    return data, ForceDepth(t, tip, depth, force, force[:, 2], desc)
+
+
+def moving_average(y: np.ndarray, width: int) -> np.ndarray:
+    """Centred running mean over ``width`` samples (shrinking at the ends)."""
+    if width <= 1 or len(y) == 0:
+        return y.copy()
+    h = width // 2
+    c = np.concatenate([[0.0], np.cumsum(y)])
+    i = np.arange(len(y))
+    lo = np.maximum(0, i - h)
+    hi = np.minimum(len(y), i + h + 1)
+    return (c[hi] - c[lo]) / (hi - lo)
+
+
+def compute(path) -> tuple[Metrics, ForceDepth, h5md.RunData]:
+    data, fd = load_penetration(path)
+    p = data.parameters
+    scene = data.scene
+    spec = scene["penetration"]
+    k = float(p.get("symmetry_factor", 1.0))
+    d = fd.descending
+    if not np.any(d):
+        raise InputError(f"{path}: no force samples during the downward stroke; rerun with a smaller "
+                         f"output.force_interval_steps")
+    res_d = fd.resistance_N[d]
+    i = int(np.argmax(res_d))
+    peak = float(res_d[i])
+    depth_at_peak = float(fd.depth_m[d][i] * 1e3)
+    dz = np.abs(np.diff(fd.tip_z_m[d])).mean() if d.sum() > 1 else 0.0
+    width = int(round(spec["moving_average_mm"] * 1e-3 / dz)) if dz > 0 else 1
+    smooth = moving_average(res_d, width)
+    js = int(np.argmax(smooth))
+    adhesion_arrays, adhesion_attrs = data.group("adhesion")
+    raw = adhesion_attrs["mass_g_json"]
+    raw = json.loads(raw) if isinstance(raw, str) else raw
+    adhered = {key: float(v) * k for key, v in raw.items()}
+    _, _, offv = data.observables["planter_offset"]
+    dx = np.diff(offv, axis=0)
+    energy = float(-np.sum(np.einsum("ij,ij->i", fd.force_N[1:], dx)))
+    bed = p.get("bed_summary", {})
+    r_mean = _mean_diameter(scene)
+    clear = fd.depth_m < -r_mean
+    pre = float(np.max(np.abs(fd.force_N[clear]))) if np.any(clear) else float("nan")
+    last = data.frame(-1)
+    lo = np.asarray(p.get("box_lo", [-np.inf] * 3))
+    hi = np.asarray(p.get("box_hi", [np.inf] * 3))
+    inside = np.all(np.isfinite(last["pos"]), axis=1) & np.all((last["pos"] >= lo) & (last["pos"] <= hi), axis=1)
+    wall = float(data.attrs.get("wall_time_s", float("nan")))
+    extra = dict(
+        peak_resistance_smoothed_N=float(smooth[js]),
+        depth_at_smoothed_peak_mm=float(fd.depth_m[d][js] * 1e3),
+        moving_average_mm=float(spec["moving_average_mm"]),
+        max_depth_mm=float(fd.depth_m.max() * 1e3),
+        energy_J=energy,
+        force_before_contact_N=pre,
+        adhesion_definition=spec["adhesion"],
+        adhered_particles_contact=int(len(adhesion_arrays.get("contact", []))),
+        wall_time_s=wall,
+        particle_steps_per_s=float(data.attrs.get("particle_steps_per_s", float("nan"))),
+        sphere_steps_per_s=float(data.attrs.get("n_spheres", 0)) * float(data.attrs.get("steps", 0)) / wall
+        if wall > 0 else float("nan"),
+        steps=int(data.attrs.get("steps", 0)),
+        dt_s=float(p["dt_s"]),
+        n_particles=int(data.attrs.get("n_bodies", 0)),
+        particles_lost=int(np.sum(~inside)),
+        half_model=bool(scene["bin"]["half_model"]),
+        bed_bulk_density_kg_m3=bed.get("bulk_density_kg_m3"),
+        bed_coordination_number=bed.get("coordination_number"),
+        bed_surface_mm=float(p["stroke"]["surface_z"] * 1e3),
+        planter_offset_mm=[1e3 * x for x in p.get("planter_offset_m", [0.0, 0.0])],
+        seed=p.get("seed"),
+        replicate=p.get("replicate"),
+        scene=scene["scene"]["name"],
+        contact_model=scene["solver"]["contact"],
+        friction_limit=scene["solver"]["friction_limit"],
+        coarse_grain=scene["particles"]["coarse_grain"],
+    )
+    run_id = p.get("run_id")
+    m = Metrics(peak, depth_at_peak, adhered, None if run_id in (None, "") else str(run_id), extra=extra)
+    return m, fd, data
+
+
+def _mean_diameter(scene: dict) -> float:
+    p = scene["particles"]
+    div = 1.0 if p["size_basis"] == "component" else 2.0
+    return (p["size_min_mm"] + p["size_max_mm"]) * p["coarse_grain"] * 1e-3 / div
+
+
+def write_force_depth_csv(path, fd: ForceDepth) -> None:
+    with atomic_open(path) as fh:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(["time_s", "tip_z_mm", "depth_mm", "resistance_N", "force_x_N", "force_y_N", "force_z_N",
+                    "descending"])
+        for t, z, d, r, f, de in zip(fd.time_s, fd.tip_z_m, fd.depth_m, fd.resistance_N, fd.force_N,
+                                     fd.descending, strict=True):
+            w.writerow([f"{t:.6g}", f"{z * 1e3:.6g}", f"{d * 1e3:.6g}", f"{r:.6g}", f"{f[0]:.6g}", f"{f[1]:.6g}",
+                        f"{f[2]:.6g}", int(de)])
+
+
+def plot(dirpath, m: Metrics, fd: ForceDepth, data: h5md.RunData) -> list[str]:
+    """Fig. 11a (resistance against depth) and Fig. 10 (mid-plane soil velocity field at the peak) as PNGs."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    d = Path(dirpath)
+    if not d.is_dir():
+        raise InputError(f"{d}: plot folder does not exist; create it first")
+    name = data.scene["scene"]["name"]
+    outs = []
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(fd.depth_m[fd.descending] * 1e3, fd.resistance_N[fd.descending], lw=1.2, label="downward stroke")
+    ax.plot(fd.depth_m[~fd.descending] * 1e3, fd.resistance_N[~fd.descending], lw=0.8, alpha=0.6,
+            label="dwell and withdrawal")
+    ax.plot([m.depth_at_peak_mm], [m.peak_resistance_N], "o", color="C3",
+            label=f"peak {m.peak_resistance_N:.2f} N at {m.depth_at_peak_mm:.1f} mm")
+    ax.axhline(0, color="k", lw=0.5)
+    ax.set_xlabel("depth of the tip below the bed surface [mm]")
+    ax.set_ylabel("penetration resistance [N]")
+    ax.set_title(f"penetration resistance ({name}{', ' + m.run_id if m.run_id else ''})")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    p1 = d / "force_depth.png"
+    with atomic_path(p1) as tmp:
+        fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    outs.append(str(p1))
+    outs.append(_velocity_field(d, m, fd, data, plt))
+    return outs
+
+
+def _velocity_field(d: Path, m: Metrics, fd: ForceDepth, data: h5md.RunData, plt) -> str:
+    """Soil velocities in a slab one mean diameter thick around the planter's mid-plane (y = planter y)."""
+    with_frames = data.n_frames()
+    import h5py
+
+    with h5py.File(data.path, "r") as f:
+        ftimes = f["particles/soil/position/time"][()]
+    t_peak = float(fd.time_s[fd.descending][int(np.argmax(fd.resistance_N[fd.descending]))])
+    k = int(np.argmin(np.abs(ftimes - t_peak))) if with_frames else -1
+    fr = data.frame(k)
+    place = np.asarray(data.parameters.get("planter_place_m", [0, 0, 0]))
+    slab = _mean_diameter(data.scene)
+    sel = np.abs(fr["pos"][:, 1] - place[1]) < slab
+    pos, vel = fr["pos"][sel], fr["vel"][sel]
+    speed = np.linalg.norm(vel, axis=1)
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    q = ax.quiver(pos[:, 0] * 1e3, pos[:, 2] * 1e3, vel[:, 0], vel[:, 2], speed, cmap="viridis",
+                  angles="xy", scale_units="xy", scale=None, width=0.003)
+    fig.colorbar(q, ax=ax, label="particle speed [m/s]")
+    try:
+        arrays, _ = data.group("planter")
+        j = int(np.argmin(np.abs(fd.time_s - fr["time"])))
+        _draw_section(ax, arrays["vertices"], arrays["triangles"], arrays["place"], fd.tip_z_m[j], place[1])
+    except InputError:
+        pass
+    surface = data.parameters["stroke"]["surface_z"] * 1e3
+    ax.axhline(surface, color="0.5", lw=0.6, ls="--")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("z [mm]")
+    ax.set_title(f"soil velocity on the mid-plane at t = {fr['time']:.3f} s (frame nearest the peak)")
+    fig.tight_layout()
+    p = d / "velocity_field.png"
+    with atomic_path(p) as tmp:
+        fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    return str(p)
+
+
+def _draw_section(ax, verts, tris, place, tip_z, y0):
+    """Outline of the planter where the plane y = y0 cuts it, at tip height ``tip_z``."""
+    import trimesh
+
+    v = np.asarray(verts) + np.asarray(place)
+    v[:, 2] += tip_z - v[:, 2].min()
+    mesh = trimesh.Trimesh(v, np.asarray(tris), process=False)
+    segs = trimesh.intersections.mesh_plane(mesh, plane_normal=[0, 1, 0], plane_origin=[0, y0, 0])
+    for s in segs:
+        ax.plot(s[:, 0] * 1e3, s[:, 2] * 1e3, color="k", lw=1.0)
+
+
+def metrics_json_ready(m: Metrics) -> dict:
+    return {"peak_resistance_N": m.peak_resistance_N, "depth_at_peak_mm": m.depth_at_peak_mm,
+            "adhered_mass_g": m.adhered_mass_g, **{k: v for k, v in m.extra.items() if np.isscalar(v)}}
+

@@ -1,0 +1,223 @@
+"""``dem-run penetrate``: the planter stroke of PHYSICS.md into a prepared bed, with the planter as a kinematic mesh.
+
+The planter STL (millimetres, tip at the origin, body along +z; the cross-stage contract) is placed with its tip
+``penetration.start_gap_mm`` above the bed surface, moved down at ``speed_m_s`` to ``depth_mm`` below the surface,
+held for ``dwell_s``, withdrawn at the same speed to ``withdraw_above_mm`` above the original surface and held for
+``hold_s``. Forces, torque and position of the planter are sampled every ``output.force_interval_steps``.
+
+At the end the adhered soil is found three ways (PHYSICS.md): ``contact`` (bodies within the JKR range of the
+planter), ``layer`` (within one mean particle diameter, or ``layer_mm``) and ``cluster`` (everything connected to
+the ``contact`` set through particle contacts). Ids and masses go to ``/adhesion`` for ``dem-run metrics``.
+
+Replicates: ``--offset-seed`` shifts the planter sideways by a random offset of up to ``offset_max_mm`` (one mean
+particle diameter by default) drawn from ``--seed``: the same bed, a different realisation, much cheaper than a
+new bed (PHYSICS.md step 5). Without it the planter is centred and the seed only labels the run.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from pathlib import Path
+
+import numpy as np
+
+from beakplanter.errors import InputError
+from beakplanter.provenance import sha256_file
+from dem_run import bed as bd
+from dem_run import h5md
+from dem_run import run as rn
+
+log = logging.getLogger(__name__)
+
+PLANTER = "planter"
+#: engine-state entries that belong to the meshes: a bed has none, so the penetration engine keeps its own
+MESH_KEYS = ("mesh_off", "mesh_vel", "mesh_force_arr", "mesh_torque_arr", "prof_ptr", "prof_t", "prof_v",
+             "mc_ptr", "mc_tri", "mc_xi", "mc_a", "mc_flag", "mesh_off_ref")
+
+
+def load_stl(path, check_planter: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices [m] and triangles of a watertight STL in millimetres; one-line InputError otherwise.
+
+    With ``check_planter`` the size is checked against the planter contract (a body of order 100-300 mm): a mesh
+    a thousand times too small or too large was almost certainly written in metres or micrometres.
+    """
+    import trimesh
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such STL file; make it with 'planter-mesh'")
+    try:
+        mesh = trimesh.load(path, file_type="stl", force="mesh", process=True)
+    except Exception as exc:  # trimesh raises many types on bad files
+        raise InputError(f"{path}: not a readable STL ({type(exc).__name__}: {exc}); regenerate it") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise InputError(f"{path}: holds no triangles; regenerate it with 'planter-mesh'")
+    if not mesh.is_watertight:
+        raise InputError(f"{path}: the mesh is not watertight ({len(mesh.faces)} triangles); "
+                         f"regenerate it with 'planter-mesh' or repair it")
+    extent = float(np.max(mesh.extents))
+    if check_planter:
+        if extent < 5.0:
+            raise InputError(f"{path}: the mesh is only {extent:.3g} mm across; it looks like metres, but planter "
+                             f"STLs are in millimetres (scale it by 1000)")
+        if extent > 5000.0:
+            raise InputError(f"{path}: the mesh is {extent:.3g} mm across; it looks like micrometres or the wrong "
+                             f"units (planter STLs are in millimetres)")
+    return np.asarray(mesh.vertices, float) * 1e-3, np.asarray(mesh.faces, np.int64)
+
+
+def half_mesh(verts: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The x >= 0 half of a mesh (the half model's planter; no cap on the symmetry plane, no soil sees it)."""
+    import trimesh
+
+    m = trimesh.Trimesh(verts, tris, process=False)
+    h = trimesh.intersections.slice_mesh_plane(m, plane_normal=[1.0, 0.0, 0.0], plane_origin=[0.0, 0.0, 0.0])
+    if len(h.faces) == 0:
+        raise InputError("planter: nothing of the mesh lies at x >= 0; is the tip at the origin?")
+    return np.asarray(h.vertices, float), np.asarray(h.faces, np.int64)
+
+
+def stroke(spec, surface_z: float) -> dict:
+    """Velocity knots of the stroke (engine time), start tip height and the phase times."""
+    v = spec.speed_m_s
+    gap = spec.start_gap_mm * 1e-3
+    depth = spec.depth_mm * 1e-3
+    up = spec.withdraw_above_mm * 1e-3
+    t1 = (gap + depth) / v
+    t2 = t1 + spec.dwell_s
+    t3 = t2 + (depth + up) / v
+    t4 = t3 + spec.hold_s
+    times = [0.0, t1, t1, t2, t2, t3, t3]
+    vels = [[0, 0, -v], [0, 0, -v], [0, 0, 0], [0, 0, 0], [0, 0, v], [0, 0, v], [0, 0, 0]]
+    return dict(times=times, velocities=vels, tip_start_z=surface_z + gap, surface_z=surface_z,
+                t_reach_depth=t1, t_withdraw=t2, t_withdrawn=t3, t_end=t4)
+
+
+def draw_offset(spec, scene, seed: int, use: bool) -> np.ndarray:
+    if not use:
+        return np.zeros(2)
+    rmax = spec.offset_max_mm * 1e-3 if spec.offset_max_mm >= 0 else scene.particles.mean_diameter_m
+    rng = np.random.default_rng(seed)
+    if scene.bin.half_model:  # a sideways shift across the symmetry plane would break the symmetry
+        return np.array([0.0, rng.uniform(-rmax, rmax)])
+    ang = rng.uniform(0, 2 * np.pi)
+    r = rmax * math.sqrt(rng.uniform())
+    return np.array([r * math.cos(ang), r * math.sin(ang)])
+
+
+class PenetrationProtocol(rn.FixedDuration):
+    kind = "penetrate"
+
+    def __init__(self, n_steps: int, layer_m: float):
+        super().__init__(n_steps)
+        self.layer_m = layer_m
+
+    def finish(self, eng, rf, setup):
+        b = eng.bodies()
+        contact = np.asarray(eng.bodies_touching_mesh(0), np.int64)
+        layer = np.asarray(eng.bodies_touching_mesh(0, extra_range=self.layer_m), np.int64)
+        cluster = connected_to(eng, contact)
+        m = b["mass"]
+        masses = {k: float(m[ids].sum() * 1e3) for k, ids in
+                  (("contact", contact), ("layer", layer), ("cluster", cluster))}
+        rf.write_group("adhesion", {"contact": contact, "layer": layer, "cluster": cluster},
+                       {"mass_g_json": json.dumps(masses), "layer_m": self.layer_m})
+        return {"adhered_mass_g_raw": masses, "n_adhered_contact": int(len(contact))}
+
+
+def connected_to(eng, seeds: np.ndarray) -> np.ndarray:
+    """Bodies connected to ``seeds`` through particle–particle contacts (attraction range included)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    if len(seeds) == 0:
+        return np.zeros(0, np.int64)
+    pairs, _ = eng.contact_pairs()
+    nb = eng.n_bodies
+    sb = eng.spheres()["body"]
+    if len(pairs) == 0:
+        return np.unique(seeds)
+    a, c = sb[pairs[:, 0]], sb[pairs[:, 1]]
+    g = coo_matrix((np.ones(len(a)), (a, c)), shape=(nb, nb))
+    _, label = connected_components(g, directed=False)
+    return np.flatnonzero(np.isin(label, np.unique(label[seeds]))).astype(np.int64)
+
+
+def _build(bed_path, planter_path, seed: int, offset_seed: bool, threads):
+    verts, tris = load_stl(planter_path)
+    scene, summary, arrays, _ = bd.read_bed(bed_path)
+    spec = scene.penetration
+    surface = float(summary["surface_z_m"])
+    st = stroke(spec, surface)
+    if scene.bin.half_model:
+        verts, tris = half_mesh(verts, tris)
+    tip = verts[np.argmin(verts[:, 2])]
+    if np.linalg.norm(tip[:2]) > 5e-3:
+        log.warning("%s: the lowest vertex is %.1f mm off the z axis; the contract puts the tip at the origin",
+                    planter_path, 1e3 * np.linalg.norm(tip[:2]))
+    off = draw_offset(spec, scene, seed, offset_seed)
+    place = np.array([off[0], off[1], st["tip_start_z"] - verts[:, 2].min()])
+    depth, up = spec.depth_mm * 1e-3, spec.withdraw_above_mm * 1e-3
+    # adhered soil rides up to the withdrawn tip height + the buried length; park the plate above all of it
+    park = surface + up + depth + 6 * scene.particles.radius_range_m[1] + 0.02
+    setup = rn.bin_setup(scene, top_z=park, extra_top=float(verts[:, 2].max() + place[2]) + up + depth)
+    pa = setup.pairs
+    setup.meshes = [(verts + place, tris, pa.index(spec.material), np.asarray(st["times"]),
+                     np.asarray(st["velocities"], float), PLANTER)]
+    bodies = {k[len("body/"):]: v for k, v in arrays.items() if k.startswith("body/")}
+    eng = rn.make_engine(setup, bodies, threads)
+    state = {k[len("state/"):]: v for k, v in arrays.items() if k.startswith("state/")}
+    own = eng.get_state()
+    for k in MESH_KEYS:
+        state[k] = own[k]
+    state["clock"] = np.array([0.0, 0.0])
+    state["flags"] = np.array([1, 0], np.int64)
+    try:
+        eng.set_state(state)
+    except InputError as exc:  # an engine that cannot adopt the bed's contacts still gets its bodies
+        log.warning("could not carry the bed's contact history over (%s); starting from its bodies only", exc)
+    plate = setup.plane_names.index(bd.PLATE)
+    eng.set_plane(plate, (0.0, 0.0, park), (0.0, 0.0, -1.0), (0.0, 0.0, 0.0))
+    n_steps = int(math.ceil(st["t_end"] / setup.rayleigh.dt_s))
+    layer = spec.layer_mm * 1e-3 if spec.layer_mm >= 0 else scene.particles.mean_diameter_m
+    proto = PenetrationProtocol(n_steps, layer)
+    params = rn.run_parameters(setup, seed, stroke=st, planter_offset_m=list(map(float, off)),
+                               planter_place_m=list(map(float, place)), offset_seed=bool(offset_seed),
+                               replicate="offset" if offset_seed else "none",
+                               symmetry_factor=2.0 if scene.bin.half_model else 1.0,
+                               bed_summary=summary, layer_m=layer)
+    return setup, eng, proto, params, verts, tris, place
+
+
+def penetrate(bed_path: str, planter_path: str, out: str, *, seed: int = 0, offset_seed: bool = False,
+              run_id: str | None = None, threads: int | None = None, provenance: dict, progress=None):
+    setup, eng, proto, params, verts, tris, place = _build(bed_path, planter_path, seed, offset_seed, threads)
+    params["run_id"] = run_id
+    params["bed_file"] = str(bed_path)
+    params["planter_file"] = str(planter_path)
+    resume = {"command": "penetrate", "bed": str(Path(bed_path).resolve()), "planter":
+              str(Path(planter_path).resolve()), "seed": seed, "offset_seed": offset_seed, "run_id": run_id,
+              "bed_sha256": sha256_file(bed_path), "planter_sha256": sha256_file(planter_path)}
+
+    def extra(rf):
+        rf.set_attrs("/", resume_json=resume, run_id="" if run_id is None else run_id)
+        rf.write_group("planter", {"vertices": verts, "triangles": tris, "place": place}, {"unit": "m"})
+
+    return rn.execute(out, schema=h5md.RUN_SCHEMA, setup=setup, eng=eng, protocol=proto, provenance=provenance,
+                      parameters=params, progress=progress, write_extra=extra)
+
+
+def resume_penetrate(out, info: dict, *, threads=None, progress=None):
+    import h5py
+
+    for key, path in (("bed_sha256", info["bed"]), ("planter_sha256", info["planter"])):
+        if not Path(path).is_file() or sha256_file(path) != info[key]:
+            raise InputError(f"{path}: changed or missing since the run started; start the penetration again")
+    setup, eng, proto, _, _, _, _ = _build(info["bed"], info["planter"], int(info["seed"]),
+                                           bool(info["offset_seed"]), threads)
+    with h5py.File(rn.work_path(out), "r") as f:
+        prov = json.loads(f["parameters"].attrs["provenance_json"])
+    return rn.execute(out, schema=h5md.RUN_SCHEMA, setup=setup, eng=eng, protocol=proto, provenance=prov,
+                      parameters={}, progress=progress, resume=True)

@@ -1,0 +1,139 @@
+"""The dem-run command line: presets, rayleigh, and the one-line errors of bad input (no engine needed)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from dem_run import h5md
+from dem_run import scene as sc
+from dem_run.cli import cli
+from tests.helpers import invoke
+
+
+def dem(*args):
+    return invoke(cli, "dem-run", list(args))
+
+
+def test_presets_lists_all():
+    code, out, err = dem("presets")
+    assert code == 0, err
+    names = [line.split()[0] for line in out.splitlines()]
+    assert names == list(sc.PRESETS)
+    assert "100000 clumps" in out
+
+
+def test_presets_show_is_a_loadable_scene(tmp_path):
+    code, out, err = dem("presets", "--show", "default")
+    assert code == 0, err
+    p = tmp_path / "mine.toml"
+    p.write_text(out)
+    assert sc.load(p).to_dict() == sc.load("default").to_dict() | {}
+    code, _, err = dem("presets", "--show", "huge")
+    assert code == 1 and err == ("dem-run: error: preset 'huge' is unknown; choose one of paper, default, test "
+                                 "('dem-run presets')\n")
+
+
+def test_rayleigh_prints_step_radius_fraction_dt():
+    code, out, err = dem("rayleigh", "paper")
+    assert code == 0, err
+    assert "T_R = 0.000216496 s" in out
+    assert "R = 1.5 mm" in out
+    assert "dt_fraction = 0.2" in out
+    assert "dt = 4.32992e-05 s" in out
+    code, out, _ = dem("rayleigh", "paper", "--set", "solver.dt_fraction=0.1", "--json")
+    summary = json.loads(out.splitlines()[-1])
+    assert summary["metrics"]["dt_s"] == pytest.approx(0.1 * 2.164959e-4, rel=1e-6)
+
+
+@pytest.mark.parametrize("text,needle", [
+    ("[particles\n", "malformed TOML"),
+    ("[particles]\ncolour = 1\n", "unknown key particles.colour"),
+    ("[particles]\nsize_min_mm = -1.0\n", "particles.size_min_mm = -1.0: out of range"),
+    ("[solver]\ndt_fraction = 3.0\n", "solver.dt_fraction = 3.0: above the stability limit"),
+    ('[materials.soil]\ndensity = 2760.0\nshear_modulus = 1.5e6\npoisson = 0.7\n', "materials.soil.poisson"),
+])
+def test_bad_scene_one_line_exit_1_no_output(tmp_path, text, needle):
+    scene = tmp_path / "bad.toml"
+    scene.write_text(text)
+    out = tmp_path / "run.h5"
+    code, _, err = dem("run", str(scene), "-o", str(out))
+    assert code == 1
+    assert err.count("\n") == 1 and err.startswith(f"dem-run: error: {scene}: ")
+    assert needle in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml"]
+
+
+def test_restitution_out_of_range_cli(tmp_path):
+    text = sc.preset_text("test").replace("restitution = 0.411", "restitution = 1.5")
+    scene = tmp_path / "s.toml"
+    scene.write_text(text)
+    code, _, err = dem("rayleigh", str(scene))
+    assert code == 1 and "interactions[soil,soil].restitution = 1.5" in err
+
+
+def test_missing_scene_file(tmp_path):
+    code, _, err = dem("bed", str(tmp_path / "nope.toml"), "-o", str(tmp_path / "b.h5"))
+    assert code == 1 and "no such scene file" in err and err.count("\n") == 1
+
+
+def test_run_usage_errors(tmp_path):
+    code, _, err = dem("run", "test")
+    assert code == 2 and "give SCENE and -o" in err
+    code, _, err = dem("run", "test", "-o", "-")
+    assert code == 2
+
+
+def test_resume_without_interrupted_run(tmp_path):
+    code, _, err = dem("run", "--resume", str(tmp_path / "r.h5"))
+    assert code == 1 and "no interrupted run found" in err
+
+
+def _stl(path, mesh):
+    mesh.export(path)
+    return path
+
+
+def test_missing_stl(tmp_path):
+    code, _, err = dem("penetrate", str(tmp_path / "bed.h5"), str(tmp_path / "p.stl"), "-o", str(tmp_path / "r.h5"))
+    assert code == 1 and "p.stl: no such STL file" in err and not (tmp_path / "r.h5").exists()
+
+
+def test_non_watertight_stl(tmp_path):
+    import trimesh
+
+    box = trimesh.creation.box((100.0, 100.0, 250.0))
+    open_box = trimesh.Trimesh(box.vertices, box.faces[:-1], process=False)
+    stl = _stl(tmp_path / "open.stl", open_box)
+    code, _, err = dem("penetrate", str(tmp_path / "bed.h5"), str(stl), "-o", str(tmp_path / "r.h5"))
+    assert code == 1 and "not watertight" in err and err.count("\n") == 1
+
+
+def test_planter_in_metres_is_refused(tmp_path):
+    import trimesh
+
+    stl = _stl(tmp_path / "m.stl", trimesh.creation.cone(0.055, 0.25))
+    code, _, err = dem("penetrate", str(tmp_path / "bed.h5"), str(stl), "-o", str(tmp_path / "r.h5"))
+    assert code == 1 and "looks like metres" in err
+
+
+def test_penetrate_refuses_a_run_file_as_bed(tmp_path):
+    import trimesh
+
+    stl = _stl(tmp_path / "c.stl", trimesh.creation.cone(55.0, 250.0))
+    fake = tmp_path / "notabed.h5"
+    h5md.RunFile.create(fake, schema=h5md.RUN_SCHEMA, scene_dict=sc.load("test").to_dict(), parameters={},
+                        provenance={}, static=dict(species=np.zeros(1, int), radius=np.ones(1), mass=np.ones(1),
+                                                   material=np.zeros(1, int), sphere_radius=np.ones(1),
+                                                   sphere_body=np.zeros(1, int)),
+                        box_lo=(0, 0, 0), box_hi=(1, 1, 1), observables=[]).close()
+    code, _, err = dem("penetrate", str(fake), str(stl), "-o", str(tmp_path / "r.h5"))
+    assert code == 1 and "schema 'dem_run.run/1' is not 'dem_run.bed/1'" in err
+    code, _, err = dem("metrics", str(fake), "-o", str(tmp_path / "m.json"))
+    assert code == 1 and "not a penetration run" in err and not (tmp_path / "m.json").exists()
+    text = tmp_path / "x.h5"
+    text.write_text("not hdf5")
+    code, _, err = dem("metrics", str(text), "-o", str(tmp_path / "m.json"))
+    assert code == 1 and "not an HDF5 file" in err

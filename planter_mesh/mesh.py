@@ -196,7 +196,13 @@ def tessellate(shape: Shape, res: Resolution) -> tuple[SurfaceMesh, int, np.ndar
 
     # Vertex layout: apex, outer rings 1.., inner rings 0.., floor centre.
     outer = rings(xo[1:], yo[1:], zo[1:])
-    inner = rings(xi, yi, zi)
+    # Inner rings: the exact normal offset of the outer surface (not ellipses), so the wall is t at every vertex.
+    ix, iy, valid = shape.inner_ring(zi, theta)
+    if not valid.all():
+        raise GeometryError("internal: a cavity section could not be computed; not written")
+    ix[:, [q, 3 * q]] = 0.0
+    iy[:, [0, 2 * q]] = 0.0
+    inner = np.stack([ix, iy, np.repeat(zi[:, None], n, axis=1)], axis=-1).reshape(-1, 3)
     verts = np.concatenate([[[0.0, 0.0, 0.0]], outer, inner, [[0.0, 0.0, zi[0]]]])
     mo, mi = len(zo) - 1, len(zi)
     o0, i0, floor = 1, 1 + mo * n, 1 + (mo + mi) * n

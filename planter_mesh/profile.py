@@ -191,6 +191,10 @@ class Shape:
         hx, hy = self.geometry.width_x_mm / 2, self.geometry.width_y_mm / 2
         return hx * r0, hx * r1, hx * r2, hy * r0, hy * r1, hy * r2
 
+    def inner_ring(self, z: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """x, y (len(z), len(theta)) of the cavity sections at heights z, and whether each point is valid."""
+        return _inner_ring(self.profile, self.geometry, self.zeta_peak, self.f_tip, self.f_peak, z, theta)
+
 
 @dataclass(frozen=True)
 class PlugSeat:
@@ -249,6 +253,58 @@ def _r_of_z(profile, geom, zeta_peak, f_tip, f_peak, z):
     r1 = np.where(above, 0.0, f1 / span / hb)
     r2 = np.where(above, 0.0, f2 / span / hb**2)
     return r0, r1, r2
+
+
+def _inner_ring(profile, geom, zeta_peak, f_tip, f_peak, zs, theta):
+    """Horizontal sections of the exact inward normal offset of the outer surface.
+
+    The outer surface S(z, theta) = R(z) (hx cos theta, hy sin theta) + z e_z has the unit normal
+    m = (hy c, hx s, -hx hy R') / N, N = sqrt(hy² c² + hx² s² + hx² hy² R'²), so the offset point
+    S - t m lies at height z + t hx hy R' / N. For each section height z* and ray parameter theta this
+    solves that height for z (Newton, on the profile part and on the collar, which gives z = z*) and keeps
+    the point nearer the axis where both parts reach z* (the erosion's corner at a kink). At theta = 0 and
+    pi/2 the points are the meridian offsets of :func:`_offset_branch` exactly.
+    """
+    zs = np.atleast_1d(np.asarray(zs, dtype=float))[:, None]
+    th = np.asarray(theta, dtype=float)[None, :]
+    c, s = np.cos(th), np.sin(th)
+    hx, hy = geom.width_x_mm / 2, geom.width_y_mm / 2
+    t = geom.wall_mm
+    zj = zeta_peak * geom.bill_length_mm
+    shape = np.broadcast_shapes(zs.shape, th.shape)
+    # Collar part (R = 1, vertical): the 2-D offset of the ellipse.
+    n0 = np.sqrt((hy * c) ** 2 + (hx * s) ** 2)
+    xc = np.broadcast_to(c * (hx - t * hy / n0), shape)
+    yc = np.broadcast_to(s * (hy - t * hx / n0), shape)
+    collar_ok = np.broadcast_to(zs >= zj, shape)
+    # Profile part.
+    z = np.broadcast_to(np.clip(zs, 0.0, zj), shape).copy()
+    for _ in range(30):
+        r0, r1, r2 = _r_of_z(profile, geom, zeta_peak, f_tip, f_peak, z)
+        nn = np.sqrt((hy * c) ** 2 + (hx * s) ** 2 + (hx * hy * r1) ** 2)
+        g = z + t * hx * hy * r1 / nn - zs
+        dn = (hx * hy) ** 2 * r1 * r2 / nn
+        dg = 1.0 + t * hx * hy * (r2 / nn - r1 * dn / nn**2)
+        step = g / np.where(np.abs(dg) > 1e-6, dg, 1e-6)
+        z = np.clip(z - np.clip(step, -5.0, 5.0), 0.0, zj)
+        if np.abs(step).max() < 1e-12:
+            break
+    r0, r1, _ = _r_of_z(profile, geom, zeta_peak, f_tip, f_peak, z)
+    nn = np.sqrt((hy * c) ** 2 + (hx * s) ** 2 + (hx * hy * r1) ** 2)
+    prof_ok = np.abs(z + t * hx * hy * r1 / nn - zs) < 1e-7
+    xp = c * (hx * r0 - t * hy / nn)
+    yp = s * (hy * r0 - t * hx / nn)
+    use_collar = collar_ok & (~prof_ok | (np.hypot(xc, yc) < np.hypot(xp, yp)))
+    x = np.where(use_collar, xc, xp)
+    y = np.where(use_collar, yc, yp)
+    return x, y, prof_ok | collar_ok
+
+
+def _ring_ok(x: np.ndarray, y: np.ndarray) -> bool:
+    """A section is usable if it winds once around the axis without folding back (polar angle increasing)."""
+    phi = np.unwrap(np.arctan2(np.append(y, y[0]), np.append(x, x[0])))
+    d = np.diff(phi)
+    return bool(np.all(d > 0) and abs(phi[-1] - phi[0] - 2 * np.pi) < 1e-6)
 
 
 def _grid(lo: float, hi: float, breaks=(), step: float = DENSE_STEP_MM) -> np.ndarray:
@@ -378,6 +434,29 @@ def analyse(profile: Profile, geom: Geometry, strict: bool = True) -> Shape | di
     else:
         z_floor = float(z_in[0])
         x_in, y_in = inner["x"], inner["y"]
+    # Near the floor the sections are so small that their own curvature is tighter than the wall: the exact
+    # offset folds at the ends of the major axis. Raise the floor to the first section that does not fold.
+    theta_fine = 2 * np.pi * np.arange(720) / 720
+
+    def section_ok(zz: float) -> bool:
+        x, y, valid = _inner_ring(profile, geom, zeta_peak, f_tip, f_peak, zz, theta_fine)
+        return bool(valid.all()) and _ring_ok(x[0], y[0])
+
+    if not section_ok(z_floor):
+        k = 1
+        while k < len(z_in) - 1 and not section_ok(z_in[k]):
+            k = min(2 * k, len(z_in) - 1)
+        if not section_ok(z_in[k]):
+            return fail("pinch", f"the {t:g} mm wall leaves no cavity section that does not fold on itself")
+        lo, hi = z_floor, float(z_in[k])
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (lo, mid) if section_ok(mid) else (mid, hi)
+        keep = z_in > hi
+        x_in = np.concatenate([[np.interp(hi, z_in, x_in)], x_in[keep]])
+        y_in = np.concatenate([[np.interp(hi, z_in, y_in)], y_in[keep]])
+        z_in = np.concatenate([[hi], z_in[keep]])
+        z_floor = hi
     plug = plug_seat(z_in, np.minimum(x_in, y_in), geom)
     measures["plug"] = float(H - plug.top_z_mm)
     if not plug.enters:

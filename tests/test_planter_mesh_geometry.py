@@ -1,7 +1,7 @@
 """planter-mesh geometry: closed meshes, volumes, bounding box, valves, wall thickness, plug seat, resolution.
 
 The reference quantities here are computed independently of planter_mesh: the profile mapping of
-research/geometry.md §3 is re-implemented below, the conical shell is integrated with scipy, the wall is
+research/geometry.md §3 is re-implemented below, the conical shell's cavity is integrated from its rulings, the wall is
 measured by brute-force search over the exact outer surface and the plug is lowered step by step.
 """
 
@@ -12,7 +12,6 @@ import math
 import numpy as np
 import pytest
 import trimesh
-from scipy.integrate import quad
 
 from planter_mesh.mesh import Resolution, make_planter
 from planter_mesh.profile import Geometry, Profile, analyse
@@ -98,22 +97,55 @@ def test_outer_vertices_lie_on_the_designed_surface(name):
     assert np.abs(e - 1).max() < 2e-4
 
 
+def _polar_radius(x, y, phi):
+    """Radius of a closed star-shaped curve (x, y) in the directions phi."""
+    p = np.arctan2(y, x) % (2 * np.pi)
+    o = np.argsort(p)
+    pp, rr = p[o], np.hypot(x, y)[o]
+    return np.interp(phi, np.concatenate([pp - 2 * np.pi, pp, pp + 2 * np.pi]), np.tile(rr, 3))
+
+
+def conical_shell_volume(t=2.0, hb=238.0, h=250.0, hx=55.0, hy=50.0) -> float:
+    """Elliptic cone (apex at the origin) with a vertical collar, minus its erosion by t.
+
+    Outer: pi*hx*hy*hb/3 + pi*hx*hy*(h - hb), analytic. Inner: a cone's unit normal is constant along each
+    ruling, so the offset surface is each ruling moved by -t*n; its sections are integrated numerically
+    (the collar's sections are the 2-D offset of the ellipse; at the corner the nearer of the two counts).
+    """
+    outer = math.pi * hx * hy * hb / 3 + math.pi * hx * hy * (h - hb)
+    th = np.linspace(0, 2 * np.pi, 2049)[:-1]
+    c, s = np.cos(th), np.sin(th)
+    sx, sy = hx / hb, hy / hb
+    n_cone = np.stack([sy * c, sx * s, -sx * sy * np.ones_like(c)])
+    n_cone /= np.linalg.norm(n_cone, axis=0)
+    n_col = np.stack([hy * c, hx * s])
+    n_col /= np.linalg.norm(n_col, axis=0)
+    phi = np.linspace(0, 2 * np.pi, 4097)[:-1]
+    r_col = _polar_radius(hx * c - t * n_col[0], hy * s - t * n_col[1], phi)
+
+    def area(zs):
+        z = zs + t * n_cone[2]  # the source height on the outer cone of each offset point at height zs
+        x, y = z * sx * c - t * n_cone[0], z * sy * s - t * n_cone[1]
+        cone_ok = bool((z <= hb).all())
+        if zs < hb and (x[0] <= 0 or y[len(th) // 4] <= 0):
+            return 0.0  # below the cavity
+        r = _polar_radius(x, y, phi) if cone_ok else None
+        if zs >= hb:
+            r = r_col if r is None else np.minimum(r, r_col)
+        return 0.5 * float(np.mean(r**2)) * 2 * np.pi
+
+    zz = np.concatenate([np.linspace(0, hb, 2381), np.linspace(hb, h, 241)[1:]])
+    inner = float(np.trapezoid([area(z) for z in zz], zz))
+    return outer - inner
+
+
 def test_conventional_volume_matches_the_analytic_conical_shell():
-    t, hb, h = GEOM.wall_mm, GEOM.bill_length_mm, GEOM.height_mm
-    sx, sy = 55 / hb, 50 / hb
-
-    def outer(z):
-        return math.pi * min(sx * z, 55) * min(sy * z, 50)
-
-    def inner(z):  # a straight wall offset by t along its normal is a line shifted by t*sqrt(1 + slope^2)
-        xi = min(sx * z - t * math.hypot(1, sx), 55 - t)
-        yi = min(sy * z - t * math.hypot(1, sy), 50 - t)
-        return math.pi * xi * yi if xi > 0 and yi > 0 else 0.0
-
-    v_ref = quad(outer, 0, h, points=[hb], limit=200)[0] - quad(inner, 0, h, points=[9, 11, hb, hb + 1], limit=400)[0]
+    v_ref = conical_shell_volume()
     p = planter("conventional")
     assert p.volume_mm3 == pytest.approx(v_ref, rel=0.005)
     assert p.mass_kg == pytest.approx(v_ref * 7850e-9, rel=0.005)
+    # The faceted sections are inscribed polygons: about 0.3 % of area is lost, on both surfaces.
+    assert p.volume_mm3 < v_ref
 
 
 def test_optimum_mass_is_the_papers_676_g():
@@ -140,8 +172,8 @@ def _brute_thickness(name: str, pts: np.ndarray) -> np.ndarray:
 def test_wall_thickness_is_two_mm(name):
     p = planter(name)
     w = p.wall_thickness_mm
-    assert w["min"] >= 1.95 and w["max"] <= 2.05
-    assert w["median"] == pytest.approx(2.0, abs=0.01)
+    assert 1.95 <= w["min"] <= w["median"] <= w["max"] <= 2.05
+    assert w["median"] == pytest.approx(2.0, abs=0.005)
     # Independent check of the measurement on a spread of inner vertices (floor ring to rim).
     n = p.n_segments
     first = 1 + (len(p.outer_rings_z) - 1) * n

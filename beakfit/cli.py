@@ -61,8 +61,10 @@ fit_opts = [
     terms_opt,
     click.option("--max-terms", type=click.IntRange(1, 8), default=4, show_default=True,
                  help="largest term count tried by --terms auto"),
-    click.option("--criterion", type=click.Choice(["bic", "aic"]), default="bic", show_default=True,
-                 help="information criterion for --terms auto"),
+    click.option("--criterion", type=click.Choice(["bic", "aic", "rmse"]), default="bic", show_default=True,
+                 help="how --terms auto chooses: lowest BIC/AIC, or the fewest terms with RMSE <= --rmse-tol"),
+    click.option("--rmse-tol", type=click.FloatRange(0, 1), default=0.01, show_default=True,
+                 help="RMSE target of --criterion rmse"),
     click.option("--method", type=click.Choice(["trf", "dogbox", "lm"]), default="trf", show_default=True,
                  help="least-squares method of each start (lm is unbounded; its results are checked against "
                       "the same box)"),
@@ -94,17 +96,17 @@ def _parse_terms(terms: str) -> int | None:
     return n
 
 
-def _fit(x, y, where, terms, max_terms, criterion, method, starts, agree, seed):
+def _fit(x, y, where, terms, max_terms, criterion, rmse_tol, method, starts, agree, seed):
     from beakfit import gauss
 
     n = _parse_terms(terms)
     kw = dict(method=method, n_random=starts, agree=agree, rng=seed)
     if n is None:
-        sel = gauss.select_terms(x, y, max_terms, criterion, **kw)
+        sel = gauss.select_terms(x, y, max_terms, criterion, rmse_tol=rmse_tol, **kw)
         if not sel:
             raise FitError(f"{where}: fit not converged: {sel.message}")
         fit = sel.best
-        fit.extra["model_selection"] = {"criterion": criterion,
+        fit.extra["model_selection"] = {"criterion": criterion, "rmse_tol": rmse_tol,
                                         "table": {str(k): v for k, v in sel.table.items()}}
         log.info("%s: %s chose %d terms", where, criterion.upper(), fit.n_terms)
         return fit
@@ -202,13 +204,13 @@ def contour(input, out, overlay, points, downscale, subpixel, tip_repair):
 @click.option("--plot", type=click.Path(dir_okay=False, writable=True), default=None, callback=_check_png,
               help="write a PNG of the data, the fit, its terms and the residuals")
 @_apply(fit_opts)
-def fit(input, out, seed, plot, terms, max_terms, criterion, method, starts, agree):
+def fit(input, out, seed, plot, terms, max_terms, criterion, rmse_tol, method, starts, agree):
     """Fit f(x) = sum a_i exp(-((x-b_i)/c_i)^2) to a contour CSV (eq. 2) and write the fit as JSON."""
     from beakfit import contour as contour_mod
     from beakfit import formats
 
     c = formats.read_contour(input)
-    res = _fit(c.x_norm, c.y_norm, input, terms, max_terms, criterion, method, starts, agree, seed)
+    res = _fit(c.x_norm, c.y_norm, input, terms, max_terms, criterion, rmse_tol, method, starts, agree, seed)
     res.warnings += contour_mod.end_warnings(c.x_norm, c.y_norm, res.r2)
     for wgt in res.warnings:
         log.warning("%s: %s", input, wgt)
@@ -233,7 +235,7 @@ def fit(input, out, seed, plot, terms, max_terms, criterion, method, starts, agr
               help="record a failed photo as a row with its error instead of stopping (exit status 0)")
 @_apply(extract_opts + fit_opts)
 def run(images, out, seed, keep_going, points, downscale, subpixel, tip_repair, terms, max_terms, criterion,
-        method, starts, agree):
+        rmse_tol, method, starts, agree):
     """Contour and fit many photos; write one row per photo in the layout of the paper's Table 1."""
     from beakfit import contour as contour_mod
     from beakfit import formats
@@ -246,8 +248,8 @@ def run(images, out, seed, keep_going, points, downscale, subpixel, tip_repair, 
         try:
             ex = contour_mod.extract(_read_image(path), points, where=path, downscale=downscale,
                                      subpixel=subpixel, tip_repair=tip_repair)
-            res = _fit(ex.contour.x_norm, ex.contour.y_norm, path, terms, max_terms, criterion, method, starts,
-                       agree, seed)
+            res = _fit(ex.contour.x_norm, ex.contour.y_norm, path, terms, max_terms, criterion, rmse_tol, method,
+                       starts, agree, seed)
         except BeakplanterError as exc:
             if not keep_going:
                 raise

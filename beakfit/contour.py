@@ -29,8 +29,8 @@ Pipeline (rules follow research/geometry.md §2.2, where each was tested on synt
    wrong y* range (research §2.2); for a beak whose lower edge mirrors the upper this is the symmetry axis.
 9. **Tip repair**: the last few per cent of a beak are a line thinner than the blur, which Otsu cuts off
    and which shifts every x*. Along the axis beyond the Otsu tip, the centreline darkness of a thin wedge
-   is a linear ramp blurred by the optics, d(s) = A·[zΦ(z/σ) + σφ(z/σ)] + d0 with z = s - s_tip; fitting
-   it gives the true tip s_tip.
+   proportional to its width, a·z + b·z² (z = s - s_tip) blurred by the optics (closed forms with Φ, φ),
+   plus an offset; fitting it gives the true tip s_tip.
 10. **Resampling and eq. 1**: ``n_points`` points equally spaced in arc length from tip to base, aligned so
     the tip is at the origin and the axis is horizontal, then x* = (x - x_min)/(x_max - x_min),
     y* = y/(y_max - y_min).
@@ -58,6 +58,9 @@ TIP_MAX_ANGLE_DEG = 105.0
 BASE_MIN_TURN_DEG = 12.0
 BASE_WEAK_TURN_DEG = 25.0
 BORDER_PX = 2.0
+#: upper bound of the z² term of the tip model (per px). 0, a linear wedge, is the default: with the z² term
+#: free the median tip error drops from 0.2-1.6 px to ±0.3 px but outliers reach 8 px (docs/beakfit.md)
+TIP_MAX_CURVATURE = 0.0
 
 
 @dataclass
@@ -142,6 +145,7 @@ def _turn(p: np.ndarray, i: np.ndarray, k: int) -> np.ndarray:
 
 def _refine(points: np.ndarray, blur: np.ndarray, level: float, mask: np.ndarray, dark_fg: bool) -> np.ndarray:
     """Move each point along its outward normal to where ``blur`` crosses ``level`` (sub-pixel edge)."""
+    _refine.last_slopes = np.full(len(points), np.nan)
     if len(points) < 5:
         return points
     tang = np.gradient(ndimage.gaussian_filter1d(points, 2.0, axis=0, mode="nearest"), axis=0)
@@ -158,6 +162,7 @@ def _refine(points: np.ndarray, blur: np.ndarray, level: float, mask: np.ndarray
         prof = -prof
     # inside (t<0) is darker than the level, outside brighter: find the crossing nearest t = 0
     offs = np.full(len(points), np.nan)
+    slopes = np.full(len(points), np.nan)
     sign = prof > 0
     for j in range(len(points)):
         idx = np.nonzero(sign[j, 1:] & ~sign[j, :-1])[0]
@@ -165,6 +170,8 @@ def _refine(points: np.ndarray, blur: np.ndarray, level: float, mask: np.ndarray
             k = idx[np.argmin(np.abs(ts[idx] + 0.125))]
             f0, f1 = prof[j, k], prof[j, k + 1]
             offs[j] = ts[k] + 0.25 * (-f0) / (f1 - f0) if f1 != f0 else ts[k]
+            slopes[j] = (f1 - f0) / 0.25
+    _refine.last_slopes = slopes
     good = np.isfinite(offs)
     if good.sum() < 3:
         return points
@@ -175,24 +182,31 @@ def _refine(points: np.ndarray, blur: np.ndarray, level: float, mask: np.ndarray
     return points + offs[:, None] * normal
 
 
-def _ramp(s, a, s_tip, sig, d0):
-    z = (s - s_tip) / sig
-    return a * sig * (z * ndtr(z) + np.exp(-0.5 * z**2) / math.sqrt(2 * math.pi)) + d0
+def _ramp(s, a, b, s_tip, sig, d0):
+    """Gaussian-blurred width profile a·z + b·z² (z = s - s_tip >= 0, zero beyond the tip), plus an offset."""
+    z = s - s_tip
+    cdf, pdf = ndtr(z / sig), np.exp(-0.5 * (z / sig) ** 2) / math.sqrt(2 * math.pi)
+    r1 = z * cdf + sig * pdf
+    r2 = (z**2 + sig**2) * cdf + z * sig * pdf
+    return a * r1 + b * r2 + d0
 
 
-def _tip_model(blur, tip0, axis, dorsal, level_in, level_out, dark_fg, reach):
+def _tip_model(blur, tip0, axis, dorsal, level_in, level_out, dark_fg, reach, sigma):
     """Fit the blurred-wedge darkness profile along the axis beyond the Otsu tip; returns (shift_px, info).
 
     ``reach`` (px) is how far beyond the Otsu tip the true tip may lie.
     """
     contrast = (level_out - level_in) if dark_fg else (level_in - level_out)
     s = np.arange(-reach, 25.01, 0.25)
-    prof = np.zeros_like(s)
-    for off in (-1.0, 0.0, 1.0):
+
+    def line(off):
         q = tip0[None, :] + s[:, None] * axis[None, :] + off * dorsal[None, :]
-        prof += ndimage.map_coordinates(blur, [q[:, 1], q[:, 0]], order=1, mode="nearest")
-    prof /= 3
-    d = (level_out - prof) if dark_fg else (prof - level_out)
+        return ndimage.map_coordinates(blur, [q[:, 1], q[:, 0]], order=1, mode="nearest")
+
+    prof = (line(-1.0) + line(0.0) + line(1.0)) / 3
+    # local background beside the thin tip, so texture and gradients along the profile cancel
+    bg = 0.5 * (line(-9.0) + line(9.0))
+    d = (bg - prof) if dark_fg else (prof - bg)
     d = d / max(abs(contrast), 1e-6)
     inside = np.nonzero((d > 0.4) & (s > -5))[0]
     stop = inside[0] if inside.size else len(s) - 1
@@ -200,14 +214,17 @@ def _tip_model(blur, tip0, axis, dorsal, level_in, level_out, dark_fg, reach):
     ss, dd = s[sel], d[sel]
     if ss.size < 12:
         return 0.0, {"tip_fit": "too short"}
+    # the blur comes from the beak's straight edges: left free, it trades against the tip position
+    lo_sig, hi_sig = 0.8 * sigma, 1.25 * sigma
     try:
-        r = least_squares(lambda p: _ramp(ss, *p) - dd, x0=[0.05, float(ss[-1]) - 6.0, 1.5, 0.0],
-                          bounds=([1e-4, -reach, 0.3, -0.3], [2.0, float(ss[-1]), 6.0, 0.3]))
+        r = least_squares(lambda p: _ramp(ss, *p) - dd, x0=[0.05, 0.0, float(ss[-1]) - 6.0, sigma, 0.0],
+                          bounds=([1e-4, 0.0, -reach, lo_sig, -0.1],
+                                  [2.0, TIP_MAX_CURVATURE + 1e-12, float(ss[-1]), hi_sig, 0.1]))
     except ValueError:
         return 0.0, {"tip_fit": "failed"}
-    a, s_tip, sig, d0 = r.x
-    info = {"tip_fit": "ok", "tip_slope": float(a), "tip_sigma": float(sig), "tip_offset": float(d0),
-            "tip_rms": float(np.sqrt(np.mean(r.fun**2)))}
+    a, b, s_tip, sig, d0 = r.x
+    info = {"tip_fit": "ok", "tip_slope": float(a), "tip_curvature": float(b), "tip_sigma": float(sig),
+            "tip_offset": float(d0), "tip_rms": float(np.sqrt(np.mean(r.fun**2)))}
     if not r.success or s_tip <= -reach + 0.5:
         info["tip_fit"] = "no convergence"
         return 0.0, info
@@ -296,6 +313,9 @@ def extract(image: np.ndarray, n_points: int = 100, *, where: str = "image", dow
     dist_c = np.linalg.norm(outline - centre, axis=1)
     sharp = (ang < TIP_MAX_ANGLE_DEG) & convex & ~on_border & (dist_c > 1.2 * r_head)
     if not sharp.any():
+        if np.any((ang < TIP_MAX_ANGLE_DEG) & convex & on_border & (dist_c > 1.2 * r_head)):
+            _fail(where, "beak touches the image border (no sharp tip inside the frame); use a photo with the "
+                         "whole beak inside the frame")
         _fail(where, "no beak found (no sharp convex point on the silhouette); use a lateral view with the beak "
                      "clear of the background")
     i_tip = int(np.argmax(np.where(sharp, dist_c, -1.0)))
@@ -362,6 +382,9 @@ def extract(image: np.ndarray, n_points: int = 100, *, where: str = "image", dow
         frac = float(np.clip(0.5 * (t0 - t2) / den, -0.5, 0.5)) if den < 0 else 0.0
     s_base = float(np.interp(j_base + frac, np.arange(len(s_up)), s_up))
 
+    if s_base < 30:
+        _fail(where, f"contour too short (the upper beak edge is {s_base:.0f} px long at downscale {downscale:g}, "
+                     f"need >= 30 px); use a larger photo of the beak or less --downscale")
     upper = resample(np.vstack([upper_all[:j_base + 1],
                                 [np.interp(s_base, s_up, upper_all[:, 0]), np.interp(s_base, s_up, upper_all[:, 1])]]),
                      step=1.0)
@@ -387,8 +410,15 @@ def extract(image: np.ndarray, n_points: int = 100, *, where: str = "image", dow
     level_in = float(np.median(sub_b[core])) if core.any() else float(otsu_t)
     level = 0.5 * (level_in + level_out)
 
+    edge_sigma = 1.5
     if subpixel:
         upper = _refine(upper, blur, level, mask, dark_fg)
+        # the steepest grey-level slope across a straight blurred edge is contrast / (σ·sqrt(2π))
+        slopes = _refine.last_slopes[len(upper) // 4: 3 * len(upper) // 4]
+        slopes = slopes[np.isfinite(slopes)]
+        if slopes.size >= 5:
+            edge_sigma = float(np.clip(abs(level_out - level_in) / (math.sqrt(2 * math.pi) * np.median(slopes)),
+                                       0.8, 6.0))
         lower = _refine(lower, blur, level, mask, dark_fg)
 
     lower_full = lower
@@ -416,7 +446,7 @@ def extract(image: np.ndarray, n_points: int = 100, *, where: str = "image", dow
     shift, tip_info = (0.0, {"tip_fit": "off"})
     if tip_repair:
         reach = max(30.0, 0.12 * float((upper[-1] - tip0) @ axis))
-        shift, tip_info = _tip_model(blur, tip0, axis, dorsal, level_in, level_out, dark_fg, reach)
+        shift, tip_info = _tip_model(blur, tip0, axis, dorsal, level_in, level_out, dark_fg, reach, edge_sigma)
     tip_new = tip0 + shift * axis
     uv = np.column_stack([(upper - tip_new) @ axis, (upper - tip_new) @ dorsal])
     u_thin = 0.0
@@ -427,6 +457,14 @@ def extract(image: np.ndarray, n_points: int = 100, *, where: str = "image", dow
             uv = np.vstack([thin_uv, uv[uv[:, 0] > u_thin + 0.5]])
     keep = uv[:, 0] > 1e-6
     uv = np.vstack([[0.0, 0.0], uv[keep]])
+    # smoothing rounds the concave base corner towards the forehead, lifting the last 1-3 px; continue the
+    # culmen straight over the last few px instead
+    u_end = uv[-1, 0]
+    near = uv[:, 0] > u_end - 4.0
+    ref = (uv[:, 0] > u_end - 14.0) & ~near
+    if ref.sum() >= 4 and near.any():
+        coef = np.polyfit(uv[ref, 0], uv[ref, 1], 1)
+        uv[near, 1] = np.polyval(coef, uv[near, 0])
     pts = resample(uv, n=n_points)
     s_px = _arclen(pts)
     u_px, v_px = pts[:, 0], pts[:, 1]
@@ -456,7 +494,8 @@ def extract(image: np.ndarray, n_points: int = 100, *, where: str = "image", dow
                          f"threshold and had to be extrapolated; the tip may be cut off")
     diagnostics = {
         "otsu_threshold": otsu_t, "edge_level": level, "edge_support": edge_support, "base_turn_deg": base_turn,
-        "tip_shift_px": float(tip_loss * sx), "beak_length_px": beak_len * sx, "head_radius_px": r_head * sx,
+        "tip_shift_px": float(tip_loss * sx),
+        "edge_sigma_px": edge_sigma, "beak_length_px": beak_len * sx, "head_radius_px": r_head * sx,
         "foreground": "dark" if dark_fg else "light", "thin_tip_px": u_thin * sx, **tip_info,
     }
     log.info("contour: tip (%.1f, %.1f), base (%.1f, %.1f), base turn %.0f°, tip repair %.1f px, edge support %.2f",
@@ -478,12 +517,12 @@ def end_warnings(x: np.ndarray, y: np.ndarray, r2: float) -> list[str]:
     x, y = np.asarray(x)[order], np.asarray(y)[order]
     first = x <= 0.05
     last = x >= 0.9
-    if first.sum() >= 2 and np.ptp(y[first]) > 0.15:
+    if first.sum() >= 2 and np.ptp(y[first]) > 0.06:
         out.append(f"R² {r2:.3f} but the contour rises {np.ptp(y[first]):.2f} within 5 % of the tip: "
                    f"the tip may be cut off")
     if last.sum() >= 2:
         slope = np.polyfit(x[last], y[last], 1)[0]
-        if slope > 1.5:
+        if slope > 1.0:
             out.append(f"R² {r2:.3f} but the contour still rises steeply at the base (slope {slope:.1f}): "
                        f"the base may be cut off")
     return out

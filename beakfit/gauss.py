@@ -265,7 +265,8 @@ def fit_gauss(x, y, n_terms: int = 2, *, method: str = "trf", n_random: int = 24
         a = fit_once(x, y, p0, method, box, tol=tol)
         n_run += 1
         if a.reason:
-            key = a.reason.split(" ")[0] if not a.reason.startswith("c") else "spike"
+            key = next((k for k in ("spike", "vanishing", "duplicate", "bound", "outside", "negative",
+                                    "convergence", "solver", "non-finite") if k in a.reason), a.reason)
             reasons[key] = reasons.get(key, 0) + 1
             if best_bad is None or a.sse < best_bad.sse:
                 best_bad = a
@@ -333,10 +334,17 @@ class Selection:
     table: dict[int, dict] = field(default_factory=dict)
 
 
-def select_terms(x, y, max_terms: int = 4, criterion: str = "bic", **kw) -> Selection | FailedFit:
-    """Fit 1..max_terms terms and keep the count with the lowest AIC or BIC ("no more terms than needed")."""
-    if criterion not in ("aic", "bic"):
-        raise ValueError("criterion must be 'aic' or 'bic'")
+def select_terms(x, y, max_terms: int = 4, criterion: str = "bic", rmse_tol: float = 0.01,
+                 **kw) -> Selection | FailedFit:
+    """Fit 1..max_terms terms and choose how many the contour needs.
+
+    ``aic``/``bic``: the lowest information criterion. Both assume white residuals; an extracted
+    contour's residuals are mostly systematic (model misfit, edge bias), so on clean photos they keep
+    adding terms (docs/beakfit.md). ``rmse``: the fewest terms whose ``rmse`` is at most ``rmse_tol``
+    (the extraction accuracy), else the lowest BIC.
+    """
+    if criterion not in ("aic", "bic", "rmse"):
+        raise ValueError("criterion must be 'aic', 'bic' or 'rmse'")
     fits: dict[int, GaussFit] = {}
     table: dict[int, dict] = {}
     for n in range(1, max_terms + 1):
@@ -348,5 +356,9 @@ def select_terms(x, y, max_terms: int = 4, criterion: str = "bic", **kw) -> Sele
             table[n] = {"failed": f.message}
     if not fits:
         return FailedFit("no admissible fit for any number of terms 1.." + str(max_terms))
-    n_best = min(fits, key=lambda n: getattr(fits[n], criterion))
+    if criterion == "rmse":
+        within = [n for n in sorted(fits) if fits[n].rmse <= rmse_tol]
+        n_best = within[0] if within else min(fits, key=lambda n: fits[n].bic)
+    else:
+        n_best = min(fits, key=lambda n: getattr(fits[n], criterion))
     return Selection(fits[n_best], criterion, table)

@@ -123,6 +123,32 @@ def _coverage(polys, h, w, ss=SUPERSAMPLE) -> np.ndarray:
     return cv2.resize(big, (w, h), interpolation=cv2.INTER_AREA).astype(np.float32) / 255.0
 
 
+def _beak_coverage(tip, e_u, e_v, L, Hh, m, xs, g, u_end, h, w, ss=SUPERSAMPLE) -> np.ndarray:
+    """Exact point-sampled coverage (ss x ss samples per pixel) of the beak, tested in the bird frame.
+
+    Rasterising the beak polygon would widen it by part of a pixel everywhere, which at a 5-10° tip
+    turns into a tip several pixels too long; testing samples against v <= H·g(u/L) has no such bias.
+    """
+    out = np.zeros((h, w), np.float32)
+    corners = np.array([[0, 0], [u_end, 0], [0, 1], [u_end, 1]], float)
+    pts = tip + corners[:, :1] * e_u + (corners[:, 1:] * 2 - 1) * Hh * max(1.0, m) * e_v
+    x0, y0 = np.maximum(np.floor(pts.min(0)).astype(int) - 2, 0)
+    x1, y1 = np.minimum(np.ceil(pts.max(0)).astype(int) + 2, [w - 1, h - 1])
+    if x1 <= x0 or y1 <= y0:
+        return out
+    offs = (np.arange(ss) + 0.5) / ss - 0.5
+    gx = (np.arange(x0, x1 + 1)[:, None] + offs[None, :]).ravel()
+    gy = (np.arange(y0, y1 + 1)[:, None] + offs[None, :]).ravel()
+    px, py = np.meshgrid(gx - tip[0], gy - tip[1])
+    u = px * e_u[0] + py * e_u[1]
+    v = px * e_v[0] + py * e_v[1]
+    top = Hh * np.interp(np.minimum(u, L) / L, xs, g)
+    inside = (u >= 0) & (u <= u_end) & (v <= top) & (v >= -m * top)
+    cov = inside.reshape(y1 - y0 + 1, ss, x1 - x0 + 1, ss).mean(axis=(1, 3))
+    out[y0:y1 + 1, x0:x1 + 1] = cov
+    return out
+
+
 def _disc(cx, cy, r, n=256):
     t = np.linspace(0, 2 * np.pi, n, endpoint=False)
     return np.column_stack([cx + r * np.cos(t), cy + r * np.sin(t)])
@@ -236,7 +262,7 @@ def render(spec: SynthSpec) -> Synth:
 
     a_body = _coverage([head_i, neck_i], H_img, W)[..., None]
     img = img * (1 - a_body) + np.stack([feather * k for k in ftint], axis=-1) * a_body
-    a_beak = _coverage([beak_i], H_img, W)[..., None]
+    a_beak = _beak_coverage(tip, e_u, e_v, L, Hh, m, xs, g, beak[:, 0].max(), H_img, W)[..., None]
     beak_tex = beak_level + 3 * _smooth_noise(rng, H_img, W, ((20, 30),))
     img = img * (1 - a_beak) + np.stack([beak_tex * k for k in btint], axis=-1) * a_beak
     eye_c = to_img(np.array([[cu - 0.35 * R, cv_ + 0.25 * R]]), tip)[0]

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from beakplanter.errors import InputError
+from beakplanter.errors import FitError, InputError
 from optimize.desirability import Desirability, default_goal
 from optimize.formats import Optimum, Verification, VerifyRow
 from optimize.search import SearchResult, maximize
@@ -173,8 +173,11 @@ def solve(ms: ModelSet, desir: Desirability, *, seed: int = 0, n_starts: int = 3
                                  de_maxiter=de_maxiter)
     fnames = list(ms.factors)
     best = res.best
-    if best.value <= 0:
-        log.warning("no factor setting meets every goal (D = 0 everywhere searched); widen the limits")
+    if not best.value > 0:
+        # Design-Expert's "no solutions found": an arbitrary point of a D = 0 box must not become a planter.
+        worst = ", ".join(f"{g.response} ({g.kind} within {g.low:g}..{g.high:g})" for g in desir.goals)
+        raise FitError(f"no factor setting in the design box gives D > 0 for {worst}; "
+                       f"widen --limits or change the goals")
     all_names = ms.names
 
     def describe(x, value, flags, source, rank):

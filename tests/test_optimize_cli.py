@@ -37,11 +37,13 @@ def optimum_file(models, tmp_path_factory):
     code, stdout, stderr = invoke(cli, "optimize", [*models, "--goal", "Y1=min", "--goal", "Y2=min",
                                                     "-o", str(out), "--json"])
     assert code == 0, stderr
-    return out, json.loads(stdout)
+    return out, json.loads(stdout), stderr
 
 
 def test_optimum_of_the_fitted_models(optimum_file, models):
-    out, summary = optimum_file
+    out, summary, stderr = optimum_file
+    assert stderr == ("optimize: warning: the optimum lies on the design-box boundary (a2 low, b2 high, c2 high): "
+                      "the models are not valid beyond it\n")
     assert summary["status"] == "ok" and summary["outputs"] == [str(out)]
     assert summary["metrics"]["D"] == pytest.approx(1.0)
     assert sorted(summary["metrics"]["on_boundary"]) == ["a2=low", "b2=high", "c2=high"]
@@ -62,7 +64,7 @@ def test_optimum_of_the_fitted_models(optimum_file, models):
 
 def test_explicit_solve_and_leading_flags_give_the_same_optimum(optimum_file, models, tmp_path):
     ref = formats.read_optimum(optimum_file[0])
-    for args in (["solve", *models], ["-q", *models], ["-v", "solve", *models]):
+    for args in (["solve", *models], ["-q", *models], ["-v", "solve", *models], ["--json", *models]):
         out = tmp_path / "o.json"
         code, _, stderr = invoke(cli, "optimize", [*args, "-o", str(out), "--starts", "4"])
         assert code == 0, stderr
@@ -76,6 +78,9 @@ def test_explicit_solve_and_leading_flags_give_the_same_optimum(optimum_file, mo
     (["--goal", "Y3=min"], 1,
      "optimize: error: unknown response 'Y3'; the models give peak_resistance_N, adhered_mass_g "
      "(Y1/Y2 are aliases of peak_resistance_N/adhered_mass_g)\n"),
+    (["--goal", "Y1=max", "--limits", "Y1=40:50"], 1,
+     "optimize: error: no factor setting in the design box gives D > 0 for peak_resistance_N (max within 40..50); "
+     "widen --limits or change the goals\n"),
     (["--goal", "Y1=target:40"], 1,
      "optimize: error: peak_resistance_N: target 40 is not strictly inside the limits [17.65, 35.11]; "
      "move the target or widen --limits peak_resistance_N=L:U\n"),

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.optimize import differential_evolution
 
 from optimize.desirability import Desirability, default_goal
@@ -148,3 +150,29 @@ def test_seed_makes_it_reproducible():
     b = maximize(f, LOWER, UPPER, tiebreak=t, seed=11)
     np.testing.assert_array_equal(a.best.x, b.best.x)
     assert a.n_evaluations == b.n_evaluations
+
+
+@settings(max_examples=8, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_random_concave_quadratics_match_a_grid(seed):
+    # max of -(x - c)' A (x - c) over a box: inside or on the faces, depending on where c falls.
+    rng = np.random.default_rng(seed)
+    k = int(rng.integers(1, 4))
+    m = rng.normal(size=(k, k))
+    a = m @ m.T + 0.1 * np.eye(k)
+    c = rng.uniform(-1.5, 1.5, k)
+
+    def f(x):
+        d = x - c
+        return -np.einsum("...i,ij,...j->...", d, a, d)
+
+    lo, hi = -np.ones(k), np.ones(k)
+    res = maximize(f, lo, hi, n_starts=4, de=False, seed=seed)
+    _, gv, _ = grid_maximum(f, lo, hi, 41 if k == 3 else 101)
+    assert res.best.value >= gv - 1e-9
+    assert res.plateau is None
+    if np.all(np.abs(c) < 0.99):  # an interior maximum: found, and not flagged as on the boundary
+        np.testing.assert_allclose(res.best.x, c, atol=1e-4)
+        assert res.best.on_boundary == []
+    elif np.any(np.abs(c) > 1):  # the unconstrained maximum is outside: the box maximum is on a face
+        assert res.best.on_boundary != []

@@ -239,6 +239,9 @@ class Engine:
     :meth:`set_state` round-trip everything needed to continue bit-identically (same thread count).
     """
 
+    #: below this many spheres the kernels run on one thread
+    PARALLEL_MIN_SPHERES = 4000
+
     def __init__(self, cfg: EngineConfig, pairs: PairTable, *, body_pos, body_quat=None, body_vel=None,
                  body_omega=None, body_template=None, body_scale, templates=None, body_material=None,
                  planes=(), meshes=()):
@@ -440,25 +443,34 @@ class Engine:
         Raises SimulationError with a one-line cause (NaN, overlap above watch_overlap * r, particle escape,
         kinetic-energy blow-up) and the dt fraction to try.
         """
+        import numba
+
         from dem_run.kernels import integrate
 
         n_steps = int(n_steps)
         if n_steps < 0:
             raise InputError("engine: n_steps must be >= 0")
         done = 0
-        while done < n_steps:
-            status, steps_done, info = integrate.run_steps(*self._kernel_args(n_steps - done))
-            done += int(steps_done)
-            self.step += int(steps_done)
-            self.time = float(self._clock[0])
-            self._need_build = False
-            self._forces_valid = True
-            if status == _OK:
-                continue
-            if status == _OVERFLOW_PAIRS or status == _OVERFLOW_MESH:
-                self._grow(status)
-                continue
-            self._raise(status, info)
+        prev_threads = numba.get_num_threads()
+        # small systems: a parallel region costs more than it saves (and oversubscribed machines make it worse)
+        if self.n_spheres < self.PARALLEL_MIN_SPHERES:
+            numba.set_num_threads(1)
+        try:
+            while done < n_steps:
+                status, steps_done, info = integrate.run_steps(*self._kernel_args(n_steps - done))
+                done += int(steps_done)
+                self.step += int(steps_done)
+                self.time = float(self._clock[0])
+                self._need_build = False
+                self._forces_valid = True
+                if status == _OK:
+                    continue
+                if status == _OVERFLOW_PAIRS or status == _OVERFLOW_MESH:
+                    self._grow(status)
+                    continue
+                self._raise(status, info)
+        finally:
+            numba.set_num_threads(prev_threads)
 
     def _grow(self, status):
         """Enlarge the neighbour buffers (x1.5) keeping nothing: the kernel rebuilt the lists from scratch."""
@@ -494,6 +506,11 @@ class Engine:
             getattr(self, k)[:m] = d[k]
         self.x_ref[:] = d["x_ref"]
         self.mesh_off_ref[:] = d["mesh_off_ref"]
+        from dem_run.kernels import neighbors
+
+        # the reverse (j -> pairs) index is derived from the list; rebuild it so a restored engine sums forces in
+        # exactly the same order as the original
+        neighbors.build_reverse(self.nbr_ptr, self.nbr_j, self.n_spheres, self.rev_ptr, self.rev_pair)
 
     def _raise(self, status, info):
         cfg = self.cfg

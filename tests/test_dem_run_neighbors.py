@@ -1,0 +1,97 @@
+"""Cell list + Verlet skin vs an O(N^2) brute force: same contact set, same forces; history survives rebuilds."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dem_run.engine import Engine, EngineConfig, PairTable
+from tests.naive import dem_contact as ref
+
+
+def soil_steel(e=0.411):
+    return PairTable.from_materials(density=[2760, 7800], G=[1.5e6, 70e9], nu=[0.35, 0.3],
+                                    pair_gamma=[[4.982, 2.027], [2.027, 0.0]], pair_e=[[e, 0.599], [0.599, 0.5]],
+                                    pair_mu=[[0.78, 0.5], [0.5, 0.5]], pair_mu_r=[[0.148, 0.015], [0.015, 0.0]])
+
+
+def random_spheres(seed, n=120, box=0.012):
+    rng = np.random.default_rng(seed)
+    r = rng.uniform(0.5e-3, 1.0e-3, n)
+    x = rng.uniform(0, box, (n, 3))
+    v = rng.normal(0, 0.05, (n, 3))
+    mat = rng.integers(0, 2, n)
+    return x, v, r, mat
+
+
+@settings(max_examples=6, deadline=None)
+@given(seed=st.integers(0, 10_000), model=st.sampled_from(["edem-jkr", "hertz-mindlin", "jkr-hysteretic"]),
+       flimit=st.sampled_from(["edem", "thornton", "hertz"]))
+def test_contact_set_and_forces_match_brute_force(seed, model, flimit):
+    x, v, r, mat = random_spheres(seed)
+    pairs = soil_steel()
+    dt = 1e-7
+    cfg = EngineConfig(dt=dt, gravity=(0, 0, 0), contact=model, friction_limit=flimit, domain_lo=(-1, -1, -1),
+                       domain_hi=(1, 1, 1), watch_overlap=10.0)
+    eng = Engine(cfg, pairs, body_pos=x, body_vel=v, body_scale=r, body_material=mat)
+    eng.run(1)  # euler: the forces of step 0 are those of the initial positions
+    mid = {"edem-jkr": 0, "hertz-mindlin": 1, "jkr-hysteretic": 2}[model]
+    fl = {"edem": 0, "thornton": 1, "hertz": 2}[flimit]
+    mass = eng.mass
+    f_ref, touching = ref.brute_force_sphere_forces(x, v, r, mass, mat, pairs, mid, fl, dt)
+    (pp, _) = eng.contact_pairs()
+    assert {tuple(p) for p in pp.tolist()} == touching
+    assert len(touching) > 10
+    scale = np.abs(f_ref).max()
+    np.testing.assert_allclose(eng.F, f_ref, rtol=0, atol=1e-9 * scale)
+    # Newton's third law: the internal forces sum to zero to round-off
+    assert np.abs(eng.F.sum(axis=0)).max() < 1e-12 * np.abs(eng.F).sum()
+
+
+def settle_run(skin, steps=1500):
+    rng = np.random.default_rng(3)
+    n = 60
+    # a loose column falling onto a floor: contacts form, slide and break; several list rebuilds
+    x = np.column_stack([rng.uniform(1.3e-3, 10.7e-3, n), rng.uniform(0, 12e-3, n), rng.uniform(2e-3, 24e-3, n)])
+    r = rng.uniform(0.8e-3, 1.2e-3, n)
+    keep = [0]
+    for i in range(1, n):
+        if np.all(np.linalg.norm(x[keep] - x[i], axis=1) > r[keep] + r[i]):
+            keep.append(i)
+    x, r = x[keep], r[keep]
+    v = rng.normal(0, 0.2, (len(x), 3))
+    cfg = EngineConfig(dt=2e-6, skin=skin, domain_lo=(-0.1, -0.1, -0.1), domain_hi=(0.1, 0.1, 0.1),
+                       watch_overlap=0.3)
+    eng = Engine(cfg, soil_steel(), body_pos=x, body_vel=v, body_scale=r,
+                 planes=[((0, 0, 0), (0, 0, 1), 1), ((0, 0, 0), (1, 0, 0), 1), ((12e-3, 0, 0), (-1, 0, 0), 1)])
+    eng.run(steps)
+    return eng
+
+
+def test_history_survives_rebuilds():
+    """A tiny skin (rebuild nearly every step) and a huge one (never) give the same trajectory to round-off:
+    the contact history is carried across rebuilds, and pairs outside the range contribute exact zeros."""
+    a = settle_run(skin=1e-6)
+    b = settle_run(skin=5e-3)
+    assert a.bodies()["pos"].shape == b.bodies()["pos"].shape
+    np.testing.assert_allclose(a.bodies()["pos"], b.bodies()["pos"], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(a.bodies()["vel"], b.bodies()["vel"], rtol=0, atol=1e-12)
+    assert len(a.contact_pairs()[0]) > 5
+
+
+@pytest.mark.parametrize("threads", [2])
+def test_thread_count_does_not_change_results(threads):
+    import numba
+
+    if threads > numba.config.NUMBA_NUM_THREADS:
+        pytest.skip("only one numba thread available")
+    base = settle_run(skin=2e-4, steps=300)
+    Engine.set_threads(threads)
+    old = Engine.PARALLEL_MIN_SPHERES
+    Engine.PARALLEL_MIN_SPHERES = 0  # force the threaded path even for this small system
+    try:
+        other = settle_run(skin=2e-4, steps=300)
+    finally:
+        Engine.PARALLEL_MIN_SPHERES = old
+        Engine.set_threads(numba.config.NUMBA_NUM_THREADS)
+    assert np.array_equal(base.bodies()["pos"], other.bodies()["pos"])

@@ -179,9 +179,10 @@ def tessellate(shape: Shape, res: Resolution) -> tuple[SurfaceMesh, int, np.ndar
         circ = 2 * a * math.sin(math.pi / n)
         meridian_edge = math.sqrt(max(res.max_edge_mm**2 - circ**2, 0.0)) * 0.999
     io = _pick_rings(shape.z_outer, [shape.x_outer, shape.y_outer], shape.outer_breaks, res, meridian_edge)
-    ii = _pick_rings(shape.z_inner, [shape.x_inner, shape.y_inner], shape.inner_breaks, res, meridian_edge)
-    zo, xo, yo = shape.z_outer[io], shape.x_outer[io], shape.y_outer[io]
-    zi, xi, yi = shape.z_inner[ii], shape.x_inner[ii], shape.y_inner[ii]
+    zo, zi = _pair_rings(shape, shape.z_outer[io], res, meridian_edge)
+    xo, _, _, yo, _, _ = shape.outer_xy(zo)
+    xo[0] = yo[0] = 0.0
+    xi, yi = np.interp(zi, shape.z_inner, shape.x_inner), np.interp(zi, shape.z_inner, shape.y_inner)
     _check_nesting(shape, n, zo, xo, yo, zi, xi, yi, res)
 
     theta = 2 * np.pi * np.arange(n) / n
@@ -197,7 +198,7 @@ def tessellate(shape: Shape, res: Resolution) -> tuple[SurfaceMesh, int, np.ndar
     # Vertex layout: apex, outer rings 1.., inner rings 0.., floor centre.
     outer = rings(xo[1:], yo[1:], zo[1:])
     # Inner rings: the exact normal offset of the outer surface (not ellipses), so the wall is t at every vertex.
-    ix, iy, valid = shape.inner_ring(zi, theta)
+    ix, iy, valid, _ = shape.inner_ring(zi, theta)
     if not valid.all():
         raise GeometryError("internal: a cavity section could not be computed; not written")
     ix[:, [q, 3 * q]] = 0.0
@@ -227,6 +228,41 @@ def tessellate(shape: Shape, res: Resolution) -> tuple[SurfaceMesh, int, np.ndar
         faces += strip(i0 + k * n, i0 + (k + 1) * n, True)
     faces.append(np.stack([np.full(n, floor, np.int64), i0 + j, i0 + jn], 1))  # floor fan, normals up
     return SurfaceMesh(verts, np.concatenate(faces).astype(np.int64)), n, zo, zi
+
+
+def _pair_rings(shape: Shape, zo: np.ndarray, res: Resolution, meridian_edge: float | None):
+    """Inner rings opposite the outer ones, plus any the inner tolerance needs (mirrored on the outside).
+
+    The inner point opposite an outer ring at height z lies at z + t X'/sqrt(1 + X'^2) (in the x-z plane;
+    the y-z plane differs by a few hundredths of a millimetre). With paired rings each inner facet is
+    nearly parallel to its outer facet, so the faceted wall stays close to t instead of t +- the chord
+    deviations of two unrelated polylines (measured: 1.94-2.12 mm unpaired, 1.99-2.00 mm paired).
+    """
+    t = shape.geometry.wall_mm
+    H = shape.geometry.height_mm
+    zj = shape.z_junction
+    zp = shape.z_outer[shape.z_outer <= zj]
+    _, x1, _, _, _, _ = shape.outer_xy(zp)
+    za = zp + t * x1 / np.sqrt(1 + x1 * x1)
+
+    def forward(z):
+        _, d, _, _, _, _ = shape.outer_xy(z)
+        return np.where(z <= zj, z + t * d / np.sqrt(1 + d * d), z)
+
+    def backward(z):
+        return np.where(z <= zj, np.interp(z, za, zp), z)
+
+    opposite = forward(zo)
+    opposite = opposite[(opposite > shape.z_floor) & (opposite < H)]
+    ii = _pick_rings(shape.z_inner, [shape.x_inner, shape.y_inner], [*shape.inner_breaks, *opposite], res,
+                     meridian_edge)
+    zi = shape.z_inner[ii]
+    extra = zi[np.abs(zi[:, None] - opposite[None, :]).min(1) > 0.05] if len(opposite) else zi
+    back = backward(extra)
+    back = back[(back > 0) & (back < H)]
+    if len(back):
+        back = back[np.abs(back[:, None] - zo[None, :]).min(1) > 0.05]
+    return np.unique(np.concatenate([zo, back])), zi
 
 
 def _check_nesting(shape, n, zo, xo, yo, zi, xi, yi, res) -> None:
@@ -280,23 +316,24 @@ def check_closed(mesh: SurfaceMesh, what: str) -> dict:
     return report
 
 
-def wall_thickness(shape: Shape, points: np.ndarray) -> np.ndarray:
+def wall_thickness(shape: Shape, points: np.ndarray, starts: list[tuple[np.ndarray, np.ndarray]] = ()) -> np.ndarray:
     """Distance from each point (on the inner surface) to the exact outer surface (mm).
 
     Gauss-Newton on the outer parametrisation S(z, theta) = (X(z) cos theta, Y(z) sin theta, z), once per
-    smooth piece (profile and collar), z clamped to the piece, the smaller distance kept.
+    smooth piece (profile and collar) and start, z clamped to the piece, the smallest distance kept. Starts:
+    the point's own height and elliptic angle, plus any (z, theta) arrays given in ``starts``.
     """
     g = shape.geometry
     hx, hy = g.width_x_mm / 2, g.width_y_mm / 2
     p = np.asarray(points, dtype=float)
-    theta0 = np.arctan2(p[:, 1] / hy, p[:, 0] / hx)
+    guesses = [(p[:, 2], np.arctan2(p[:, 1] / hy, p[:, 0] / hx)), *starts]
     best = np.full(len(p), np.inf)
     pieces = [(0.0, shape.z_junction)]
     if shape.z_junction < g.height_mm:
         pieces.append((shape.z_junction, g.height_mm))
-    for lo, hi in pieces:
-        z = np.clip(p[:, 2], lo, hi)
-        th = theta0.copy()
+    for (lo, hi), (z0, th0) in ((piece, guess) for piece in pieces for guess in guesses):
+        z = np.clip(np.asarray(z0, dtype=float), lo, hi)
+        th = np.asarray(th0, dtype=float).copy()
         for _ in range(12):
             x0, x1, _x2, y0, y1, _y2 = shape.outer_xy(z)
             if lo >= shape.z_junction:
@@ -323,6 +360,35 @@ def wall_thickness(shape: Shape, points: np.ndarray) -> np.ndarray:
     return best
 
 
+def mesh_wall_thickness(body: SurfaceMesh, n: int, zo: np.ndarray, source_z: np.ndarray) -> np.ndarray:
+    """Distance from each inner ring vertex to the outer facets of the mesh itself (what the STL holds).
+
+    The nearest outer facet lies in the strip of the vertex's source point or a neighbour, so 3 strips x 3
+    columns of candidates are enough (no spatial index needed).
+    """
+    from trimesh.triangles import closest_point
+
+    mo = len(zo) - 1
+    first_inner = 1 + mo * n
+    pts = body.vertices[first_inner:first_inner + len(source_z)]
+    col = np.arange(len(pts)) % n
+    strip = np.clip(np.searchsorted(zo, source_z, side="right") - 2, -1, mo - 2)  # -1 = the tip fan
+    cand = []
+    for ds in (-1, 0, 1):
+        s = np.clip(strip + ds, -1, mo - 2)
+        for dj in (-1, 0, 1):
+            j = (col + dj) % n
+            fan = s < 0
+            base = n + 2 * n * np.maximum(s, 0)
+            cand.append(np.where(fan, j, base + j))
+            cand.append(np.where(fan, j, base + n + j))
+    cand = np.stack(cand, 1)
+    tri = body.vertices[body.faces[cand.ravel()]]
+    q = closest_point(tri, np.repeat(pts, cand.shape[1], axis=0))
+    d = np.linalg.norm(q - np.repeat(pts, cand.shape[1], axis=0), axis=1).reshape(cand.shape)
+    return d.min(1)
+
+
 def build(shape: Shape, res: Resolution) -> Planter:
     """Mesh, split and measure an analysed design; refuses (GeometryError) anything not watertight."""
     body, n, zo, zi = tessellate(shape, res)
@@ -342,9 +408,14 @@ def build(shape: Shape, res: Resolution) -> Planter:
     # Inner ring vertices lie exactly on the designed inner surface: thickness of the design at those points.
     first_inner = 1 + (len(zo) - 1) * n
     inner_pts = body.vertices[first_inner:first_inner + len(zi) * n]
-    t = wall_thickness(shape, inner_pts)
+    theta = np.tile(2 * np.pi * np.arange(n) / n, len(zi))
+    source_z = shape.inner_ring(zi, theta[:n])[3].ravel()
+    t = wall_thickness(shape, inner_pts, [(source_z, theta)])
+    tm_mesh = mesh_wall_thickness(body, n, zo, source_z)
     thickness = {"nominal": shape.geometry.wall_mm, "min": float(t.min()), "median": float(np.median(t)),
-                 "max": float(t.max()), "points": int(len(t))}
+                 "max": float(t.max()), "points": int(len(t)),
+                 "mesh_min": float(tm_mesh.min()), "mesh_median": float(np.median(tm_mesh)),
+                 "mesh_max": float(tm_mesh.max())}
     if thickness["min"] < shape.geometry.wall_mm * 0.975:
         raise GeometryError(f"the wall is only {thickness['min']:.3f} mm thick somewhere (nominal "
                             f"{shape.geometry.wall_mm:g} mm); try a larger --wall or a smoother profile")

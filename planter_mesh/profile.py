@@ -16,11 +16,15 @@ Profile mapping (research/geometry.md §3, followed as proposed):
 The anterior hump and dip of the bird curves are kept as fitted (not monotonised): the dip becomes a waist of
 the cavity, which the plug check reports.
 
-The cavity is the 2-D erosion of each principal meridian section by the wall thickness t (the exact inward
-normal offset of X(z) and of Y(z), with the lower envelope taken where two offset branches overlap, as at a
-cone-to-collar corner); its sections are ellipses with those semi-axes. The wall is therefore exactly t thick
-in the two principal planes and within a few micrometres of t elsewhere (measured in mesh.py). Near the tip,
-where the body is narrower than the wall allows, the planter is solid; the cavity ends in a small flat floor.
+The cavity is the inward normal offset of the outer surface by the wall thickness t: each outer point
+moves by t along its unit normal, and where two smooth parts of the outer surface overlap after the move
+(a kink such as the cone-to-collar corner) the point nearer the axis is kept, which is the erosion of the
+body by a ball of radius t. The cavity sections are therefore not ellipses (geometry.md §3 used ellipses
+with offset semi-axes, which are only exact in the principal planes and thin the wall by up to 0.08 mm for
+eccentric sections). In the principal planes the offset is the meridian offset of X(z) and of Y(z)
+(:func:`_offset_branch`), used for the ring spacing, the floor and the plug. Near the tip, where the body is
+narrower than the wall allows, the planter is solid; the cavity ends in a small flat floor at the first
+section that is at least ``FLOOR_MIN_MM`` wide and does not fold on itself.
 
 Library code: takes numbers, returns dataclasses, raises :class:`GeometryError` (a BeakplanterError) with a
 one-line message naming the parameter or flag to change.
@@ -191,8 +195,9 @@ class Shape:
         hx, hy = self.geometry.width_x_mm / 2, self.geometry.width_y_mm / 2
         return hx * r0, hx * r1, hx * r2, hy * r0, hy * r1, hy * r2
 
-    def inner_ring(self, z: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """x, y (len(z), len(theta)) of the cavity sections at heights z, and whether each point is valid."""
+    def inner_ring(self, z: np.ndarray, theta: np.ndarray):
+        """x, y (len(z), len(theta)) of the cavity sections at heights z, whether each point is valid, and the
+        height of the outer-surface point (at the same theta) that each one is offset from."""
         return _inner_ring(self.profile, self.geometry, self.zeta_peak, self.f_tip, self.f_peak, z, theta)
 
 
@@ -297,7 +302,8 @@ def _inner_ring(profile, geom, zeta_peak, f_tip, f_peak, zs, theta):
     use_collar = collar_ok & (~prof_ok | (np.hypot(xc, yc) < np.hypot(xp, yp)))
     x = np.where(use_collar, xc, xp)
     y = np.where(use_collar, yc, yp)
-    return x, y, prof_ok | collar_ok
+    source_z = np.where(use_collar, np.broadcast_to(zs, shape), z)
+    return x, y, prof_ok | collar_ok, source_z
 
 
 def _ring_ok(x: np.ndarray, y: np.ndarray) -> bool:
@@ -439,7 +445,7 @@ def analyse(profile: Profile, geom: Geometry, strict: bool = True) -> Shape | di
     theta_fine = 2 * np.pi * np.arange(720) / 720
 
     def section_ok(zz: float) -> bool:
-        x, y, valid = _inner_ring(profile, geom, zeta_peak, f_tip, f_peak, zz, theta_fine)
+        x, y, valid, _ = _inner_ring(profile, geom, zeta_peak, f_tip, f_peak, zz, theta_fine)
         return bool(valid.all()) and _ring_ok(x[0], y[0])
 
     if not section_ok(z_floor):

@@ -174,6 +174,8 @@ def test_wall_thickness_is_two_mm(name):
     w = p.wall_thickness_mm
     assert 1.95 <= w["min"] <= w["median"] <= w["max"] <= 2.05
     assert w["median"] == pytest.approx(2.0, abs=0.005)
+    # The faceted wall (inner vertices to the outer facets of the mesh itself).
+    assert 1.95 <= w["mesh_min"] <= w["mesh_median"] <= w["mesh_max"] <= 2.05
     # Independent check of the measurement on a spread of inner vertices (floor ring to rim).
     n = p.n_segments
     first = 1 + (len(p.outer_rings_z) - 1) * n

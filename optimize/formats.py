@@ -1,13 +1,13 @@
 """Files that ``optimize`` writes, with their readers.
 
-- ``optimize.optimum/1`` (JSON): the desirability optimum. Keys: ``factors`` (real units, in the models'
-  factor order), ``fixed`` (the parameters the design held constant), ``D``, ``d`` and ``predicted``
-  (per response), ``prediction_interval`` (per response: ``low``, ``high``, ``alpha``), ``goals`` (the
-  desirability set-up actually used, limits included), ``solutions`` (the distinct solutions, best first,
-  each ``{rank, factors, predicted, d, D, on_boundary, source}``), ``on_boundary`` (the optimum's factors
-  that sit on a face of the design box: ``{factor, side}``), ``plateau`` (null, or the extent of the
-  ``D = max`` set when it has volume), ``search`` (evaluations, seed, the differential-evolution end point),
-  ``models`` (the model files), ``provenance``.
+- ``optimize.optimum/1`` (JSON): the desirability optimum. Keys: ``factors`` (real units, in the
+  models' factor order), ``factors_coded`` (-1..+1), ``fixed`` (the parameters the design held constant),
+  ``D``, ``d`` and ``predicted`` (per response), ``prediction_interval`` (per response: ``low``, ``high``,
+  ``alpha``), ``goals`` (the desirability set-up actually used, limits included), ``solutions`` (the
+  distinct solutions, best first, each ``{rank, factors, predicted, d, D, on_boundary, source}``),
+  ``on_boundary`` (the optimum's factors that sit on a face of the design box: ``{factor, side}``),
+  ``plateau`` (null, or the extent of the ``D = max`` set when it has volume), ``search`` (evaluations,
+  seed, the differential-evolution end point), ``models`` (the model files), ``provenance``.
   :meth:`Optimum.parameters` gives factors + fixed, which is what ``planter-mesh OPTIMUM.json`` needs.
 - ``optimize.verify/1`` (JSON): the verification table (paper's Table 9) and the reductions against a
   reference run, per response.
@@ -48,6 +48,16 @@ class Optimum:
     models: list[dict] = field(default_factory=list)
     factor_ranges: dict[str, list[float]] = field(default_factory=dict)
     provenance: dict = field(default_factory=dict)
+
+    @property
+    def factors_coded(self) -> dict[str, float]:
+        """The factors in coded units (-1 at low, +1 at high), where ``factor_ranges`` is known."""
+        out = {}
+        for name, v in self.factors.items():
+            lo, hi = self.factor_ranges.get(name, (None, None))
+            if lo is not None and hi is not None and hi > lo:
+                out[name] = (2.0 * v - (lo + hi)) / (hi - lo)
+        return out
 
     def parameters(self) -> dict[str, float]:
         """Every curve parameter of the optimum design: the optimised factors and the fixed ones."""
@@ -116,6 +126,7 @@ def write_optimum(path: str | os.PathLike, opt: Optimum, provenance: dict) -> No
     doc = {
         "schema": OPTIMUM_SCHEMA,
         "factors": opt.factors,
+        "factors_coded": opt.factors_coded,
         "fixed": opt.fixed,
         "D": opt.D,
         "d": opt.d,

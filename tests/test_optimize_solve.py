@@ -87,6 +87,7 @@ def test_optimum_file_roundtrip(tmp_path, optimum):
     assert doc["schema"] == "optimize.optimum/1"
     for key in ("factors", "fixed", "D", "d", "predicted", "prediction_interval", "solutions", "on_boundary"):
         assert key in doc
+    assert doc["factors_coded"] == pytest.approx({"a2": -1.0, "b2": 1.0, "c2": 1.0}, abs=1e-6)
     back = formats.read_optimum(path)
     assert back.factors == optimum.factors and back.parameters() == optimum.parameters()
     assert back.solutions[0]["rank"] == 1 and back.plateau["fraction_of_box"] > 0

@@ -7,8 +7,9 @@ the unit cube ``u = (x - lower) / (upper - lower)`` (for a Box–Behnken box tha
 
 What it does, in the order Design-Expert's numerical optimisation reports things:
 
-1. local searches (L-BFGS-B, bounded) from the points of a ``grid_levels``-per-axis grid and ``n_starts``
-   Latin-hypercube points, plus one differential-evolution run (scipy, polished by L-BFGS-B);
+1. local searches (L-BFGS-B, bounded) from the points of a ``grid_levels``-per-axis grid (when it has at
+   most 100 points) and ``n_starts`` Latin-hypercube points, plus one differential-evolution run (scipy,
+   polished by L-BFGS-B);
 2. every end point is a candidate solution; candidates closer than ``distinct_tol`` (in unit-cube distance)
    to a better one are duplicates; the rest are ranked by value (ties, ``|dv| <= value_tol``, by the
    ``tiebreak`` function) and listed like Design-Expert's solutions table;
@@ -178,7 +179,8 @@ def maximize(
     ev = _Counted(fun, lower, upper, tiebreak)
 
     starts = [np.empty((0, k))]
-    if grid_levels >= 2 and grid_levels ** k <= 4096:
+    # A full grid of starts stops paying beyond ~100 points (3 levels, 4 factors); Latin hypercube covers the rest.
+    if grid_levels >= 2 and grid_levels ** k <= 100:
         starts.append(grid_points(np.zeros(k), np.ones(k), grid_levels))
     if n_starts > 0:
         starts.append(qmc.LatinHypercube(d=k, seed=rng).random(n_starts))

@@ -321,7 +321,9 @@ def _measure_plateau(ev: _Counted, level: float, inside: np.ndarray, value_tol: 
             new_lo, new_hi = _expand(inside, 0.1, 0.005)
             if np.all(new_lo >= box_lo - 1e-12) and np.all(new_hi <= box_hi + 1e-12):
                 break
-            box_lo, box_hi = np.minimum(box_lo, new_lo), np.maximum(box_hi, new_hi)
+            # Not contained yet: grow generously, so a large plateau needs a few rounds, not dozens.
+            grow_lo, grow_hi = _expand(inside, 0.5, 0.05)
+            box_lo, box_hi = np.minimum(box_lo, grow_lo), np.maximum(box_hi, grow_hi)
         else:
             log.warning("the optimum plateau kept growing after 10 rounds; its extent is a lower bound")
         if len(hit) == 0:

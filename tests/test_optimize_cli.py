@@ -157,3 +157,23 @@ def test_verify_wrong_file_kind_is_one_line_error(optimum_file, tmp_path):
     got, _, stderr = invoke(cli, "optimize", ["verify", str(optimum_file[0]), str(optimum_file[0]),
                                               "-o", str(tmp_path / "v.json")])
     assert got == 1 and stderr.count("\n") == 1 and "'optimize.optimum/1' is not 'dem_run.metrics/1'" in stderr
+
+
+def test_six_factor_screening_models(tmp_path):
+    # The PB models (Table 4, linear in all six Gaussian parameters): a large D = 1 plateau in 6-D.
+    from doe.cli import cli as doe_cli
+
+    paths = []
+    for resp in ("Y1", "Y2"):
+        p = tmp_path / f"{resp}.json"
+        code, _, stderr = invoke(doe_cli, "doe", ["fit", "tests/data/doe_table4.csv", "--response", resp,
+                                                  "--model", "linear", "-o", str(p), "-q"])
+        assert code == 0, stderr
+        paths.append(str(p))
+    out = tmp_path / "o.json"
+    code, _, stderr = invoke(cli, "optimize", [*paths, "-o", str(out), "--starts", "8"])
+    assert code == 0, stderr
+    assert "kept growing" not in stderr
+    opt = formats.read_optimum(out)
+    assert list(opt.factors) == ["a1", "b1", "c1", "a2", "b2", "c2"] and opt.D == pytest.approx(1.0)
+    assert 0 < opt.plateau["fraction_of_box"] < 0.05

@@ -224,16 +224,14 @@ def maximize(
             v_tb, t_tb = ev.values(u_tb)
             us, vals, ties = np.concatenate([u_tb[None], us[keep]]), np.concatenate([v_tb, vals[keep]]), \
                 np.concatenate([t_tb, ties[keep]])
-            sources = ["plateau"] + [s for s, k in zip(sources, keep, strict=True) if k]
+            sources = ["plateau"] + [src for src, kept in zip(sources, keep, strict=True) if kept]
         plateau = _measure_plateau(ev, top, known, value_tol, plateau_samples, rng)
     order = _rank(vals, ties, value_tol)
     distinct: list[int] = []
     for i in order:
         if all(np.linalg.norm(us[i] - us[j]) > distinct_tol for j in distinct):
             distinct.append(i)
-    sols = [_solution(ev, us[i], vals[i], ties[i], sources[i], boundary_tol) for i in distinct]
-    positive = [s for s in sols if s.value > 0]
-    sols = (positive or sols[:1])[:max_solutions]
+    sols = [_solution(ev, us[i], vals[i], ties[i], sources[i], boundary_tol) for i in distinct][:max_solutions]
     best = sols[0]
     de_sol = None
     if de_u is not None:

@@ -175,8 +175,8 @@ def solve(ms: ModelSet, desir: Desirability, *, seed: int = 0, n_starts: int = 3
     best = res.best
     if not best.value > 0:
         # Design-Expert's "no solutions found": an arbitrary point of a D = 0 box must not become a planter.
-        worst = ", ".join(f"{g.response} ({g.kind} within {g.low:g}..{g.high:g})" for g in desir.goals)
-        raise FitError(f"no factor setting in the design box gives D > 0 for {worst}; "
+        goals_txt = ", ".join(f"{g.response} ({g.kind} within {g.low:g}..{g.high:g})" for g in desir.goals)
+        raise FitError(f"no factor setting in the design box gives D > 0 for {goals_txt}; "
                        f"widen --limits or change the goals")
     all_names = ms.names
 
@@ -188,7 +188,9 @@ def solve(ms: ModelSet, desir: Desirability, *, seed: int = 0, n_starts: int = 3
                 "d": dict(zip(names, map(float, d), strict=True)), "D": float(value),
                 "on_boundary": [{"factor": fnames[a], "side": s} for a, s in flags], "source": source}
 
-    solutions = [describe(s.x, s.value, s.on_boundary, s.source, i + 1) for i, s in enumerate(res.solutions)]
+    # Like Design-Expert, list only settings that meet every goal somewhat (D > 0).
+    found = [s for s in res.solutions if s.value > 0]
+    solutions = [describe(s.x, s.value, s.on_boundary, s.source, i + 1) for i, s in enumerate(found)]
     top = solutions[0]
     predicted = dict(zip(all_names, map(float, ms.predict(best.x[None])[0]), strict=True))
     pis = {}

@@ -199,7 +199,7 @@ def solve(ms: ModelSet, desir: Desirability, *, seed: int = 0, n_starts: int = 3
         pis[str(m.response)] = {"low": lo, "high": hi, "alpha": alpha}
     if top["on_boundary"]:
         log.warning("the optimum lies on the design-box boundary (%s): the models are not valid beyond it",
-                 ", ".join(f"{b['factor']} {b['side']}" for b in top["on_boundary"]))
+                    ", ".join(f"{b['factor']} {b['side']}" for b in top["on_boundary"]))
     plateau = None
     if res.plateau is not None:
         p = res.plateau
@@ -224,9 +224,6 @@ def solve(ms: ModelSet, desir: Desirability, *, seed: int = 0, n_starts: int = 3
                             "warnings": list((getattr(m, "doc", None) or {}).get("warnings") or [])}
                            for m, p in zip(ms.models, ms.paths, strict=True)],
                    factor_ranges={n: [lo, hi] for n, (lo, hi) in ms.factors.items()})
-
-
-METRIC_NAMES = ("peak_resistance_N", "adhered_mass_g")
 
 
 def metric_value(metrics, response: str, where: str) -> float:

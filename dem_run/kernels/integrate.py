@@ -530,8 +530,19 @@ def _need_rebuild(s_x, x_ref, v, omg, F, mass, s_body, s_off, s_rad, mesh_off, m
 
 
 @njit(cache=True)
+def _contact_energy(delta, R, E, g):
+    """Upper bound of the energy a contact can release: Hertz elastic energy plus the JKR well depth."""
+    dp = max(delta, 0.0)
+    u = 8.0 / 15.0 * E * math.sqrt(R) * dp**2.5
+    if g > 0.0:
+        u += 9.0 * math.pi * g * R * (-jkr_delta_c(R, E, g))
+    return u
+
+
+@njit(cache=True)
 def _watch(fpar, ipar, Es, gam, x, v, L, q, inertia, mass, s_body, s_rad, s_mat, s_x, nbr_ptr, nbr_j, h_flag,
-           pl_p, pl_n, pl_flag, tri, tri_mesh, mesh_off, mc_ptr, mc_tri, mc_flag, info, ke_ref, w_in):
+           pl_p, pl_n, pl_mat, pl_flag, tri, tri_mesh, mesh_mat, mesh_off, mc_ptr, mc_tri, mc_flag, info, ke_ref,
+           w_in):
     """Stability checks; returns ``(status, ke, store)`` (store: elastic + cohesive energy bound of the pairs)."""
     lo = fpar[F_LO:F_LO + 3]
     hi = fpar[F_HI:F_HI + 3]
@@ -569,13 +580,7 @@ def _watch(fpar, ipar, Es, gam, x, v, L, q, inertia, mass, s_body, s_rad, s_mat,
                 info[2] = j
                 return OVERLAP, ke, 0.0
             R = s_rad[i] * s_rad[j] / (s_rad[i] + s_rad[j])
-            E = Es[s_mat[i], s_mat[j]]
-            g = gam[s_mat[i], s_mat[j]]
-            dp = max(delta, 0.0)
-            store += 8.0 / 15.0 * E * math.sqrt(R) * dp ** 2.5
-            if g > 0.0:
-                dc = -jkr_delta_c(R, E, g)
-                store += 3.0 * math.pi * g * R * 3.0 * dc
+            store += _contact_energy(delta, R, Es[s_mat[i], s_mat[j]], gam[s_mat[i], s_mat[j]])
     npl = pl_p.shape[0]
     for i in range(ns):
         for p in range(npl):
@@ -588,6 +593,7 @@ def _watch(fpar, ipar, Es, gam, x, v, L, q, inertia, mass, s_body, s_rad, s_mat,
                 info[1] = i
                 info[2] = -1
                 return OVERLAP, ke, 0.0
+            store += _contact_energy(s_rad[i] - dist, s_rad[i], Es[s_mat[i], pl_mat[p]], gam[s_mat[i], pl_mat[p]])
         for k in range(mc_ptr[i], mc_ptr[i + 1]):
             if mc_flag[k] == 0:
                 continue
@@ -603,6 +609,8 @@ def _watch(fpar, ipar, Es, gam, x, v, L, q, inertia, mass, s_body, s_rad, s_mat,
                 info[1] = i
                 info[2] = -2
                 return OVERLAP, ke, 0.0
+            mm = mesh_mat[m]
+            store += _contact_energy(s_rad[i] - dist, s_rad[i], Es[s_mat[i], mm], gam[s_mat[i], mm])
     if ke_ref >= 0.0 and ke > fpar[F_EFAC] * (ke_ref + max(w_in, 0.0)) + 1e-300:
         info[0] = ke
         info[1] = ke_ref
@@ -724,8 +732,8 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
             pe = _potential(x, mass, fpar)
             budget = w_in + (pe_ref - pe) + store
             st, ke, store = _watch(fpar, ipar, Es, gam, x, v, L, q, inertia, mass, s_body, s_rad, s_mat, s_x,
-                                   nbr_ptr, nbr_j, h_flag, pl_p, pl_n, pl_flag, tri, tri_mesh, mesh_off, mc_ptr,
-                                   mc_tri, mc_flag, info, ke_ref, budget)
+                                   nbr_ptr, nbr_j, h_flag, pl_p, pl_n, pl_mat, pl_flag, tri, tri_mesh, mesh_mat,
+                                   mesh_off, mc_ptr, mc_tri, mc_flag, info, ke_ref, budget)
             if st != OK:
                 clock[0] = t
                 return st, done, info

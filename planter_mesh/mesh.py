@@ -300,12 +300,23 @@ def _from_manifold(m) -> SurfaceMesh:
 
 
 def check_closed(mesh: SurfaceMesh, what: str) -> dict:
-    """Watertight, consistently wound, outward (positive volume), one shell of genus 0; raises otherwise."""
-    import trimesh
+    """Watertight, consistently wound, outward (positive volume), one shell of genus 0; raises otherwise.
 
-    tm = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False)
-    report = {"watertight": bool(tm.is_watertight), "winding_consistent": bool(tm.is_winding_consistent),
-              "volume_mm3": float(tm.volume), "euler_number": int(tm.euler_number)}
+    Every directed edge must occur exactly once and its reverse exactly once: then each edge joins exactly
+    two faces that traverse it in opposite directions (closed, consistently oriented). Plain numpy, so the
+    command does not pay for importing trimesh (the tests check the same with trimesh).
+    """
+    f = np.asarray(mesh.faces, dtype=np.int64)
+    nv = int(len(mesh.vertices))
+    degenerate = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 2] == f[:, 0])
+    a = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
+    b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
+    code = np.sort(a * nv + b)
+    unique = bool(np.all(code[1:] != code[:-1]))
+    paired = bool(np.isin(b * nv + a, code, assume_unique=False).all())
+    used = int(len(np.unique(f)))
+    report = {"watertight": paired and not degenerate.any(), "winding_consistent": unique and paired,
+              "volume_mm3": volume(mesh), "euler_number": used - len(code) // 2 + len(f)}
     if not (report["watertight"] and report["winding_consistent"]):
         raise GeometryError(f"internal: the {what} mesh is not watertight or not consistently wound; not written")
     if report["volume_mm3"] <= 0:
@@ -314,6 +325,48 @@ def check_closed(mesh: SurfaceMesh, what: str) -> dict:
         raise GeometryError(f"internal: the {what} mesh is not one closed shell (Euler number "
                             f"{report['euler_number']}); not written")
     return report
+
+
+def volume(mesh: SurfaceMesh) -> float:
+    """Enclosed volume of a closed, outward-wound mesh (divergence theorem)."""
+    t = mesh.vertices[mesh.faces]
+    return float(np.einsum("ij,ij->i", t[:, 0], np.cross(t[:, 1], t[:, 2])).sum() / 6.0)
+
+
+def area(mesh: SurfaceMesh) -> float:
+    t = mesh.vertices[mesh.faces]
+    return float(np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1).sum() / 2.0)
+
+
+def closest_point_on_triangles(tri: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Closest point of each triangle tri[i] (m, 3, 3) to p[i] (m, 3): Ericson, Real-Time Collision
+    Detection, 5.1.5 (Voronoi regions of the vertices, the edges and the face), vectorised."""
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    ab, ac = b - a, c - a
+
+    def dot(u, v):
+        return np.einsum("ij,ij->i", u, v)
+
+    ap, bp, cp = p - a, p - b, p - c
+    d1, d2, d3, d4, d5, d6 = dot(ab, ap), dot(ac, ap), dot(ab, bp), dot(ac, bp), dot(ab, cp), dot(ac, cp)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = va + vb + vc
+        out = a + ab * (vb / denom)[:, None] + ac * (vc / denom)[:, None]  # inside the face
+        bc_w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        ac_w = d2 / (d2 - d6)
+        ab_w = d1 / (d1 - d3)
+        rules = [  # (region mask, point), applied from the last to the first so the first match wins
+            ((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0), b + (c - b) * bc_w[:, None]),
+            ((vb <= 0) & (d2 >= 0) & (d6 <= 0), a + ac * ac_w[:, None]),
+            ((d6 >= 0) & (d5 <= d6), c),
+            ((vc <= 0) & (d1 >= 0) & (d3 <= 0), a + ab * ab_w[:, None]),
+            ((d3 >= 0) & (d4 <= d3), b),
+            ((d1 <= 0) & (d2 <= 0), a),
+        ]
+        for mask, point in rules:
+            out = np.where(mask[:, None], point, out)
+    return out
 
 
 def wall_thickness(shape: Shape, points: np.ndarray, starts: list[tuple[np.ndarray, np.ndarray]] = ()) -> np.ndarray:
@@ -366,8 +419,6 @@ def mesh_wall_thickness(body: SurfaceMesh, n: int, zo: np.ndarray, source_z: np.
     The nearest outer facet lies in the strip of the vertex's source point or a neighbour, so 3 strips x 3
     columns of candidates are enough (no spatial index needed).
     """
-    from trimesh.triangles import closest_point
-
     mo = len(zo) - 1
     first_inner = 1 + mo * n
     pts = body.vertices[first_inner:first_inner + len(source_z)]
@@ -384,7 +435,7 @@ def mesh_wall_thickness(body: SurfaceMesh, n: int, zo: np.ndarray, source_z: np.
             cand.append(np.where(fan, j, base + n + j))
     cand = np.stack(cand, 1)
     tri = body.vertices[body.faces[cand.ravel()]]
-    q = closest_point(tri, np.repeat(pts, cand.shape[1], axis=0))
+    q = closest_point_on_triangles(tri, np.repeat(pts, cand.shape[1], axis=0))
     d = np.linalg.norm(q - np.repeat(pts, cand.shape[1], axis=0), axis=1).reshape(cand.shape)
     return d.min(1)
 
@@ -402,9 +453,6 @@ def build(shape: Shape, res: Resolution) -> Planter:
     valve_volumes = {k: checks[f"valve_{k}"]["volume_mm3"] for k in valves}
     if abs(sum(valve_volumes.values()) - volume) > 1e-6 * volume:
         raise GeometryError("internal: the two valves do not add up to the body; not written")
-    import trimesh
-
-    tm = trimesh.Trimesh(body.vertices, body.faces, process=False)
     # Inner ring vertices lie exactly on the designed inner surface: thickness of the design at those points.
     first_inner = 1 + (len(zo) - 1) * n
     inner_pts = body.vertices[first_inner:first_inner + len(zi) * n]
@@ -421,7 +469,7 @@ def build(shape: Shape, res: Resolution) -> Planter:
                             f"{shape.geometry.wall_mm:g} mm); try a larger --wall or a smoother profile")
     mass = volume * shape.geometry.density_kg_m3 * 1e-9
     log.info("planter: %d triangles, %d per ring, volume %.0f mm^3, mass %.4f kg", body.n_triangles, n, volume, mass)
-    return Planter(shape, res, body, valves, n, zo, zi, volume, mass, float(tm.area), body.vertices.min(0),
+    return Planter(shape, res, body, valves, n, zo, zi, volume, mass, area(body), body.vertices.min(0),
                    body.vertices.max(0), valve_volumes, thickness, checks)
 
 

@@ -60,3 +60,31 @@ def test_read_info_refuses_other_schemas_and_missing_fields(tmp_path):
     info.write_text("not json")
     with pytest.raises(InputError, match="not JSON"):
         read_info(info)
+
+
+def test_closest_point_matches_trimesh():
+    import trimesh
+
+    from planter_mesh.mesh import closest_point_on_triangles
+
+    rng = np.random.default_rng(3)
+    tri = rng.normal(size=(4000, 3, 3))
+    p = rng.normal(size=(4000, 3)) * 2
+    np.testing.assert_allclose(closest_point_on_triangles(tri, p), trimesh.triangles.closest_point(tri, p),
+                               atol=1e-9)
+
+
+def test_closed_mesh_check_catches_holes_and_flipped_faces():
+    from planter_mesh.mesh import SurfaceMesh, check_closed
+    from planter_mesh.profile import GeometryError
+
+    rep = check_closed(SurfaceMesh(TETRA_V, TETRA_F), "tetra")
+    assert rep["watertight"] and rep["volume_mm3"] == pytest.approx(1 / 6) and rep["euler_number"] == 2
+    with pytest.raises(GeometryError, match="not watertight"):
+        check_closed(SurfaceMesh(TETRA_V, TETRA_F[:3]), "tetra")
+    flipped = TETRA_F.copy()
+    flipped[0] = flipped[0, ::-1]
+    with pytest.raises(GeometryError, match="not watertight or not consistently wound"):
+        check_closed(SurfaceMesh(TETRA_V, flipped), "tetra")
+    with pytest.raises(GeometryError, match="inside out"):
+        check_closed(SurfaceMesh(TETRA_V, TETRA_F[:, ::-1]), "tetra")

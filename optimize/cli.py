@@ -13,7 +13,6 @@ import click
 
 from beakplanter import __version__, provenance
 from beakplanter import cli as opts
-from beakplanter.errors import InputError
 
 log = logging.getLogger(__name__)
 
@@ -165,43 +164,26 @@ def solve(models, goal, limits, weight, importance, out, seed, starts, alpha, ma
 def pareto(models, goal, limits, weight, importance, out, plot, points, seed):
     """The Pareto front of the two responses of MODEL1.json and MODEL2.json over the design box."""
     from optimize import formats
-    from optimize.pareto import pareto_front
-    from optimize.solve import build_desirability, resolve_name
+    from optimize.solve import front_of_models
     from optimize.solve import solve as run_solve
 
     if plot is not None and plot == "-":
         raise click.BadParameter("the plot needs a file path, not '-'", param_hint="--plot")
     ms = _read_models(models)
+    res = front_of_models(ms, goal, limits, weight, importance, n_points=points)
     names = ms.names
-    full = {n: ("min", None) for n in names}
-    given = set()
-    for name, (kind, target) in goal.items():
-        if kind not in ("min", "max"):
-            raise InputError(f"--goal {name}={kind}: a Pareto front needs a min or max goal for each response")
-        key = resolve_name(name, names)
-        if key in given:
-            raise InputError(f"goal for {key} given more than once (as {name!r}); give one --goal per response")
-        given.add(key)
-        full[key] = (kind, target)
-    desir = build_desirability(ms, full, limits, weight, importance)
-    front = pareto_front(lambda x: ms.predict(x, names), ms.lower, ms.upper, senses=[full[n][0] for n in names],
-                         n_points=points)
-    dvals = desir(front.y)
-    formats.write_front_csv(out, list(ms.factors), names, front.x, front.y, dvals, front.refined)
+    formats.write_front_csv(out, list(ms.factors), names, res.front.x, res.front.y, res.d, res.front.refined)
     outputs = [out]
     if plot is not None:
-        import numpy as np
-
         from optimize.plot import plot_front
 
-        opt = run_solve(ms, desir, seed=seed)
-        rng = np.random.default_rng(seed)
-        cloud = ms.predict(ms.lower + rng.random((4000, len(ms.factors))) * (ms.upper - ms.lower), names)
-        plot_front(plot, names, front.y, dvals, [opt.predicted[n] for n in names],
-                   [ms.model(n).observed for n in names], opt.D, desir.goals, cloud=cloud)
+        opt = run_solve(ms, res.desirability, seed=seed)
+        cloud = ms.sample(4000, names, seed=seed)
+        plot_front(plot, names, res.front.y, res.d, [opt.predicted[n] for n in names],
+                   [ms.model(n).observed for n in names], opt.D, res.desirability.goals, cloud=cloud)
         outputs.append(plot)
-    opts.emit_summary(outputs=outputs, metrics={"n_points": int(len(front.y)),
-                                                **{f"min_{n}": float(front.y[:, i].min())
+    opts.emit_summary(outputs=outputs, metrics={"n_points": int(len(res.front.y)),
+                                                **{f"min_{n}": float(res.front.y[:, i].min())
                                                    for i, n in enumerate(names)}})
 
 

@@ -22,6 +22,7 @@ import numpy as np
 from beakplanter.errors import FitError, InputError
 from optimize.desirability import Desirability, default_goal
 from optimize.formats import Optimum, Verification, VerifyRow
+from optimize.pareto import ParetoFront, pareto_front
 from optimize.search import SearchResult, maximize
 
 log = logging.getLogger(__name__)
@@ -93,6 +94,11 @@ class ModelSet:
     def model(self, name: str):
         return self.models[self.names.index(resolve_name(name, self.names))]
 
+    def sample(self, n: int, names: Sequence[str] | None = None, seed: int = 0) -> np.ndarray:
+        """Predictions at ``n`` uniformly random settings of the box: the reachable set, for plots."""
+        rng = np.random.default_rng(seed)
+        return self.predict(self.lower + rng.random((n, len(self.factors))) * (self.upper - self.lower), names)
+
     def predict(self, x: np.ndarray, names: Sequence[str] | None = None) -> np.ndarray:
         """``x`` (n, k) real units -> (n, m) predictions, columns in ``names`` order (default: model order)."""
         ms = self.models if names is None else [self.model(n) for n in names]
@@ -150,6 +156,38 @@ def build_desirability(ms: ModelSet, goals: Mapping[str, str | tuple[str, float 
                                 weight=float(w_lo), weight_high=w_hi,
                                 importance=3.0 if imp is None else float(imp)))
     return Desirability(tuple(out))
+
+
+@dataclass
+class FrontResult:
+    front: ParetoFront
+    desirability: Desirability  # min/max goals of both responses (min where none was given)
+    d: np.ndarray  # overall desirability of each front point
+
+
+def front_of_models(ms: ModelSet, goals: Mapping[str, tuple[str, float | None]],
+                    limits: Mapping[str, tuple[float, float]] | None = None,
+                    weights: Mapping[str, float | tuple[float, float]] | None = None,
+                    importances: Mapping[str, float] | None = None, n_points: int = 40) -> FrontResult:
+    """The Pareto front of exactly two models; each response is minimised unless its goal says max."""
+    names = ms.names
+    if len(names) != 2:
+        raise InputError(f"a Pareto front needs exactly two models, got {len(names)}")
+    full: dict[str, tuple[str, float | None]] = {n: ("min", None) for n in names}
+    given = set()
+    for name, spec in goals.items():
+        kind, target = (spec, None) if isinstance(spec, str) else spec
+        if kind not in ("min", "max"):
+            raise InputError(f"--goal {name}={kind}: a Pareto front needs a min or max goal for each response")
+        key = resolve_name(name, names)
+        if key in given:
+            raise InputError(f"goal for {key} given more than once (as {name!r}); give one --goal per response")
+        given.add(key)
+        full[key] = (kind, target)
+    desir = build_desirability(ms, full, limits, weights, importances)
+    front = pareto_front(lambda x: ms.predict(x, names), ms.lower, ms.upper, senses=[full[n][0] for n in names],
+                         n_points=n_points)
+    return FrontResult(front, desir, desir(front.y))
 
 
 def _t_interval(model, x: np.ndarray, alpha: float) -> tuple[float, float]:

@@ -149,7 +149,8 @@ def _peel(x: np.ndarray, y: np.ndarray, n_terms: int, box: Box) -> np.ndarray:
     return np.array(out)
 
 
-def _starts(x: np.ndarray, y: np.ndarray, n_terms: int, box: Box, rng: np.random.Generator, n_random: int):
+def _starts(x: np.ndarray, y: np.ndarray, n_terms: int, box: Box, rng: np.random.Generator, n_random: int,
+            deterministic: bool = True):
     y_max = max(float(np.max(y)), 1e-3)
     lo, span = box.x_lo, box.span
     det = []
@@ -174,6 +175,8 @@ def _starts(x: np.ndarray, y: np.ndarray, n_terms: int, box: Box, rng: np.random
                 for b in centres:
                     p += [0.35 * y_max, float(b), width * span]
                 det.append(np.array(p))
+    if not deterministic:
+        det = []
     for _ in range(n_random):
         p = np.column_stack([rng.uniform(0.05, 1.0, n_terms) * y_max, lo + rng.uniform(0, 1, n_terms) * span,
                              rng.uniform(0.05, 0.6, n_terms) * span]).ravel()
@@ -235,12 +238,13 @@ def fit_once(x: np.ndarray, y: np.ndarray, p0: np.ndarray, method: str, box: Box
 
 def fit_gauss(x, y, n_terms: int = 2, *, method: str = "trf", n_random: int = 24, agree: int = 3,
               min_starts: int = 4, c_min: float = 0.02, rng: np.random.Generator | int | None = 0,
-              tol: float = 1e-10) -> GaussFit | FailedFit:
+              tol: float = 1e-10, deterministic: bool = True) -> GaussFit | FailedFit:
     """Multi-start bounded fit of ``n_terms`` Gaussians to (x, y); see the module docstring.
 
     ``c_min`` is the smallest admissible width as a fraction of the x span (0.02 = two point spacings
     of a 100-point contour). ``agree`` admissible starts in the best basin end the search early
-    (after at least ``min_starts``); ``agree=0`` runs every start.
+    (after at least ``min_starts``); ``agree=0`` runs every start. ``deterministic=False`` uses only the
+    random starts (for the benchmarks).
     """
     x = np.asarray(x, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -261,7 +265,7 @@ def fit_gauss(x, y, n_terms: int = 2, *, method: str = "trf", n_random: int = 24
     good: list[Attempt] = []
     n_run = 0
     reasons: dict[str, int] = {}
-    for p0 in _starts(x, y, n_terms, box, rng, n_random):
+    for p0 in _starts(x, y, n_terms, box, rng, n_random, deterministic):
         a = fit_once(x, y, p0, method, box, tol=tol)
         n_run += 1
         if a.reason:

@@ -149,7 +149,10 @@ def test_verify_against_a_simulation_and_a_reference(optimum_file, tmp_path):
     assert ver["peak_resistance_N"].relative_error_pct == pytest.approx(abs(18.70 - p1) / p1 * 100)
     assert ver["peak_resistance_N"].reduction_pct == pytest.approx((47.30 - 18.70) / 47.30 * 100)
     assert ver["adhered_mass_g"].reduction_pct == pytest.approx((25.20 - 14.98) / 25.20 * 100)
-    assert ver["adhered_mass_g"].within_pi in (True, False)
+    # Table 9's DEM values lie just above the models' 95 % prediction intervals at the optimum (docs/optimize.md).
+    assert ver["peak_resistance_N"].pi_high == pytest.approx(18.53, abs=0.01)
+    assert ver["adhered_mass_g"].pi_high == pytest.approx(14.13, abs=0.01)
+    assert ver["peak_resistance_N"].within_pi is False and ver["adhered_mass_g"].within_pi is False
     assert json.loads(stdout)["metrics"]["reduction_pct_peak_resistance_N"] == pytest.approx(60.465, abs=1e-3)
 
 

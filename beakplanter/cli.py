@@ -102,11 +102,11 @@ def _json_default(obj):
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
-def group(name: str, help: str | None = None) -> Callable:
-    """A click group for a stage, with --version and the common options."""
+def group(name: str, help: str | None = None, cls: type[click.Group] | None = None) -> Callable:
+    """A click group for a stage, with --version and the common options (``cls``: a Group subclass)."""
 
     def deco(f: Callable) -> click.Group:
-        g = click.group(name=name, help=help or f.__doc__,
+        g = click.group(name=name, help=help or f.__doc__, cls=cls,
                         context_settings={"help_option_names": ["-h", "--help"]})(f)
         g = click.version_option(__version__, "--version", prog_name=name, message="%(prog)s %(version)s")(g)
         return common(g)
@@ -158,6 +158,10 @@ def run(cli: click.Command, prog: str, args: list[str] | None = None) -> int:
     except click.exceptions.Abort:
         sys.stderr.write(f"{prog}: error: interrupted\n")
         return 130
+    except click.exceptions.NoArgsIsHelpError as exc:
+        # A bare group: show its help as click would, but it is still a usage error (exit 2).
+        sys.stderr.write(exc.ctx.get_help() + "\n" if exc.ctx is not None else f"{prog}: see '{prog} --help'\n")
+        return 2
     except click.UsageError as exc:
         where = exc.ctx.command_path if exc.ctx is not None else prog
         sys.stderr.write(f"{prog}: usage error: {_one_line(exc.format_message())}; see '{where} --help'\n")

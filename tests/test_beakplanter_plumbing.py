@@ -167,3 +167,9 @@ def test_ruff_clean():
     root = Path(__file__).resolve().parents[1]
     proc = subprocess.run([str(ruff), "check", str(root)], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_bare_group_prints_full_help_exit_2():
+    code, _, stderr = invoke(demo, "demo", [])
+    assert code == 2
+    assert "Usage:" in stderr and "Commands:" in stderr and stderr.count("\n") > 3

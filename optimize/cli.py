@@ -11,8 +11,8 @@ import re
 
 import click
 
-from beakplanter import __version__, provenance
 from beakplanter import cli as opts
+from beakplanter import provenance
 
 log = logging.getLogger(__name__)
 
@@ -34,19 +34,17 @@ class DefaultGroup(click.Group):
         return super().parse_args(ctx, args)
 
 
-@click.group(name="optimize", cls=DefaultGroup, context_settings={"help_option_names": ["-h", "--help"]},
-             help="""Desirability optimum of response models, its Pareto front and its verification.
-
-\b
-  optimize MODEL.json... --goal Y1=min --goal Y2=min -o optimum.json
-  optimize pareto MODEL1.json MODEL2.json -o front.csv --plot front.png
-  optimize verify optimum.json metrics.json --reference conventional.json -o verify.json
-
-The first form is 'optimize solve'. Y1/Y2 are aliases of peak_resistance_N/adhered_mass_g.""")
-@click.version_option(__version__, "--version", prog_name="optimize", message="%(prog)s %(version)s")
-@opts.common
+@opts.group("optimize", cls=DefaultGroup)
 def cli():
-    pass
+    """Desirability optimum of response models, its Pareto front and its verification.
+
+    \b
+      optimize MODEL.json... --goal Y1=min --goal Y2=min -o optimum.json
+      optimize pareto MODEL1.json MODEL2.json -o front.csv --plot front.png
+      optimize verify optimum.json metrics.json --reference conventional.json -o verify.json
+
+    The first form is 'optimize solve'. Y1/Y2 are aliases of peak_resistance_N/adhered_mass_g.
+    """
 
 
 def _split(value: str, opt: str) -> tuple[str, str]:

@@ -765,12 +765,12 @@ def bench(scene, threads, peer, steps, work, as_json, out):
     res = measure_dem(sc, threads, steps, work=work)
     pres = None
     if peer == "liggghts":
-        if sc.peer is None:
-            raise InputError(f"bench: scene {scene} has no LIGGGHTS deck; use one of {', '.join(BENCH_SCENES)}")
-        if liggghts_available():
-            pres = measure_peer(sc, threads, work=work, steps=res.steps)
-        else:
+        if not liggghts_available():
             log.warning("liggghts is not installed: the peer part is left out")
+        elif sc.peer is None:
+            raise InputError(f"bench: scene {scene} has no LIGGGHTS deck; use one of {', '.join(BENCH_SCENES)}")
+        else:
+            pres = measure_peer(sc, threads, work=work, steps=res.steps)
     obj = result_json(res, pres)
     if out:
         from beakplanter.atomic import atomic_open

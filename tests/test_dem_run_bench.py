@@ -1,0 +1,156 @@
+"""dem-run bench: the JSON of issue 10, the LIGGGHTS dump -> Engine converters, the peer-less path.
+
+No timings are asserted: only shapes, conversions and the behaviour without LIGGGHTS.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from dem_run import bench as B
+from tests.helpers import invoke
+
+ISSUE_KEYS = {"scene", "particles", "threads", "particle_steps_per_s", "peak_rss_mb"}
+
+
+@pytest.fixture
+def no_peer(monkeypatch):
+    monkeypatch.setenv("DEM_BENCH_NO_PEER", "1")
+
+
+def test_tiny_scene_json_without_peer(tmp_path, no_peer):
+    code, out, err = invoke(B.bench, "dem-run bench", ["tiny", "--threads", "1", "--steps", "3", "--peer",
+                                                       "liggghts", "--json", "--work", str(tmp_path),
+                                                       "-o", str(tmp_path / "r.json")])
+    assert code == 0, err
+    obj = json.loads(out)
+    assert ISSUE_KEYS <= set(obj)
+    assert "peer" not in obj and "ratio" not in obj
+    assert obj["scene"] == "tiny" and obj["particles"] == 600 and obj["threads"] == 1
+    assert obj["particle_steps_per_s"] > 0 and obj["peak_rss_mb"] > 0
+    assert obj["detail"]["steps"] == 3
+    assert obj["detail"]["bed_source"].startswith("dem-run lattice settle")
+    assert json.loads((tmp_path / "r.json").read_text()) == obj
+    # the settled fallback bed is cached for the next run
+    assert (tmp_path / "beds" / "tiny.demrun.npz").exists()
+
+
+def test_unknown_scene_is_a_usage_error():
+    code, _, err = invoke(B.bench, "dem-run bench", ["bed1k"])
+    assert code == 2
+    assert "bed1k" in err
+
+
+def test_clumps_need_liggghts(tmp_path, no_peer):
+    code, _, err = invoke(B.bench, "dem-run bench", ["clumps7k", "--work", str(tmp_path)])
+    assert code == 1
+    assert "install liggghts" in err
+
+
+def test_result_json_with_peer_has_ratio():
+    dem = {"scene": "bed20k", "particles": 20000, "threads": 2, "particle_steps_per_s": 3.0e6, "peak_rss_mb": 300.0,
+           "steps": 2000}
+    peer = B.PeerResult(name="liggghts", processes=2, particles=20000, steps=2000, loop_s=4.0,
+                        particle_steps_per_s=1.0e7, peak_rss_mb=100.0, log="x.log")
+    obj = B.result_json(dem, peer)
+    assert ISSUE_KEYS <= set(obj)
+    assert set(obj["peer"]) >= {"name", "processes", "particle_steps_per_s", "peak_rss_mb"}
+    assert obj["peer"]["processes"] == 2
+    assert obj["ratio"] == pytest.approx(0.3)
+    assert obj["rss_ratio"] == pytest.approx(3.0)
+
+
+def test_parse_loop_times():
+    text = ("Loop time of 0.25 on 1 procs for 1 steps with 20000 atoms, finish time ...\n"
+            "Loop time of 8.5 on 2 procs for 2000 steps with 19998 atoms\n")
+    assert B.parse_loop_times(text) == [(0.25, 1, 1, 20000), (8.5, 2, 2000, 19998)]
+
+
+def _write_dump(path, rows, cols):
+    with open(path, "w") as f:
+        f.write(f"ITEM: TIMESTEP\n1\nITEM: NUMBER OF ATOMS\n{len(rows)}\nITEM: BOX BOUNDS ff ff ff\n0 0.3\n0 0.2\n"
+                f"0 0.3\nITEM: ATOMS {' '.join(cols)} \n")
+        for r in rows:
+            f.write(" ".join(repr(float(v)) for v in r) + " \n")
+
+
+def test_clump_dump_becomes_rods_in_the_same_place(tmp_path):
+    rng = np.random.default_rng(3)
+    rows = []
+    nid = 1
+    for _ in range(5):
+        c = rng.uniform(0.05, 0.15, 3)
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        for k in (-1, 0, 1):
+            p = c + k * B.CLUMP_R * d
+            rows.append([nid, 1, *p, 0, 0, -0.1, B.CLUMP_R, 2e-4])
+            nid += 1
+    rows = rows[::-1]  # the reader sorts by id
+    _write_dump(tmp_path / "c.dump", rows, ["id", "type", "x", "y", "z", "vx", "vy", "vz", "radius", "mass"])
+    sc = B.SCENES["clumps7k"]
+    bed = B.bed_from_dump(tmp_path / "c.dump", sc)
+    assert bed.n_spheres == 15 and list(bed.body[:6]) == [0, 0, 0, 1, 1, 1]
+    eng = B.make_engine(sc, bed, threads=1)
+    assert eng.n_bodies == 5
+    sp = eng.spheres()
+    # the template's member order may differ from the dump's: compare each clump's spheres as sets
+    for b in range(5):
+        mine = np.sort(sp["pos"][sp["body"] == b], axis=0)
+        theirs = np.sort(bed.pos[3 * b:3 * b + 3], axis=0)
+        np.testing.assert_allclose(mine, theirs, atol=1e-12)
+    np.testing.assert_allclose(sp["radius"], B.CLUMP_R)
+    np.testing.assert_allclose(eng.bodies()["vel"][:, 2], -0.1)
+
+
+def test_bed_dump_keeps_state(tmp_path):
+    rows = [[2, 1, 0.01, 0.02, 0.003, 0.1, 0, 0, 1.0, 2.0, 3.0, 0.002, 1e-4],
+            [1, 1, 0.05, 0.02, 0.003, 0, 0.2, 0, 0, 0, 0, 0.0025, 1e-4]]
+    cols = ["id", "type", "x", "y", "z", "vx", "vy", "vz", "omegax", "omegay", "omegaz", "radius", "mass"]
+    _write_dump(tmp_path / "b.dump", rows, cols)
+    bed = B.bed_from_dump(tmp_path / "b.dump", B.SCENES["bed20k"])
+    np.testing.assert_allclose(bed.radius, [0.0025, 0.002])
+    eng = B.make_engine(B.SCENES["bed20k"], bed, threads=1)
+    bo = eng.bodies()
+    np.testing.assert_allclose(bo["pos"], bed.pos)
+    np.testing.assert_allclose(bo["vel"][0], [0, 0.2, 0])
+    np.testing.assert_allclose(bo["omega"][1], [1.0, 2.0, 3.0], rtol=1e-12)
+    np.testing.assert_allclose(bo["mass"], 2760 * 4 / 3 * np.pi * bed.radius**3)
+
+
+def test_plain_scene_drops_cohesion_and_rolling():
+    plain = B.pair_table(B.SCENES["bed20k-plain"])
+    full = B.pair_table(B.SCENES["bed20k"])
+    assert np.all(plain.mu_r == 0) and full.mu_r[0, 0] == pytest.approx(0.148)
+    assert B.SCENES["bed20k-plain"].contact == "hertz-mindlin"
+    assert B.SCENES["bed20k-plain"].bed_name == "bed20k"
+
+
+def test_morton_order_is_a_local_permutation():
+    rng = np.random.default_rng(0)
+    pos = rng.uniform(0, 0.1, (500, 3))
+    perm = B.morton_order(pos, 0.01)
+    assert sorted(perm) == list(range(500))
+    # neighbours in the new order are close on average: much closer than random pairs
+    step = np.linalg.norm(np.diff(pos[perm], axis=0), axis=1).mean()
+    rand = np.linalg.norm(np.diff(pos, axis=0), axis=1).mean()
+    assert step < 0.5 * rand
+
+
+def test_cone_hole_removes_the_spheres_it_would_overlap():
+    sc = B.SCENES["tiny"]
+    bed = B.lattice_bed(sc)
+    bed.box = (0.3, 0.2, 0.3)
+    bed.pos = bed.pos + np.array([0.125, 0.075, 0.0])
+    cbed, meshes = B.with_cone(bed, tip_depth=0.03)
+    assert 0 < cbed.n_spheres < bed.n_spheres
+    verts, tris, mat, times, vels = meshes[0]
+    tip = verts[0]
+    rel = cbed.pos - tip
+    rho = np.hypot(rel[:, 0], rel[:, 1])
+    inside = (rel[:, 2] > 0) & (rho < rel[:, 2] * 0.5)
+    assert not inside.any()
+    assert mat == 1 and vels[0][2] < 0

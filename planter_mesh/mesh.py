@@ -313,8 +313,12 @@ def check_closed(mesh: SurfaceMesh, what: str) -> dict:
     b = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
     code = np.sort(a * nv + b)
     unique = bool(np.all(code[1:] != code[:-1]))
-    paired = bool(np.isin(b * nv + a, code, assume_unique=False).all())
-    used = int(len(np.unique(f)))
+    rev = b * nv + a
+    at = np.minimum(np.searchsorted(code, rev), len(code) - 1)
+    paired = bool(np.all(code[at] == rev))
+    seen = np.zeros(nv, dtype=bool)
+    seen[f.ravel()] = True
+    used = int(seen.sum())
     report = {"watertight": paired and not degenerate.any(), "winding_consistent": unique and paired,
               "volume_mm3": volume(mesh), "euler_number": used - len(code) // 2 + len(f)}
     if not (report["watertight"] and report["winding_consistent"]):

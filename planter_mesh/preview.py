@@ -23,19 +23,19 @@ def render(planter, title: str = "") -> bytes:
     light = np.array([0.4, -0.6, 0.7])
     light /= np.linalg.norm(light)
     for mesh, colour, dx in zip(planter.valves.values(), ((0.55, 0.62, 0.75), (0.75, 0.62, 0.5)),
-                                        (25.0, -25.0), strict=True):
+                                        (40.0, -40.0), strict=True):
         tri = mesh.vertices[mesh.faces] + np.array([dx, 0.0, 0.0])
         nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
         shade = 0.35 + 0.65 * np.clip(nrm @ light, 0, 1)
         ax3.add_collection3d(Poly3DCollection(tri, facecolors=np.outer(shade, colour), edgecolor="none",
                                               linewidth=0))
-    half = max(g.width_x_mm / 2 + 25, g.height_mm / 2)
+    half = max(g.width_x_mm / 2 + 40, g.height_mm / 2)
     ax3.set_xlim(-half, half)
     ax3.set_ylim(-half, half)
     ax3.set_zlim(0, 2 * half)
     ax3.set_box_aspect((1, 1, 1))
-    ax3.view_init(elev=18, azim=-60)
+    ax3.view_init(elev=14, azim=-75)
     ax3.set_xlabel("x [mm]")
     ax3.set_ylabel("y [mm]")
     ax3.set_zlabel("z [mm]")

@@ -332,6 +332,33 @@ def load_bed(scene: Scene, work=None, use_peer: bool | None = None) -> Bed:
     return bed
 
 
+def scaled_bed(bed: Bed, n_target: int) -> Bed:
+    """A bed of about ``n_target`` spheres cut from (x < f Lx) or tiled from (nx x ny copies side by side) ``bed``.
+
+    Settled beds of any size without settling again: a cut face loses its wall support and creeps a little, tile
+    seams overlap by at most the two wall overlaps. The box follows (the walls move to the new faces).
+    """
+    lx, ly, lz = bed.box
+    n = bed.n_spheres
+    if n_target <= n:
+        order = np.argsort(bed.pos[:, 0], kind="stable")[:n_target]
+        keep = np.sort(order)
+        cut = float(bed.pos[order[-1], 0] + bed.radius[order[-1]]) if n_target < n else lx
+        return dataclasses.replace(bed, pos=bed.pos[keep], radius=bed.radius[keep], vel=bed.vel[keep],
+                                   omega=bed.omega[keep], body=np.arange(len(keep)), box=(cut, ly, lz), restart=None,
+                                   source=bed.source + f" (cut to {len(keep)})")
+    k = int(math.ceil(n_target / n))
+    nx = int(math.ceil(math.sqrt(k * ly / lx)))
+    nx = max(1, min(nx, k))
+    ny = int(math.ceil(k / nx))
+    shifts = [(i * lx, j * ly, 0.0) for j in range(ny) for i in range(nx)][:k]
+    pos = np.concatenate([bed.pos + np.array(sh) for sh in shifts])
+    big = dataclasses.replace(bed, pos=pos, radius=np.tile(bed.radius, k), vel=np.tile(bed.vel, (k, 1)),
+                              omega=np.tile(bed.omega, (k, 1)), body=np.arange(k * n),
+                              box=(nx * lx, ny * ly, lz), restart=None, source=bed.source + f" (tiled {nx}x{ny})")
+    return scaled_bed(big, n_target) if k * n > n_target else big
+
+
 # ---------------------------------------------------------------------------------------------- dem-run
 def pair_table(scene: Scene):
     """Table 3 soil (material 0) and steel (1); the plain scene drops rolling friction (and JKR via the model)."""

@@ -145,11 +145,11 @@ def contact_force(model, flimit, dt, n0, n1, n2, delta, vr0, vr1, vr2, R, m, E, 
         x1 -= xn * n1
         x2 -= xn * n2
         new = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
-        if new > 0.0:
-            s = old / new
-            x0 *= s
-            x1 *= s
-            x2 *= s
+        # a spring (almost) along the normal has no tangential direction left to keep: drop it
+        s = old / new if new > 1e-6 * old else 0.0
+        x0 *= s
+        x1 *= s
+        x2 *= s
     x0 += vt0 * dt
     x1 += vt1 * dt
     x2 += vt2 * dt

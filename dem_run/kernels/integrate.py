@@ -309,7 +309,10 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mrol
                 s_ext[i, 5] += a0 * fy - a1 * fx
                 s_ext[i, 6] += mur[mi, mp] * fN * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
         tol2 = (1e-8 * r) ** 2
-        for k in range(mc_ptr[i], mc_ptr[i + 1]):
+        k_lo = mc_ptr[i]
+        k_hi = mc_ptr[i + 1]
+        # pass 1: closest points and the region/duplicate rule (mc_out[k, 6] = 2: kept)
+        for k in range(k_lo, k_hi):
             for c in range(8):
                 mc_out[k, c] = 0.0
             t = mc_tri[k]
@@ -320,26 +323,55 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mrol
             cx, cy, cz, reg = closest_point(px, py, pz, tri, t)
             e0, e1, e2 = px - cx, py - cy, pz - cz
             dist = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-            delta = r - dist
-            keep = dist > 0.0 and (delta >= -margin or mc_flag[k] != 0)
+            keep = dist > 0.0 and (r - dist >= -margin or mc_flag[k] != 0)
             if keep:
                 keep = contact_kept(px, py, pz, tri, t, reg, cx, cy, cz, tri_nbr, tri_vid, vt_ptr, vt_tri, tol2)
             if keep:
-                for k2 in range(mc_ptr[i], k):
-                    if mc_out[k2, 6] != 0.0:
+                for k2 in range(k_lo, k):
+                    if mc_out[k2, 6] != 0.0 and tri_mesh[mc_tri[k2]] == m:
                         q0 = mc_out[k2, 3] - cx
                         q1 = mc_out[k2, 4] - cy
                         q2 = mc_out[k2, 5] - cz
                         if q0 * q0 + q1 * q1 + q2 * q2 <= tol2:
                             keep = False
                             break
-            if not keep:
+            mc_out[k, 3] = cx
+            mc_out[k, 4] = cy
+            mc_out[k, 5] = cz
+            if keep:
+                mc_out[k, 6] = 2.0
+        # pass 2: a contact that moved to a neighbouring facet inherits the spring of the one it left
+        for k in range(k_lo, k_hi):
+            if mc_out[k, 6] == 0.0 or mc_flag[k] != 0:
+                continue
+            m = tri_mesh[mc_tri[k]]
+            for k2 in range(k_lo, k_hi):
+                if mc_out[k2, 6] == 0.0 and mc_flag[k2] != 0 and tri_mesh[mc_tri[k2]] == m:
+                    mc_xi[k, 0] = mc_xi[k2, 0]
+                    mc_xi[k, 1] = mc_xi[k2, 1]
+                    mc_xi[k, 2] = mc_xi[k2, 2]
+                    mc_a[k] = mc_a[k2]
+                    mc_flag[k] = mc_flag[k2]
+                    mc_flag[k2] = 0
+                    break
+        # pass 3: forces of the kept contacts; the others forget their history
+        for k in range(k_lo, k_hi):
+            if mc_out[k, 6] == 0.0:
                 mc_xi[k, 0] = 0.0
                 mc_xi[k, 1] = 0.0
                 mc_xi[k, 2] = 0.0
                 mc_a[k] = 0.0
                 mc_flag[k] = 0
                 continue
+            mc_out[k, 6] = 0.0
+            t = mc_tri[k]
+            m = tri_mesh[t]
+            cx, cy, cz = mc_out[k, 3], mc_out[k, 4], mc_out[k, 5]
+            e0 = s_x[i, 0] - mesh_off[m, 0] - cx
+            e1 = s_x[i, 1] - mesh_off[m, 1] - cy
+            e2 = s_x[i, 2] - mesh_off[m, 2] - cz
+            dist = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+            delta = r - dist
             n0, n1, n2 = e0 / dist, e1 / dist, e2 / dist
             a0 = cx + mesh_off[m, 0] - x[b, 0]
             a1 = cy + mesh_off[m, 1] - x[b, 1]
@@ -356,9 +388,6 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mrol
             mc_out[k, 0] = fx
             mc_out[k, 1] = fy
             mc_out[k, 2] = fz
-            mc_out[k, 3] = cx
-            mc_out[k, 4] = cy
-            mc_out[k, 5] = cz
             mc_out[k, 6] = 1.0
             mc_out[k, 7] = mur[mi, mm] * fN * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
             s_ext[i, 0] += fx

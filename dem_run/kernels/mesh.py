@@ -4,9 +4,12 @@ Region codes of ``closest_point``: 0 = face interior, 1/2/3 = edge (v0v1, v1v2, 
 A sphere's contact with triangle t is kept when (PHYSICS.md "Geometry": a sphere touching two facets of a flat
 surface feels one contact):
 * the closest point is on t's face; or
-* it is on an edge and the triangle across that edge does not have the sphere over its face (else the true
-  closest point of the surface is that face point); or
+* it is on an edge and the triangle across that edge has the same closest point (the point is a local minimum of
+  the distance to the surface, as on a convex edge; on a flat or concave edge the sphere is then over the edge
+  itself); or
 * it is on a vertex and every triangle sharing the vertex has that vertex as its closest point too;
+(a closest point on an edge or vertex that is not a local minimum belongs to a facet the sphere is not over: on a
+fine flat mesh, the edges of facets next to the one under the sphere are within reach but are not contacts)
 then, of the kept contacts of one sphere whose closest points coincide (a shared edge or vertex seen from two
 triangles), only the lowest triangle index counts.
 """
@@ -70,7 +73,8 @@ def contact_kept(px, py, pz, tri, t, region, cx, cy, cz, tri_nbr, tri_vid, vt_pt
         if t2 < 0:
             return True
         qx, qy, qz, r2 = closest_point(px, py, pz, tri, t2)
-        return r2 != 0
+        dx, dy, dz = qx - cx, qy - cy, qz - cz
+        return dx * dx + dy * dy + dz * dz <= tol2
     v = tri_vid[t, region - 4]
     for kk in range(vt_ptr[v], vt_ptr[v + 1]):
         t2 = vt_tri[kk]

@@ -7,6 +7,8 @@ import io
 
 import numpy as np
 
+_MAX_DRAWN = 20000
+
 
 def render(planter, title: str = "") -> bytes:
     """PNG bytes (rendered in memory so a failed render leaves no file behind)."""
@@ -18,11 +20,19 @@ def render(planter, title: str = "") -> bytes:
 
     shape = planter.shape
     g = shape.geometry
+    valves = planter.valves
+    note = ""
+    if planter.body.n_triangles > _MAX_DRAWN:
+        # matplotlib draws ~10k polygons a second; a fine DEM mesh is drawn from a coarser copy of the geometry.
+        from planter_mesh.mesh import Resolution, build
+
+        valves = build(shape, Resolution.make(max_edge_mm=10.0)).valves
+        note = " (drawn at --max-edge 10)"
     fig = plt.figure(figsize=(11, 4.6), dpi=90)
     ax3 = fig.add_subplot(1, 3, 1, projection="3d")
     light = np.array([0.4, -0.6, 0.7])
     light /= np.linalg.norm(light)
-    for mesh, colour, dx in zip(planter.valves.values(), ((0.55, 0.62, 0.75), (0.75, 0.62, 0.5)),
+    for mesh, colour, dx in zip(valves.values(), ((0.55, 0.62, 0.75), (0.75, 0.62, 0.5)),
                                         (40.0, -40.0), strict=True):
         tri = mesh.vertices[mesh.faces] + np.array([dx, 0.0, 0.0])
         nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
@@ -39,7 +49,7 @@ def render(planter, title: str = "") -> bytes:
     ax3.set_xlabel("x [mm]")
     ax3.set_ylabel("y [mm]")
     ax3.set_zlabel("z [mm]")
-    ax3.set_title("valves A (x>0) and B, pulled apart", fontsize=9)
+    ax3.set_title("valves A (x>0) and B, pulled apart" + note, fontsize=9)
 
     plug = shape.plug
     for k, (axis, out, inn, width) in enumerate((("x", shape.x_outer, shape.x_inner, g.width_x_mm),

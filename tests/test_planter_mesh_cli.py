@@ -155,3 +155,13 @@ def test_max_edge_flag(tmp_path):
     tri = read_stl(tmp_path / "m.stl").triangles
     edges = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2)
     assert edges.max() <= 8 + 1e-4  # float32 on disk
+
+
+def test_preview_of_a_fine_mesh_is_drawn_from_a_coarser_copy(monkeypatch):
+    import planter_mesh.preview as preview
+    from planter_mesh.mesh import Resolution, make_planter
+    from planter_mesh.profile import Geometry, Profile
+
+    monkeypatch.setattr(preview, "_MAX_DRAWN", 100)
+    png = preview.render(make_planter(Profile.cone(), Geometry(), Resolution.make()))
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) < 300_000

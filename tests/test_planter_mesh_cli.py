@@ -165,3 +165,17 @@ def test_preview_of_a_fine_mesh_is_drawn_from_a_coarser_copy(monkeypatch):
     monkeypatch.setattr(preview, "_MAX_DRAWN", 100)
     png = preview.render(make_planter(Profile.cone(), Geometry(), Resolution.make()))
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) < 300_000
+
+
+@pytest.mark.parametrize("table", ["tests/data/doe_table4.csv", "tests/data/doe_table7.csv"])
+def test_every_paper_design_point_builds(table):
+    from doe.formats import read_design
+
+    from planter_mesh.inputs import profile_from_design
+    from planter_mesh.mesh import Resolution, make_planter
+    from planter_mesh.profile import Geometry
+
+    for run_id in read_design(table).run_ids:
+        p = make_planter(profile_from_design(table, run_id), Geometry(), Resolution.make())
+        assert p.checks["body"]["watertight"] and p.shape.plug.enters, run_id
+        assert 0.5 < p.mass_kg < 0.85, run_id

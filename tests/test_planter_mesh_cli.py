@@ -170,7 +170,6 @@ def test_preview_of_a_fine_mesh_is_drawn_from_a_coarser_copy(monkeypatch):
 @pytest.mark.parametrize("table", ["tests/data/doe_table4.csv", "tests/data/doe_table7.csv"])
 def test_every_paper_design_point_builds(table):
     from doe.formats import read_design
-
     from planter_mesh.inputs import profile_from_design
     from planter_mesh.mesh import Resolution, make_planter
     from planter_mesh.profile import Geometry

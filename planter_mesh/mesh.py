@@ -7,7 +7,10 @@ Tessellation (structured, so the surface is watertight by construction and needs
 - outer rings from the tip apex (one vertex) to the rim, inner rings from the cavity floor (a flat fan) to
   the rim, joined at the rim by an annulus;
 - rings along z are picked greedily from the dense curves of :mod:`planter_mesh.profile`, each span as long
-  as the chord deviation, the tangent turn and (with ``max_edge_mm``) the edge length allow.
+  as the chord deviation, the tangent turn and (with ``max_edge_mm``) the edge length allow;
+- every outer ring has an inner partner at its offset height and vice versa, so facing facets are nearly
+  parallel and the faceted wall stays within about 0.015 mm of the designed thickness;
+- inner ring vertices are the exact normal offset of the outer surface (:meth:`Shape.inner_ring`).
 
 The default tolerances are the paper's SolidWorks export settings (chord deviation 0.154 mm, angle 10°).
 With ``max_edge_mm`` the chord and angle limits are off unless given: the mesh is then the coarsest one whose

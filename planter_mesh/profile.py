@@ -391,8 +391,8 @@ def analyse(profile: Profile, geom: Geometry, strict: bool = True) -> Shape | di
     measures["fold"] = float(fold_min - _FOLD_MARGIN) if np.isfinite(fold_min) else 1.0
     if any(b is None for b in branches.values()) or measures["cavity"] <= 0:
         return fail("cavity", f"the {t:g} mm wall leaves no cavity (the body is nowhere wider than twice the wall)")
-    for axis, (_xa, za, q) in branches.items():
-        if measures["fold"] <= 0:
+    for axis, (_xa, za, q) in sorted(branches.items(), key=lambda b: float(b[1][2].min())):
+        if measures["fold"] <= 0:  # reported for the axis that folds most
             k = int(np.argmin(q))
             radius = t / max(1.0 - q[k], 1e-12)
             at = za[min(k + 1, len(za) - 1)]

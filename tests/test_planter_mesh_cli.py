@@ -178,3 +178,10 @@ def test_every_paper_design_point_builds(table):
         p = make_planter(profile_from_design(table, run_id), Geometry(), Resolution.make())
         assert p.checks["body"]["watertight"] and p.shape.plug.enters, run_id
         assert 0.5 < p.mass_kg < 0.85, run_id
+
+
+def test_three_term_profile(tmp_path):
+    info = tmp_path / "t.json"
+    code, _, stderr = run("--params", params_arg((*S1, 0.05, 0.6, 0.1)), "-o", tmp_path / "t.stl", "--info", info)
+    assert code == 0, stderr
+    assert read_info(info).profile["c3"] == 0.1

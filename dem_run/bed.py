@@ -62,8 +62,14 @@ def bin_xy(scene: sc.Scene):
     return (x0, -W / 2), (L / 2, W / 2), (L / 2 - x0) * W
 
 
-def _cap_speed(eng, vmax: float) -> None:
-    """Scale down bodies faster than ``vmax`` (and their spin with them) while the poured column falls.
+#: how fast the speed cap opens up with height above the expected bed top [1/s]: particles high in the poured
+#: column fall quickly and are braked to ``fill_max_speed_m_s`` as they near the pile; a gradient of 5/s keeps the
+#: speed difference between neighbours a particle diameter apart well below the cap
+FILL_BRAKE_RATE = 5.0
+
+
+def _cap_speed(eng, vmax: float, z_bed: float = np.inf) -> None:
+    """Scale down bodies faster than ``vmax + FILL_BRAKE_RATE·(z − z_bed)⁺`` (spin with them) while the column falls.
 
     The soil is soft (G = 1.5 MPa): a free fall of the inserted column would hit the floor at several m/s and
     overlap by more than the stability watch allows, so the fill is a gentle, artificial deposition; the bed
@@ -71,9 +77,10 @@ def _cap_speed(eng, vmax: float) -> None:
     """
     v = eng.v
     speed = np.linalg.norm(v, axis=1)
-    fast = speed > vmax
+    limit = vmax + FILL_BRAKE_RATE * np.maximum(0.0, eng.x[:, 2] - z_bed)
+    fast = speed > limit
     if np.any(fast):
-        f = vmax / speed[fast]
+        f = limit[fast] / speed[fast]
         v[fast] *= f[:, None]
         eng.L[fast] *= f[:, None]
 
@@ -97,6 +104,8 @@ class BedProtocol(rn.Protocol):
         self.ke_limit = 0.5 * mean_mass * self.spec.settle_rms_velocity_m_s ** 2
         self.check_steps = max(1, int(round(self.spec.settle_check_s / self.dt)))
         self.r_max = s.particles.radius_range_m[1]
+        # a loose bed (solid fraction 0.4) is higher than the final one: braking starts early rather than late
+        self.z_bed_estimate = float(np.sum(setup.solid_volume) / (0.4 * self.area))
         self.state = dict(phase="settle", clamp=True, next_check=self.check_steps, last_height=None, stable=0,
                           settled=False, settle_time_s=None, phase_until=None, pressure_max_Pa=0.0,
                           compact_start_s=None, compact_reached_s=None, lift_done_s=None)
@@ -138,7 +147,7 @@ class BedProtocol(rn.Protocol):
         t = eng.time
         ph = st["phase"]
         if ph == "settle" and st["clamp"]:
-            _cap_speed(eng, sp.fill_max_speed_m_s)
+            _cap_speed(eng, sp.fill_max_speed_m_s, self.z_bed_estimate)
         if ph == "settle" and eng.step >= st["next_check"]:
             st["next_check"] = eng.step + self.check_steps
             h = self.height(eng)
@@ -181,12 +190,17 @@ class BedProtocol(rn.Protocol):
                 self._start_lift(eng)
         elif ph == "lift":
             z = _plane_point(eng, self.plate)[2]
-            if z > self.top(eng) + 2 * self.r_max and abs(self.pressure(eng)) < 1e-9:
-                self._set_plate(eng, z, 0.0)
+            if z > self.top(eng) and abs(self.pressure(eng)) < 1e-12:
+                # clear of the soil (the plate has no adhesion range): park it well above the bed
+                self._set_plate(eng, self.park_z, 0.0)
                 st["lift_done_s"] = t
                 self._start_relax(eng)
         elif ph == "relax" and t >= st["phase_until"]:
             st["phase"] = "done"
+
+    @property
+    def park_z(self) -> float:
+        return float(self.setup.planes[self.plate][0][2])
 
     def _start_lift(self, eng):
         self.state["phase"] = "lift"
@@ -225,6 +239,7 @@ def _build(scene: sc.Scene, seed: int, threads):
     parts = rn.draw_particles(scene, rng)
     pos, top = rn.insert_particles(scene, parts, rng)
     setup = rn.bin_setup(scene, top_z=top + scene.particles.radius_range_m[1])
+    setup.solid_volume = rn._template_volumes()[parts["template"]] * parts["scale"] ** 3
     eng = rn.make_engine(setup, dict(pos=pos, quat=parts["quat"], template=parts["template"], scale=parts["scale"]),
                          threads)
     proto = BedProtocol(setup, float(np.mean(eng.mass)))

@@ -7,8 +7,9 @@
 * Adhered mass: the three definitions of PHYSICS.md, found at the end of the run (``/adhesion``), × 2 for a half
   model; ``contact`` is the response.
 * Energy: work done by the planter on the soil, Σ −F·Δx over the samples of the whole stroke.
-* Checks: the force before the tip reaches the surface (clear of it by one mean particle diameter) should be zero
-  within noise; every particle is still in the bin (mass conserved).
+* Checks: the force while the tip is above the (median) bed surface should be zero within noise (particles stand
+  up to a radius proud of the median, so a small force there is not an error); every particle is still in the
+  bin (mass conserved).
 """
 
 from __future__ import annotations
@@ -94,8 +95,7 @@ def compute(path) -> tuple[Metrics, ForceDepth, h5md.RunData]:
     dx = np.diff(offv, axis=0)
     energy = float(-np.sum(np.einsum("ij,ij->i", fd.force_N[1:], dx)))
     bed = p.get("bed_summary", {})
-    r_mean = _mean_diameter(scene)
-    clear = fd.depth_m < -r_mean
+    clear = d & (fd.depth_m < 0)
     pre = float(np.max(np.abs(fd.force_N[clear]))) if np.any(clear) else float("nan")
     last = data.frame(-1)
     lo = np.asarray(p.get("box_lo", [-np.inf] * 3))
@@ -201,9 +201,13 @@ def _velocity_field(d: Path, m: Metrics, fd: ForceDepth, data: h5md.RunData, plt
     sel = np.abs(fr["pos"][:, 1] - place[1]) < slab
     pos, vel = fr["pos"][sel], fr["vel"][sel]
     speed = np.linalg.norm(vel, axis=1)
+    lo, hi = np.asarray(data.parameters["box_lo"]) * 1e3, np.asarray(data.parameters["box_hi"]) * 1e3
+    width = hi[0] - lo[0]
+    vmax = float(speed.max()) if len(speed) and speed.max() > 0 else 1.0
     fig, ax = plt.subplots(figsize=(7, 4.5))
+    # the fastest particle's arrow spans 8 % of the bin width
     q = ax.quiver(pos[:, 0] * 1e3, pos[:, 2] * 1e3, vel[:, 0], vel[:, 2], speed, cmap="viridis",
-                  angles="xy", scale_units="xy", scale=None, width=0.003)
+                  angles="xy", scale_units="xy", scale=vmax / (0.08 * width), width=0.003)
     fig.colorbar(q, ax=ax, label="particle speed [m/s]")
     try:
         arrays, _ = data.group("planter")
@@ -213,10 +217,12 @@ def _velocity_field(d: Path, m: Metrics, fd: ForceDepth, data: h5md.RunData, plt
         pass
     surface = data.parameters["stroke"]["surface_z"] * 1e3
     ax.axhline(surface, color="0.5", lw=0.6, ls="--")
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(0, surface + 0.6 * width)
     ax.set_aspect("equal")
     ax.set_xlabel("x [mm]")
     ax.set_ylabel("z [mm]")
-    ax.set_title(f"soil velocity on the mid-plane at t = {fr['time']:.3f} s (frame nearest the peak)")
+    ax.set_title(f"mid-plane soil velocity, t = {fr['time']:.3f} s", fontsize=10)
     fig.tight_layout()
     p = d / "velocity_field.png"
     with atomic_path(p) as tmp:

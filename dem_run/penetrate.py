@@ -69,14 +69,37 @@ def load_stl(path, check_planter: bool = True) -> tuple[np.ndarray, np.ndarray]:
 
 
 def half_mesh(verts: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The x >= 0 half of a mesh (the half model's planter; no cap on the symmetry plane, no soil sees it)."""
-    import trimesh
+    """The x >= 0 half of a mesh (the half model's planter): triangles across x = 0 are clipped there.
 
-    m = trimesh.Trimesh(verts, tris, process=False)
-    h = trimesh.intersections.slice_mesh_plane(m, plane_normal=[1.0, 0.0, 0.0], plane_origin=[0.0, 0.0, 0.0])
-    if len(h.faces) == 0:
+    No cap is added on the symmetry plane: no soil reaches x < 0, so an open cut is never touched.
+    """
+    v = np.asarray(verts, float)
+    out_v, out_t = [], []
+    for tri in np.asarray(tris, np.int64):
+        p = v[tri]
+        x = p[:, 0]
+        if np.all(x >= 0):
+            poly = list(p)
+        elif np.all(x <= 0):
+            continue
+        else:  # Sutherland-Hodgman against x >= 0
+            poly = []
+            for i in range(3):
+                a, b = p[i], p[(i + 1) % 3]
+                if a[0] >= 0:
+                    poly.append(a)
+                if (a[0] >= 0) != (b[0] >= 0):
+                    s = a[0] / (a[0] - b[0])
+                    q = a + s * (b - a)
+                    q[0] = 0.0
+                    poly.append(q)
+        for k in range(1, len(poly) - 1):
+            base = len(out_v)
+            out_v += [poly[0], poly[k], poly[k + 1]]
+            out_t.append([base, base + 1, base + 2])
+    if not out_t:
         raise InputError("planter: nothing of the mesh lies at x >= 0; is the tip at the origin?")
-    return np.asarray(h.vertices, float), np.asarray(h.faces, np.int64)
+    return np.asarray(out_v), np.asarray(out_t, np.int64)
 
 
 def stroke(spec, surface_z: float) -> dict:

@@ -52,6 +52,7 @@ class Setup:
     box_lo: np.ndarray
     box_hi: np.ndarray
     meshes: list = field(default_factory=list)  # [(vertices, triangles, material, times, vels, name)]
+    solid_volume: np.ndarray | None = None  # per clump [m^3], where known
 
     @property
     def plane_names(self) -> list[str]:

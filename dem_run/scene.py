@@ -90,8 +90,8 @@ class BedSpec:
     settle_height_tol_mm: float = _opt(0.5, lo=0, lo_open=True, doc="bed height change per check counted stable")
     settle_check_s: float = _opt(0.05, lo=0, lo_open=True, doc="interval between settling checks [s]")
     settle_max_s: float = _opt(3.0, lo=0, lo_open=True, doc="give up settling after this [s]")
-    compact_pressure_kPa: float = _opt(5.0, lo=0, doc="plate pressure to reach (0 = no compaction) [kPa]")
-    compact_speed_m_s: float = _opt(0.1, lo=0, lo_open=True, doc="plate speed [m/s]")
+    compact_pressure_kPa: float = _opt(2.0, lo=0, doc="plate pressure to reach (0 = no compaction) [kPa]")
+    compact_speed_m_s: float = _opt(0.05, lo=0, lo_open=True, doc="plate speed [m/s]")
     compact_hold_s: float = _opt(0.05, lo=0, doc="time at the target pressure [s]")
     compact_max_s: float = _opt(2.0, lo=0, lo_open=True, doc="give up compacting after this [s]")
     relax_s: float = _opt(0.1, lo=0, doc="relaxation after the plate is lifted [s]")
@@ -122,7 +122,7 @@ class SolverSpec:
     friction_limit: str = _opt("edem", choices=FRICTION_LIMITS)
     skin: float = _opt(0.5, lo=0, lo_open=True, hi=5, doc="Verlet skin as a fraction of the largest radius")
     threads: int = _opt(0, lo=0, hi=1024, doc="kernel threads (0 = numba's default)")
-    watch_overlap: float = _opt(0.1, lo=0, lo_open=True, hi=1, doc="stop if an overlap exceeds this × r")
+    watch_overlap: float = _opt(0.3, lo=0, lo_open=True, hi=1, doc="stop if an overlap exceeds this × r")
     duration_s: float = _opt(0.1, lo=0, lo_open=True, doc="simulated time of 'dem-run run' [s]")
 
 

@@ -1,0 +1,123 @@
+"""dem-run metrics on a synthetic penetration file: peak, depth at peak, moving average, energy, CSV, plots."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from dem_run import formats, h5md
+from dem_run import metrics as mx
+from dem_run import penetrate as pn
+from dem_run import scene as sc
+from dem_run.cli import cli
+from tests.helpers import invoke
+
+
+def synthetic_run(path, *, peak_depth_mm=30.0, half=False, noise=0.0, run_id="r7"):
+    """A run file whose planter force is a known triangle in depth (peak 40 N), written like `penetrate` does."""
+    s = sc.load("test", [f"bin.half_model={'true' if half else 'false'}"])
+    spec = s.penetration
+    surface = 0.1
+    st = pn.stroke(spec, surface)
+    dt = 1e-4
+    t = np.arange(0.0, st["t_end"], dt)
+    # tip offset along the stroke (integral of the piecewise-linear velocity knots)
+    v = np.interp(t, [0, st["t_reach_depth"], st["t_reach_depth"] + 1e-9, st["t_withdraw"],
+                      st["t_withdraw"] + 1e-9, st["t_withdrawn"], st["t_withdrawn"] + 1e-9, 1e9],
+                  [-spec.speed_m_s, -spec.speed_m_s, 0, 0, spec.speed_m_s, spec.speed_m_s, 0, 0])
+    off = np.concatenate([[0.0], np.cumsum(v[:-1] * dt)])
+    depth_mm = (surface - (st["tip_start_z"] + off)) * 1e3
+    fz = np.where(depth_mm > 0, 40.0 * np.clip(1 - np.abs(depth_mm - peak_depth_mm) / 30.0, 0, None), 0.0)
+    fz = fz + noise * np.sin(np.arange(len(t)) * 1.7)
+    k = 2.0 if half else 1.0
+    nb = 5
+    static = dict(species=np.zeros(nb, int), radius=np.full(nb, 0.01), mass=np.full(nb, 0.002),
+                  material=np.zeros(nb, int), sphere_radius=np.full(nb, 0.01), sphere_body=np.arange(nb))
+    params = dict(seed=0, dt_s=dt, stroke=st, symmetry_factor=k, run_id=run_id, planter_offset_m=[0.0, 0.0],
+                  planter_place_m=[0.0, 0.0, st["tip_start_z"]], bed_summary={"bulk_density_kg_m3": 1500.0,
+                                                                            "coordination_number": 4.5},
+                  replicate="none", box_lo=[-1, -1, -1], box_hi=[1, 1, 1])
+    rf = h5md.RunFile.create(path, schema=h5md.RUN_SCHEMA, scene_dict=s.to_dict(), parameters=params,
+                             provenance={}, static=static, box_lo=(-1, -1, -1), box_hi=(1, 1, 1),
+                             observables=[h5md.Observable("planter_force", (3,), "N"),
+                                          h5md.Observable("planter_offset", (3,), "m")])
+    rf.set_attrs("/", driver_kind="penetrate", wall_time_s=2.0, steps=len(t), n_bodies=nb, n_spheres=nb,
+                 particle_steps_per_s=nb * len(t) / 2.0)
+    for i in range(len(t)):
+        rf.sample("planter_force", i, t[i], [0.0, 0.0, fz[i] / k])
+        rf.sample("planter_offset", i, t[i], [0.0, 0.0, off[i]])
+    b = dict(pos=np.zeros((nb, 3)), vel=np.ones((nb, 3)) * 0.1, quat=np.tile([1.0, 0, 0, 0], (nb, 1)),
+             omega=np.zeros((nb, 3)))
+    rf.write_frame(len(t) // 3, t[len(t) // 3], b, {"pos": np.zeros((nb, 3))})
+    rf.write_group("adhesion", {"contact": np.array([0, 1]), "layer": np.array([0, 1, 2]),
+                                "cluster": np.array([0, 1, 2, 3])},
+                   {"mass_g_json": json.dumps({"contact": 4.0, "layer": 6.0, "cluster": 8.0})})
+    import trimesh
+
+    cone = trimesh.creation.cone(0.05, 0.2)
+    rf.write_group("planter", {"vertices": cone.vertices, "triangles": cone.faces,
+                               "place": np.array([0, 0, st["tip_start_z"]])}, {})
+    rf.close()
+    return fz, depth_mm, t, off
+
+
+def test_peak_and_depth_from_known_curve(tmp_path):
+    p = tmp_path / "run.h5"
+    fz, depth, t, off = synthetic_run(p, peak_depth_mm=25.0)
+    m, fd, _ = mx.compute(p)
+    assert m.peak_resistance_N == pytest.approx(40.0, abs=0.2)
+    assert m.depth_at_peak_mm == pytest.approx(25.0, abs=0.1)
+    assert m.adhered_mass_g == {"contact": 4.0, "layer": 6.0, "cluster": 8.0}
+    assert m.run_id == "r7"
+    # a 2 mm moving average of a triangle 30 mm wide lowers the peak by ~ 40 * (1/30)*(2/4)
+    assert m.extra["peak_resistance_smoothed_N"] < m.peak_resistance_N
+    assert m.extra["peak_resistance_smoothed_N"] == pytest.approx(40 - 40 / 30 * 0.5, abs=0.3)
+    # energy: integral of F dz over the stroke (descent only loads the planter here)
+    work = np.sum(fz[1:] * -np.diff(off))
+    assert m.extra["energy_J"] == pytest.approx(work, rel=1e-9)
+    assert m.extra["force_before_contact_N"] == 0.0
+    assert m.extra["wall_time_s"] == 2.0 and m.extra["particles_lost"] == 0
+    assert m.extra["bed_coordination_number"] == 4.5
+
+
+def test_half_model_doubles_force_and_mass(tmp_path):
+    p = tmp_path / "half.h5"
+    synthetic_run(p, half=True)
+    m, _, _ = mx.compute(p)
+    assert m.peak_resistance_N == pytest.approx(40.0, abs=0.2)
+    assert m.adhered_mass_g["contact"] == 8.0
+    assert m.extra["half_model"] is True
+
+
+def test_moving_average():
+    y = np.array([0, 0, 3.0, 0, 0])
+    np.testing.assert_allclose(mx.moving_average(y, 3), [0, 1, 1, 1, 0])
+    np.testing.assert_allclose(mx.moving_average(y, 1), y)
+
+
+def test_metrics_cli_json_csv_plots(tmp_path):
+    p = tmp_path / "run.h5"
+    synthetic_run(p)
+    out = tmp_path / "m.json"
+    csv_path = tmp_path / "fd.csv"
+    plots = tmp_path / "plots"
+    plots.mkdir()
+    code, _, err = invoke(cli, "dem-run", ["metrics", str(p), "-o", str(out), "--csv", str(csv_path),
+                                           "--plot", str(plots)])
+    assert code == 0, err
+    m = formats.read_metrics(out)
+    assert m.peak_resistance_N == pytest.approx(40.0, abs=0.2) and m.run_id == "r7"
+    doc = json.loads(out.read_text())
+    assert doc["schema"] == "dem_run.metrics/1"
+    for key in ("energy_J", "wall_time_s", "particle_steps_per_s"):
+        assert key in doc
+    with open(csv_path) as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == ["time_s", "tip_z_mm", "depth_mm", "resistance_N", "force_x_N", "force_y_N", "force_z_N",
+                       "descending"]
+    assert max(float(r[3]) for r in rows[1:]) == pytest.approx(40.0, abs=0.2)
+    assert (plots / "force_depth.png").stat().st_size > 1000
+    assert (plots / "velocity_field.png").stat().st_size > 1000

@@ -1,0 +1,119 @@
+"""The penetration stroke on a tiny bed: stroke kinematics, forces recorded, adhesion sets, metrics, replicates."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from beakplanter.errors import InputError
+from dem_run import formats, h5md
+from dem_run import metrics as mx
+from dem_run import penetrate as pn
+from dem_run import scene as sc
+from dem_run.cli import cli
+from tests.helpers import invoke
+from tests.test_dem_run_bed import make_tiny_bed
+
+STROKE = ["penetration.speed_m_s=0.4", "penetration.depth_mm=5.0", "penetration.dwell_s=0.005",
+          "penetration.withdraw_above_mm=5.0", "penetration.hold_s=0.005", "output.force_interval_steps=2"]
+
+
+def test_stroke_knots():
+    spec = sc.load("paper").penetration
+    st = pn.stroke(spec, surface_z=0.15)
+    assert st["tip_start_z"] == pytest.approx(0.155)
+    assert st["t_reach_depth"] == pytest.approx((0.005 + 0.080) / 0.2)
+    assert st["t_withdraw"] - st["t_reach_depth"] == pytest.approx(0.05)
+    assert st["t_withdrawn"] - st["t_withdraw"] == pytest.approx((0.080 + 0.020) / 0.2)
+    assert st["t_end"] - st["t_withdrawn"] == pytest.approx(0.1)
+    # integrate the piecewise-linear velocity: the tip ends 20 mm above the surface
+    t = np.asarray(st["times"])
+    v = np.asarray(st["velocities"])[:, 2]
+    z = st["tip_start_z"] + np.sum(np.diff(t) * 0.5 * (v[1:] + v[:-1]))
+    assert z == pytest.approx(0.15 + 0.020)
+
+
+def test_offset_draw_is_seeded_and_bounded():
+    scene = sc.load("paper")
+    spec = scene.penetration
+    a = pn.draw_offset(spec, scene, 3, True)
+    assert np.array_equal(a, pn.draw_offset(spec, scene, 3, True))
+    assert not np.array_equal(a, pn.draw_offset(spec, scene, 4, True))
+    assert np.linalg.norm(a) <= scene.particles.mean_diameter_m
+    assert np.array_equal(pn.draw_offset(spec, scene, 3, False), [0.0, 0.0])
+    half = sc.load("paper", ["bin.half_model=true"])
+    assert pn.draw_offset(half.penetration, half, 3, True)[0] == 0.0
+
+
+def test_half_mesh_keeps_x_positive():
+    import trimesh
+
+    cone = trimesh.creation.cone(0.05, 0.2, sections=32)
+    v, t = pn.half_mesh(cone.vertices, cone.faces)
+    assert v[:, 0].min() >= -1e-12 and len(t) > 0
+
+
+def test_stl_in_micrometres_refused(tmp_path):
+    import trimesh
+
+    p = tmp_path / "um.stl"
+    trimesh.creation.cone(55000.0, 250000.0).export(p)
+    with pytest.raises(InputError, match="micrometres"):
+        pn.load_stl(p)
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    import trimesh
+
+    d = tmp_path_factory.mktemp("pen")
+    bed = d / "bed.h5"
+    code, _, err = make_tiny_bed(bed, extra=STROKE)
+    assert code == 0, err
+    stl = d / "cone.stl"
+    trimesh.creation.cone(30.0, 120.0, sections=24).export(stl)
+    out = d / "run.h5"
+    code, _, err = invoke(cli, "dem-run", ["-q", "penetrate", str(bed), str(stl), "-o", str(out), "--run-id",
+                                           "bbd_3", "--seed", "2", "--offset-seed"])
+    assert code == 0, err
+    return d, bed, stl, out
+
+
+def test_penetration_file_and_metrics(tiny_run):
+    d, bed, stl, out = tiny_run
+    data = h5md.open_run(out, h5md.RUN_SCHEMA)
+    assert data.attrs["driver_kind"] == "penetrate"
+    st = data.parameters["stroke"]
+    _, t, off = data.observables["planter_offset"]
+    tip = st["tip_start_z"] + off[:, 2]
+    assert tip.min() == pytest.approx(st["surface_z"] - 0.005, abs=1e-6)
+    assert tip[-1] == pytest.approx(st["surface_z"] + 0.005, abs=1e-6)
+    assert data.parameters["replicate"] == "offset" and data.parameters["run_id"] == "bbd_3"
+    arrays, attrs = data.group("adhesion")
+    assert set(arrays["contact"]) <= set(arrays["layer"]) and set(arrays["contact"]) <= set(arrays["cluster"])
+    assert data.group("planter")[0]["triangles"].shape[1] == 3
+    m, fd, _ = mx.compute(out)
+    assert m.run_id == "bbd_3"
+    assert m.peak_resistance_N >= 0 and -2.0 - 1e-6 <= m.depth_at_peak_mm <= 5.0 + 1e-6  # start gap 2 mm
+    assert m.adhered_mass_g["contact"] <= m.adhered_mass_g["layer"] + 1e-12
+    assert m.extra["particles_lost"] == 0
+    assert m.extra["n_particles"] == 40
+    code, _, err = invoke(cli, "dem-run", ["metrics", str(out), "-o", str(d / "m.json")])
+    assert code == 0, err
+    assert formats.read_metrics(d / "m.json").run_id == "bbd_3"
+
+
+def test_same_seed_same_result_and_offset_changes_it(tiny_run):
+    d, bed, stl, out = tiny_run
+    again = d / "again.h5"
+    code, _, err = invoke(cli, "dem-run", ["-q", "penetrate", str(bed), str(stl), "-o", str(again), "--seed", "2",
+                                           "--offset-seed"])
+    assert code == 0, err
+    a = h5md.open_run(out).observables["planter_force"][2]
+    b = h5md.open_run(again).observables["planter_force"][2]
+    np.testing.assert_array_equal(a, b)
+    other = d / "other.h5"
+    code, _, err = invoke(cli, "dem-run", ["-q", "penetrate", str(bed), str(stl), "-o", str(other), "--seed", "5",
+                                           "--offset-seed"])
+    assert code == 0, err
+    assert h5md.open_run(other).parameters["planter_offset_m"] != h5md.open_run(out).parameters["planter_offset_m"]

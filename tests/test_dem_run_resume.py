@@ -1,0 +1,78 @@
+"""Checkpoint and resume: a run killed midway and resumed ends bit-identical to an uninterrupted run (V24)."""
+
+from __future__ import annotations
+
+import h5py
+import numpy as np
+import pytest
+
+from beakplanter.errors import SimulationError
+from dem_run import run as rn
+from dem_run.cli import cli
+from tests.helpers import invoke
+
+SMALL = ["particles.count=40", "solver.duration_s=0.012", "output.force_interval_steps=2",
+         "output.checkpoint_interval_s=0.002", "output.frame_interval_s=0.002"]
+
+
+def _datasets(path):
+    out = {}
+    with h5py.File(path, "r") as f:
+        def grab(name, obj):
+            if isinstance(obj, h5py.Dataset) and not name.startswith("parameters"):
+                out[name] = obj[()]
+        f.visititems(grab)
+    return out
+
+
+class Killed(KeyboardInterrupt):
+    pass
+
+
+def _interrupting(monkeypatch, at_step):
+    orig = rn.FixedDuration.after
+
+    def after(self, eng):
+        orig(self, eng)
+        if eng.step >= at_step and not getattr(after, "fired", False):
+            after.fired = True
+            raise Killed()
+
+    monkeypatch.setattr(rn.FixedDuration, "after", after)
+
+
+def test_resume_is_bit_identical(tmp_path, monkeypatch):
+    full = tmp_path / "full.h5"
+    code, _, err = invoke(cli, "dem-run", ["-q", "run", "test", "-o", str(full), *sum([["--set", s] for s in SMALL],
+                                                                                     [])])
+    assert code == 0, err
+    cut = tmp_path / "cut.h5"
+    _interrupting(monkeypatch, at_step=27)
+    with pytest.raises(Killed):
+        rn.run_scene("test", str(cut), seed=0, overrides=SMALL, provenance={"tool": "test"})
+    assert not cut.exists()
+    assert rn.work_path(cut).exists()
+    code, _, err = invoke(cli, "dem-run", ["-q", "run", "--resume", str(cut)])
+    assert code == 0, err
+    assert cut.exists() and not rn.work_path(cut).exists()
+    assert cut.with_suffix(".xmf").exists()
+    a, b = _datasets(full), _datasets(cut)
+    assert set(a) == set(b)
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    with h5py.File(cut, "r") as f:
+        assert f["particles/soil/position/step"][-1] == f.attrs["steps"]
+    code, _, err = invoke(cli, "dem-run", ["run", "--resume", str(cut)])
+    assert code == 1 and "already finished" in err
+
+
+def test_failure_leaves_no_output(tmp_path, monkeypatch):
+    out = tmp_path / "bad.h5"
+
+    def boom(self, eng):
+        raise SimulationError("dem-run: unstable at step 3: test; reduce dt_fraction")
+
+    monkeypatch.setattr(rn.FixedDuration, "after", boom)
+    code, _, err = invoke(cli, "dem-run", ["run", "test", "-o", str(out), *sum([["--set", s] for s in SMALL], [])])
+    assert code == 1 and "unstable at step 3" in err and err.count("\n") == 1
+    assert list(tmp_path.iterdir()) == []

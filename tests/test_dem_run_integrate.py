@@ -1,0 +1,82 @@
+"""Rigid-body rotation (V19): exact exponential quaternion update, torque-free symmetric and asymmetric tops."""
+
+import math
+
+import numpy as np
+import pytest
+
+from dem_run.clumps import Template
+from dem_run.engine import Engine, EngineConfig, PairTable
+
+PAIRS = PairTable.from_materials(density=[1.0], G=[1e6], nu=[0.3], pair_gamma=[[0.0]], pair_e=[[1.0]],
+                                 pair_mu=[[0.0]], pair_mu_r=[[0.0]])
+
+
+def top(inertia, omega_body, integrator="euler", dt=1e-3):
+    tpl = Template("top", np.zeros((1, 3)), np.ones(1), 1.0, np.asarray(inertia, float))
+    cfg = EngineConfig(dt=dt, gravity=(0, 0, 0), integrator=integrator, domain_lo=(-10, -10, -10),
+                       domain_hi=(10, 10, 10))
+    return Engine(cfg, PAIRS, body_pos=[[0, 0, 0]], body_omega=[omega_body], body_scale=[1.0], templates=[tpl])
+
+
+def rotmat(q):
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def energy(eng):
+    w = eng.omega()[0]
+    return 0.5 * w @ eng.L[0]
+
+
+@pytest.mark.parametrize("integrator", ["euler", "verlet", "explicit-euler"])
+def test_constant_spin_about_principal_axis_is_exact(integrator):
+    eng = top([1.0, 2.0, 3.0], [0, 0, 10.0], integrator)
+    eng.run(1000)
+    q = eng.bodies()["quat"][0]
+    # exact: rotation by 10 rad about z; error angle of q * conj(exact)
+    w, z = q[0], q[3]
+    ew, ez = math.cos(5.0), math.sin(5.0)
+    rel = np.array([w * ew + z * ez, q[1] * ew + q[2] * ez, q[2] * ew - q[1] * ez, z * ew - w * ez])
+    angle = 2 * math.atan2(np.linalg.norm(rel[1:]), abs(rel[0]))
+    assert angle < 1e-10
+
+
+@pytest.mark.parametrize("integrator, tol_e, tol_phase", [("euler", 1e-6, 1e-3), ("verlet", 1e-6, 1e-3)])
+def test_symmetric_top_precession(integrator, tol_e, tol_phase):
+    eng = top([1.0, 1.0, 2.0], [1.0, 0.0, 2.0], integrator)
+    e0, l0 = energy(eng), np.linalg.norm(eng.L[0])
+    assert e0 == pytest.approx(4.5) and l0 == pytest.approx(math.sqrt(17))
+    eng.run(10000)
+    assert abs(energy(eng) / e0 - 1) < tol_e
+    assert abs(np.linalg.norm(eng.L[0]) / l0 - 1) < 1e-12
+    # body-frame angular velocity precesses at (I3 - I1)/I1 w3 = 2 rad/s: w_body = (cos 2t, sin 2t, 2)
+    wb = rotmat(eng.bodies()["quat"][0]).T @ eng.omega()[0]
+    assert wb[2] == pytest.approx(2.0, abs=tol_e * 10)
+    assert math.hypot(wb[0], wb[1]) == pytest.approx(1.0, abs=tol_e * 10)
+    phase = math.atan2(wb[1], wb[0])
+    assert abs((phase - 20.0 + math.pi) % (2 * math.pi) - math.pi) < tol_phase
+
+
+@pytest.mark.parametrize("integrator", ["euler", "verlet"])
+def test_asymmetric_top_intermediate_axis(integrator):
+    """I = (1, 2, 3), omega(0) = (0.01, 1, 0): the intermediate-axis flip (near t = 11 s) as the Euler equations
+    give it (scipy reference), energy and |L| kept."""
+    from scipy.integrate import solve_ivp
+
+    I = np.array([1.0, 2.0, 3.0])
+
+    def euler_eqs(t, w):
+        return [(I[1] - I[2]) * w[1] * w[2] / I[0], (I[2] - I[0]) * w[2] * w[0] / I[1],
+                (I[0] - I[1]) * w[0] * w[1] / I[2]]
+
+    ref = solve_ivp(euler_eqs, (0, 14), [0.01, 1.0, 0.0], rtol=1e-11, atol=1e-13).y[:, -1]
+    eng = top(I, [0.01, 1.0, 0.0], integrator)
+    e0 = energy(eng)
+    eng.run(14000)
+    wb = rotmat(eng.bodies()["quat"][0]).T @ eng.omega()[0]
+    assert wb[1] < -0.9  # flipped
+    np.testing.assert_allclose(wb, ref, atol=2e-2)
+    assert abs(energy(eng) / e0 - 1) < 1e-5

@@ -33,6 +33,8 @@ log = logging.getLogger(__name__)
 
 DEFAULT_CHORD_TOL_MM = 0.154
 DEFAULT_ANGLE_TOL_DEG = 10.0
+#: Most inner vertices at which the wall is measured (spread evenly over the cavity).
+MAX_THICKNESS_POINTS = 4000
 #: Fewest ring vertices: below 12 the inner polygon could poke through the outer facets at the rim.
 MIN_SEGMENTS = 12
 
@@ -420,16 +422,19 @@ def wall_thickness(shape: Shape, points: np.ndarray, starts: list[tuple[np.ndarr
     return best
 
 
-def mesh_wall_thickness(body: SurfaceMesh, n: int, zo: np.ndarray, source_z: np.ndarray) -> np.ndarray:
-    """Distance from each inner ring vertex to the outer facets of the mesh itself (what the STL holds).
+def mesh_wall_thickness(body: SurfaceMesh, n: int, zo: np.ndarray, source_z: np.ndarray,
+                        pick: np.ndarray | None = None) -> np.ndarray:
+    """Distance from inner ring vertices (all, or the indices ``pick``) to the outer facets of the mesh itself.
 
     The nearest outer facet lies in the strip of the vertex's source point or a neighbour, so 3 strips x 3
     columns of candidates are enough (no spatial index needed).
     """
     mo = len(zo) - 1
     first_inner = 1 + mo * n
-    pts = body.vertices[first_inner:first_inner + len(source_z)]
-    col = np.arange(len(pts)) % n
+    pick = np.arange(len(source_z)) if pick is None else np.asarray(pick)
+    pts = body.vertices[first_inner + pick]
+    source_z = source_z[pick]
+    col = pick % n
     strip = np.clip(np.searchsorted(zo, source_z, side="right") - 2, -1, mo - 2)  # -1 = the tip fan
     cand = []
     for ds in (-1, 0, 1):
@@ -465,8 +470,10 @@ def build(shape: Shape, res: Resolution) -> Planter:
     inner_pts = body.vertices[first_inner:first_inner + len(zi) * n]
     theta = np.tile(2 * np.pi * np.arange(n) / n, len(zi))
     source_z = shape.inner_ring(zi, theta[:n])[3].ravel()
-    t = wall_thickness(shape, inner_pts, [(source_z, theta)])
-    tm_mesh = mesh_wall_thickness(body, n, zo, source_z)
+    # A few thousand vertices spread over the whole cavity bound the wall as well as all of a fine DEM mesh.
+    pick = np.unique(np.linspace(0, len(inner_pts) - 1, min(len(inner_pts), MAX_THICKNESS_POINTS)).astype(int))
+    t = wall_thickness(shape, inner_pts[pick], [(source_z[pick], theta[pick])])
+    tm_mesh = mesh_wall_thickness(body, n, zo, source_z, pick)
     thickness = {"nominal": shape.geometry.wall_mm, "min": float(t.min()), "median": float(np.median(t)),
                  "max": float(t.max()), "points": int(len(t)),
                  "mesh_min": float(tm_mesh.min()), "mesh_median": float(np.median(tm_mesh)),

@@ -40,7 +40,7 @@ def test_templates():
     dist = np.linalg.norm(t.offsets[:, None] - t.offsets[None], axis=2)
     np.testing.assert_allclose(dist[np.triu_indices(3, 1)], 1.0, atol=1e-9)
     np.testing.assert_allclose(t.offsets.mean(axis=0), 0, atol=1e-6)  # COM from the quadrature
-    assert t.inertia[2] == pytest.approx(t.inertia[0] + t.inertia[1], rel=1e-3)  # planar symmetric body
+    assert t.inertia[0] == pytest.approx(t.inertia[1], rel=1e-5)  # threefold symmetry: equal in-plane moments
     with pytest.raises(Exception, match="unknown"):
         clumps.template("quad")
 

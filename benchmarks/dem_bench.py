@@ -145,7 +145,8 @@ def profile(work, threads, steps):
         out[f"cone_{t}thr"] = B.profile_engine(B.make_engine(sc, cbed, t, meshes=meshes), steps)
         for order in ("as-given", "morton"):
             r = B.measure_dem(sc, t, steps, bed=bed, order=order)
-            out[f"order_{order}_{t}thr"] = r.particle_steps_per_s
+            out[f"order_{order}_{t}thr"] = {"particle_steps_per_s": r.particle_steps_per_s,
+                                            "per_cpu_s": r.particles * r.steps / r.extra["cpu_s"]}
     out["output"] = B.output_costs(B.make_engine(sc, bed, threads[-1]))
     return out
 

@@ -375,7 +375,8 @@ def pair_table(scene: Scene):
 def rod_template():
     from dem_run import clumps
 
-    return clumps.make_template("rod3", [[-1.0, 0, 0], [0, 0, 0], [1.0, 0, 0]], [1.0, 1.0, 1.0])
+    # n_grid 400: mass properties to ~1e-4 (plenty for a benchmark) without the 1200^2 grid's 300 MB peak
+    return clumps.make_template("rod3", [[-1.0, 0, 0], [0, 0, 0], [1.0, 0, 0]], [1.0, 1.0, 1.0], n_grid=400)
 
 
 def _align_quats(u0: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -640,53 +641,54 @@ def result_json(dem: DemResult | dict, peer: PeerResult | None) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------- profiling
+def _kernel_call(fn, ns: dict, **override):
+    """Call a kernel with its arguments looked up by parameter name in ``ns`` (robust to reordered signatures)."""
+    import inspect
+
+    names = list(inspect.signature(fn.py_func).parameters)
+    missing = [n for n in names if n not in override and n not in ns]
+    if missing:
+        raise InputError(f"bench profile: kernel {fn.py_func.__name__} takes {', '.join(missing)}, which the "
+                         "profiler does not know; update dem_run.bench.profile_engine")
+    return fn(*[override[n] if n in override else ns[n] for n in names])
+
+
 def profile_engine(eng, steps: int) -> dict:
     """Where the time of a step goes: a Python loop over the step kernel's pieces (semi-implicit Euler only).
 
     Mirrors ``kernels.integrate.run_steps`` piece by piece (neighbour check, list rebuild, contact forces,
-    kick + drift, sphere positions + angular velocities, stability watch), timing each; then splits the force
-    pass into sphere pairs / walls / gather by re-running it on copies with the pair list or the planes removed.
-    Relies on the kernels' private functions, so it tracks D1's code and may need updating with it.
+    kick + drift, sphere positions + angular velocities, stability watch), timing each in wall and CPU seconds;
+    then splits the force pass into sphere pairs / walls / the rest by re-running it with the pair list or the
+    planes removed, and prices JKR against Hertz-Mindlin. Kernel arguments are matched by name, but the sequence of
+    calls mirrors D1's private functions and must follow them if the step loop changes.
     """
+    import inspect
+
+    import numba
+
     from dem_run.kernels import integrate as ki
 
     if eng.cfg.integrator != "euler":
         raise InputError("bench profile: only the euler integrator is mirrored")
     eng.run(1)  # lists built, forces valid
-    a = list(eng._kernel_args(steps))
-    (fpar, ipar, clock, Es, Gs, gam, beta, mu, mur, x, q, v, L, F, T, Mroll, mass, inertia, body_first, s_body,
-     s_off, s_rad, s_mat, s_x, nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out, x_ref, pl_p, pl_n,
-     pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_force, tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat,
-     prof_ptr, prof_t, prof_v, mesh_off, mesh_vel, mesh_off_ref, mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out,
-     mesh_force, mesh_torque) = a
-    nb, ns, npl = len(x), len(s_x), len(pl_p)
-    nmesh = int(ipar[ki.I_NMESH])
-    dt, skin = float(fpar[ki.F_DT]), float(fpar[ki.F_SKIN])
+    names = list(inspect.signature(ki.run_steps.py_func).parameters)
+    ns = dict(zip(names, eng._kernel_args(steps), strict=True))
+    nb, nsph, npl = len(ns["x"]), len(ns["s_x"]), len(ns["pl_p"])
+    fpar, ipar = ns["fpar"], ns["ipar"]
+    dt = float(fpar[ki.F_DT])
+    ns.update(omg=ki.omega_all(ns["q"], ns["L"], ns["inertia"]), s_ext=np.empty((nsph, 7)),
+              pl_out=np.empty((nsph * npl, 3)), qtmp=np.empty((nb, 4)), info=np.zeros(8), t=float(ns["clock"][0]),
+              dt=dt, skin=float(fpar[ki.F_SKIN]), nmesh=int(ipar[ki.I_NMESH]), predict=False, midpoint=False,
+              h=dt, ke_ref=-1.0, w_in=0.0)
     check = int(ipar[ki.I_CHECK])
-    omg = ki.omega_all(q, L, inertia)
-    s_ext = np.empty((ns, 7))
-    pl_out = np.empty((ns * npl, 3))
-    qtmp = np.empty((nb, 4))
-    info = np.zeros(8)
-    t = float(clock[0])
-
-    def forces(nptr=None, planes=None):
-        p_pl = planes if planes is not None else (pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_out, pl_force)
-        ki.compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mroll, mass, body_first,
-                          s_body, s_rad, s_mat, s_x, s_ext, nbr_ptr if nptr is None else nptr, nbr_j, h_xi, h_a,
-                          h_flag, rev_ptr if nptr is None else nptr, rev_pair, p_out, *p_pl, tri, tri_mesh,
-                          tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat, mesh_off, mesh_vel, mc_ptr, mc_tri, mc_xi,
-                          mc_a, mc_flag, mc_out, mesh_force, mesh_torque)
-
-    names = ("neighbour check", "neighbour rebuild", "contact forces", "integration (kick+drift)",
-             "sphere positions + omega", "stability watch", "mesh motion")
-    acc = dict.fromkeys(names, 0.0)
-    cpu = dict.fromkeys(names, 0.0)
+    phases = ("neighbour check", "neighbour rebuild", "contact forces", "integration (kick+drift)",
+              "sphere positions + omega", "stability watch", "mesh motion")
+    acc = dict.fromkeys(phases, 0.0)
+    cpu = dict.fromkeys(phases, 0.0)
     rebuilds = 0
-    clocks = (time.perf_counter, time.process_time)
 
     def now():
-        return clocks[0](), clocks[1]()
+        return time.perf_counter(), time.process_time()
 
     def add(name, a, b):
         acc[name] += b[0] - a[0]
@@ -695,78 +697,77 @@ def profile_engine(eng, steps: int) -> dict:
     t_all = now()
     for step in range(steps):
         c0 = now()
-        need = ki._need_rebuild(s_x, x_ref, v, omg, F, mass, s_body, s_off, s_rad, mesh_off, mesh_off_ref, prof_ptr,
-                                prof_t, prof_v, nmesh, t, dt, skin, False)
+        need = _kernel_call(ki._need_rebuild, ns)
         c1 = now()
         add("neighbour check", c0, c1)
         if need:
-            st = ki._rebuild(fpar, s_x, s_rad, s_body, nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, x_ref,
-                             tri, tri_mesh, mesh_off, mesh_off_ref, mc_ptr, mc_tri, mc_xi, mc_a, mc_flag)
+            st = _kernel_call(ki._rebuild, ns)
             if st != ki.OK:
                 raise SimulationError(f"bench profile: list rebuild returned status {st}; enlarge the buffers")
             rebuilds += 1
         c2 = now()
         add("neighbour rebuild", c1, c2)
-        forces()
+        _kernel_call(ki.compute_forces, ns)
         c3 = now()
         add("contact forces", c2, c3)
-        ki.kick(x, q, v, L, F, T, Mroll, mass, inertia, dt)
-        ki.drift(x, q, v, L, inertia, dt, False, qtmp)
+        _kernel_call(ki.kick, ns)
+        _kernel_call(ki.drift, ns)
         c4 = now()
         add("integration (kick+drift)", c3, c4)
-        ki._advance_meshes(prof_ptr, prof_t, prof_v, mesh_off, mesh_vel, nmesh, t, dt)
-        t += dt
-        ki._set_mesh_vel(prof_ptr, prof_t, prof_v, mesh_vel, nmesh, t)
+        _kernel_call(ki._advance_meshes, ns)
+        ns["t"] += dt
+        _kernel_call(ki._set_mesh_vel, ns)
         c5 = now()
         add("mesh motion", c4, c5)
-        ki.sphere_positions(x, q, s_body, s_off, s_x)
-        omg[:] = ki.omega_all(q, L, inertia)
+        _kernel_call(ki.sphere_positions, ns)
+        ns["omg"][:] = ki.omega_all(ns["q"], ns["L"], ns["inertia"])
         c6 = now()
         add("sphere positions + omega", c5, c6)
         if (step + 1) % check == 0:
-            ki._watch(fpar, ipar, Es, gam, x, v, L, q, inertia, mass, s_body, s_rad, s_mat, s_x, nbr_ptr, nbr_j,
-                      h_flag, pl_p, pl_n, pl_flag, tri, tri_mesh, mesh_off, mc_ptr, mc_tri, mc_flag, info, -1.0, 0.0)
+            _kernel_call(ki._watch, ns)
         add("stability watch", c6, now())
     t_end = now()
-    total = t_end[0] - t_all[0]
-    total_cpu = t_end[1] - t_all[1]
-    # split the force pass on copies of the history (the split runs must not advance the real contacts)
-    saved = [arr.copy() for arr in (h_xi, h_a, h_flag, pl_xi, pl_a, pl_flag, mc_xi, mc_a, mc_flag)]
+    total, total_cpu = t_end[0] - t_all[0], t_end[1] - t_all[1]
+    # split the force pass on saved histories (the split runs must not advance the real contacts)
+    hist = ("h_xi", "h_a", "h_flag", "pl_xi", "pl_a", "pl_flag", "mc_xi", "mc_a", "mc_flag")
+    saved = {k: ns[k].copy() for k in hist}
     reps = max(3, min(50, steps // 4))
 
     def timed(**kw):
-        # CPU seconds (all threads): robust against other jobs on the machine; wall in the main loop above
+        # CPU seconds (all threads): robust against other jobs on the machine
         t0 = time.process_time()
         for _ in range(reps):
-            forces(**kw)
+            _kernel_call(ki.compute_forces, ns, **kw)
         return (time.process_time() - t0) / reps
 
-    empty = np.zeros(ns + 1, np.int64)
-    noplanes = (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros((0, 3)),
-                np.zeros(0), np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)))
+    empty = np.zeros(nsph + 1, np.int64)
+    noplanes = dict(pl_p=np.zeros((0, 3)), pl_n=np.zeros((0, 3)), pl_v=np.zeros((0, 3)),
+                    pl_mat=np.zeros(0, np.int64), pl_xi=np.zeros((0, 3)), pl_a=np.zeros(0),
+                    pl_flag=np.zeros(0, np.int64), pl_out=np.zeros((0, 3)), pl_force=np.zeros((0, 3)))
     f_full = timed()
-    f_nopairs = timed(nptr=empty)
-    f_noplanes = timed(planes=noplanes)
-    ipar_model = int(ipar[ki.I_CONTACT])
+    f_nopairs = timed(nbr_ptr=empty, rev_ptr=empty)
+    f_noplanes = timed(**noplanes)
+    model = int(ipar[ki.I_CONTACT])
     ipar[ki.I_CONTACT] = 1
     f_hertz = timed()
-    ipar[ki.I_CONTACT] = ipar_model
-    for arr, s in zip((h_xi, h_a, h_flag, pl_xi, pl_a, pl_flag, mc_xi, mc_a, mc_flag), saved, strict=True):
-        arr[...] = s
+    ipar[ki.I_CONTACT] = model
+    for k in hist:
+        ns[k][...] = saved[k]
     # the engine's own arrays were advanced in place; its clock must follow
     eng.step += steps
-    eng.time = t
+    eng.time = ns["t"]
     eng._forces_valid = False
-    active = int(np.count_nonzero(h_flag[:int(nbr_ptr[-1])]))
-    return dict(steps=steps, spheres=ns, wall_s=total, particle_steps_per_s=ns * steps / total, rebuilds=rebuilds,
-                pairs_in_list=int(nbr_ptr[-1]), active_contacts=active,
-                cpu_s=total_cpu, threads=int(__import__("numba").get_num_threads()),
+    active = int(np.count_nonzero(ns["h_flag"][:int(ns["nbr_ptr"][-1])]))
+    return dict(steps=steps, spheres=nsph, wall_s=total, particle_steps_per_s=nsph * steps / total,
+                per_cpu_s=nsph * steps / total_cpu if total_cpu > 0 else None, rebuilds=rebuilds,
+                pairs_in_list=int(ns["nbr_ptr"][-1]), active_contacts=active,
+                mesh_candidates=int(ns["mc_ptr"][-1]), cpu_s=total_cpu, threads=int(numba.get_num_threads()),
                 phases_wall_s_per_step={k: v / steps for k, v in acc.items()},
                 phases_cpu_s_per_step={k: v / steps for k, v in cpu.items()},
                 phases_cpu_fraction={k: v / total_cpu for k, v in cpu.items()},
                 force_split_cpu_s={"total": f_full, "sphere pairs": f_full - f_nopairs, "walls": f_full - f_noplanes,
-                               "gather + rest": f_nopairs - (f_full - f_noplanes),
-                               "sphere pairs, hertz-mindlin instead of JKR": f_hertz - f_nopairs})
+                                   "rest (meshes, gather, totals)": f_nopairs - (f_full - f_noplanes),
+                                   "sphere pairs with hertz-mindlin instead of JKR": f_hertz - f_nopairs})
 
 
 # ---------------------------------------------------------------------------------------------- command

@@ -80,3 +80,39 @@ def test_asymmetric_top_intermediate_axis(integrator):
     assert wb[1] < -0.9  # flipped
     np.testing.assert_allclose(wb, ref, atol=2e-2)
     assert abs(energy(eng) / e0 - 1) < 1e-5
+
+
+# ---------------------------------------------------------------- stability watch
+from beakplanter.errors import SimulationError  # noqa: E402
+
+SOILP = PairTable.from_materials(density=[2760.0], G=[1.5e6], nu=[0.35], pair_gamma=[[4.982]], pair_e=[[1.0]],
+                                 pair_mu=[[0.5]], pair_mu_r=[[0.0]])
+
+
+def test_watch_escape():
+    cfg = EngineConfig(dt=1e-5, domain_lo=(-0.01, -0.01, -0.01), domain_hi=(0.01, 0.01, 0.01))
+    eng = Engine(cfg, SOILP, body_pos=[[0, 0, 0]], body_vel=[[5.0, 0, 0]], body_scale=[1e-3])
+    with pytest.raises(SimulationError, match=r"left the domain.*dt_fraction"):
+        eng.run(1000)
+    assert eng.step <= 250  # stopped at the first check after the escape
+
+
+def test_watch_overlap():
+    cfg = EngineConfig(dt=1e-6, domain_lo=(-1, -1, -1), domain_hi=(1, 1, 1), check_interval=1)
+    eng = Engine(cfg, SOILP, body_pos=[[0, 0, 0], [1.7e-3, 0, 0]], body_scale=[1e-3, 1e-3])
+    with pytest.raises(SimulationError, match=r"overlap reached 0.3.* of the particle radius \(limit 0.1\)"):
+        eng.run(10)
+
+
+def test_watch_stops_explicit_euler_blow_up():
+    """A bound JKR pair integrated by forward Euler with dt = T_R gains energy every cycle until it is ejected: the
+    watch stops the run with a message naming the cause and the fix, before any NaN reaches the caller."""
+    r = 0.75e-3
+    tr = math.pi * r * math.sqrt(2760 / 1.5e6) / (0.1631 * 0.35 + 0.8766)
+    cfg = EngineConfig(dt=tr, integrator="explicit-euler", gravity=(0, 0, 0), domain_lo=(-1, -1, -1),
+                       domain_hi=(1, 1, 1), check_interval=10)
+    eng = Engine(cfg, SOILP, body_pos=[[0, 0, 0], [2 * r - 30e-6, 0, 0]], body_scale=[r, r])
+    pattern = r"unstable at step \d+ .*(kinetic energy|overlap|left the domain).*dt_fraction"
+    with pytest.raises(SimulationError, match=pattern):
+        eng.run(100000)
+    assert np.all(np.isfinite(eng.x))

@@ -118,17 +118,18 @@ class Profile:
     @classmethod
     def from_parameters(cls, params: dict, label: str = "", where: str = "parameters") -> Profile:
         """From ``{"a1": .., "b1": .., "c1": .., "a2": ..}`` (extra keys are ignored)."""
-        terms = []
-        i = 1
-        while f"a{i}" in params:
-            missing = [f"{k}{i}" for k in "bc" if f"{k}{i}" not in params]
-            if missing:
-                raise InputError(f"{where}: has a{i} but no {', '.join(missing)}; give every term as a, b, c")
-            terms.append((float(params[f"a{i}"]), float(params[f"b{i}"]), float(params[f"c{i}"])))
-            i += 1
-        if not terms:
+        import re
+
+        indices = sorted({int(m.group(1)) for k in params if (m := re.fullmatch(r"[abc]([1-9][0-9]*)", k))})
+        if not indices:
             have = ", ".join(sorted(params)) or "none"
             raise InputError(f"{where}: no profile parameters a1, b1, c1, ... (found: {have})")
+        missing = [f"{k}{i}" for i in range(1, indices[-1] + 1) for k in "abc" if f"{k}{i}" not in params]
+        if missing:
+            raise InputError(f"{where}: missing {', '.join(missing)}; every Gaussian term needs a, b and c "
+                             f"(a design table gets the ones it does not vary from its [fixed] parameters)")
+        terms = [(float(params[f"a{i}"]), float(params[f"b{i}"]), float(params[f"c{i}"]))
+                 for i in range(1, indices[-1] + 1)]
         return cls(tuple(terms), label)
 
     def parameters(self) -> dict[str, float]:

@@ -63,3 +63,12 @@ def test_a_valid_but_unusual_design_is_built():
     # A hump higher than the base rise: the wall turns vertical after the hump (hold after the peak).
     p = make_planter(Profile.from_flat((0.5, 0.95, 0.3, 0.9, 0.35, 0.15)), Geometry(), Resolution.make())
     assert p.shape.zeta_peak < 0.5 and p.wall_thickness_mm["min"] > 1.95
+
+
+def test_design_rows_must_give_every_term():
+    from beakplanter.errors import InputError
+
+    with pytest.raises(InputError, match="missing a1, b1, c1"):
+        Profile.from_parameters({"a2": 0.3, "b2": 0.3, "c2": 0.15}, where="bbd.csv run 1")
+    with pytest.raises(InputError, match="missing c2"):
+        Profile.from_parameters({"a1": 1, "b1": 0.9, "c1": 0.4, "a2": 0.3, "b2": 0.3}, where="t")

@@ -12,7 +12,7 @@ LAUNCH ?=
 B ?= build/$(PRESET)-s$(SEED)
 MODEL_Y1 ?= quadratic
 MODEL_Y2 ?= linear
-MESH_FLAGS ?= --max-edge 3
+MESH_FLAGS ?=
 DEM := $(LAUNCH) $(BIN)/dem-run
 
 USER_PHOTOS := $(wildcard data/beaks/*.png)

@@ -173,3 +173,14 @@ def test_bare_group_prints_full_help_exit_2():
     code, _, stderr = invoke(demo, "demo", [])
     assert code == 2
     assert "Usage:" in stderr and "Commands:" in stderr and stderr.count("\n") > 3
+
+
+def test_atomic_output_honours_umask(tmp_path):
+    target = tmp_path / "perm.txt"
+    old = os.umask(0o022)
+    try:
+        with atomic_open(target) as fh:
+            fh.write("x")
+    finally:
+        os.umask(old)
+    assert (target.stat().st_mode & 0o777) == 0o644

@@ -195,13 +195,10 @@ def insert_particles(scene: sc.Scene, parts: dict, rng: np.random.Generator, z0:
         ok = np.ones(m, bool)
         ok[owner[~inside]] = False
         if len(placed_r):
-            tree = cKDTree(placed_c)
-            hits = tree.query_ball_point(sc_, sr + r_sph)
-            for i, h in enumerate(hits):
-                if h and ok[owner[i]]:
-                    d = np.linalg.norm(placed_c[h] - sc_[i], axis=1)
-                    if np.any(d < sr[i] + placed_r[h]):
-                        ok[owner[i]] = False
+            near = cKDTree(sc_).sparse_distance_matrix(cKDTree(placed_c), 2 * r_sph, output_type="ndarray")
+            if len(near):
+                hit = near["v"] < sr[near["i"]] + placed_r[near["j"]]
+                ok[owner[near["i"][hit]]] = False
         keep = ok[owner]
         idx = np.flatnonzero(keep)
         if len(idx) > 1:

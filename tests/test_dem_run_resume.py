@@ -76,3 +76,49 @@ def test_failure_leaves_no_output(tmp_path, monkeypatch):
     code, _, err = invoke(cli, "dem-run", ["run", "test", "-o", str(out), *sum([["--set", s] for s in SMALL], [])])
     assert code == 1 and "unstable at step 3" in err and err.count("\n") == 1
     assert list(tmp_path.iterdir()) == []
+
+
+def test_bed_and_penetration_resume_bit_identical(tmp_path, monkeypatch):
+    import trimesh
+
+    from dem_run import bed as bd
+    from dem_run import penetrate as pn
+    from tests.test_dem_run_bed import TINY
+    from tests.test_dem_run_penetrate import STROKE
+
+    sets = [*TINY, *STROKE]
+    full = tmp_path / "full_bed.h5"
+    bd.make_bed("test", str(full), overrides=sets, provenance={})
+    cut = tmp_path / "cut_bed.h5"
+    orig = bd.BedProtocol.after
+
+    def after(self, eng):
+        orig(self, eng)
+        if self.state["phase"] == "compact" and not getattr(after, "fired", False):
+            after.fired = True
+            raise Killed()
+
+    monkeypatch.setattr(bd.BedProtocol, "after", after)
+    with pytest.raises(Killed):
+        bd.make_bed("test", str(cut), overrides=sets, provenance={})
+    monkeypatch.undo()
+    rn.resume_run(str(cut))
+    a, b = _datasets(full), _datasets(cut)
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+    stl = tmp_path / "cone.stl"
+    trimesh.creation.cone(30.0, 120.0, sections=24).export(stl)
+    pfull = tmp_path / "pen_full.h5"
+    pn.penetrate(str(full), str(stl), str(pfull), provenance={})
+    pcut = tmp_path / "pen_cut.h5"
+    _interrupting(monkeypatch, at_step=100)
+    with pytest.raises(Killed):
+        pn.penetrate(str(full), str(stl), str(pcut), provenance={})
+    monkeypatch.undo()
+    code, _, err = invoke(cli, "dem-run", ["-q", "run", "--resume", str(pcut)])
+    assert code == 0, err
+    a, b = _datasets(pfull), _datasets(pcut)
+    assert set(a) == set(b)
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)

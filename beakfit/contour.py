@@ -553,6 +553,7 @@ def draw_overlay(image: np.ndarray, ex: Extraction, fit=None) -> np.ndarray:
         text += f", R2 {fit.r2:.4f}, RMSE {fit.rmse:.4f}"
     for wgt in ex.warnings:
         text += " | " + wgt[:60]
-    cv2.putText(img, text, (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 3, cv2.LINE_AA)
-    cv2.putText(img, text, (10, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
+    (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.6, 1)
+    cv2.rectangle(img, (4, 4), (16 + tw, 14 + th), (255, 255, 255), -1)
+    cv2.putText(img, text, (10, 9 + th), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
     return img

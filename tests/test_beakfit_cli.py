@@ -185,3 +185,14 @@ def test_run_writes_one_row_per_photo_and_keep_going(small_bird, tmp_path):
     assert code == 0
     rows = read_table(tmp_path / "u.csv")
     assert rows[1]["status"].startswith("error:") and np.isnan(rows[1]["a1"])
+
+
+def test_downscale_keeps_input_pixel_coordinates(small_bird, tmp_path):
+    png, truth_path = small_bird
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    assert bf("contour", png, "-o", a)[0] == 0
+    assert bf("contour", png, "-o", b, "--downscale", "1.5")[0] == 0
+    ca, cb = read_contour(a), read_contour(b)
+    assert np.hypot(ca.x_px[-1] - cb.x_px[-1], ca.y_px[-1] - cb.y_px[-1]) < 4  # the base, in input pixels
+    assert abs(ca.u_px[-1] - cb.u_px[-1]) < 0.03 * ca.u_px[-1]  # the beak length, in input pixels
+    np.testing.assert_allclose(ca.y_norm, cb.y_norm, atol=0.06)

@@ -418,7 +418,7 @@ class Engine:
         self.h_flag = np.zeros(cap_pairs, np.int64)
         self.rev_ptr = np.zeros(ns + 1, np.int64)
         self.rev_pair = np.zeros(cap_pairs, np.int64)
-        self.p_out = np.zeros((cap_pairs, 11))
+        self.p_out = np.zeros((cap_pairs, 7))
         self.mc_ptr = np.zeros(ns + 1, np.int64)
         self.mc_tri = np.zeros(cap_mesh, np.int64)
         self.mc_xi = np.zeros((cap_mesh, 3))

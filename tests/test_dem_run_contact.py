@@ -43,7 +43,7 @@ def test_kernel_matches_reference(model, flimit, d_rel, n, vr, xi, e, mu, touche
     scale = max(np.linalg.norm(fr), 1e-9)
     np.testing.assert_allclose(f, fr, rtol=0, atol=1e-8 * scale)
     assert fN == pytest.approx(fNr, rel=1e-8, abs=1e-15)
-    np.testing.assert_allclose(xi1, xir, rtol=0, atol=1e-9 * max(np.linalg.norm(xir), 1e-12))
+    np.testing.assert_allclose(xi1, xir, rtol=0, atol=1e-9 * np.linalg.norm(xir) + 1e-18)  # 1e-18 m: round-off
 
 
 def test_v9_tangential_spring_and_cap():

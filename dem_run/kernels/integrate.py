@@ -79,6 +79,12 @@ def omega_all(q, L, inertia):
     return out
 
 
+@njit(cache=True, parallel=True)
+def omega_into(q, L, inertia, out):
+    for b in prange(q.shape[0]):
+        out[b, 0], out[b, 1], out[b, 2] = omega_of(q, L, inertia, b)
+
+
 @njit(cache=True)
 def quat_advance(q, b, w0, w1, w2, h, out, ob):
     """out[ob] = exp(omega h) q[b] (world-frame rotation applied on the left), renormalised."""
@@ -236,9 +242,7 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mrol
             rj = s_rad[j]
             delta = ri + rj - dist
             if delta < -margin and h_flag[k] == 0:
-                for c in range(11):
-                    p_out[k, c] = 0.0
-                continue
+                continue  # out of range: the gather skips pairs whose flag is 0
             bj = s_body[j]
             mj = s_mat[j]
             n0 = d0 / dist
@@ -258,18 +262,14 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mrol
             fx, fy, fz, fN, act = contact_force(model, flim, dt, n0, n1, n2, delta, vr0, vr1, vr2, R, ms,
                                                 Es[mi, mj], Gs[mi, mj], gam[mi, mj], beta[mi, mj], mu[mi, mj],
                                                 h_xi, k, h_a, h_flag)
+            # force on i, contact point and mu_r F_N: the gather forms the torques about each body's COM
             p_out[k, 0] = fx
             p_out[k, 1] = fy
             p_out[k, 2] = fz
-            p_out[k, 3] = ai1 * fz - ai2 * fy
-            p_out[k, 4] = ai2 * fx - ai0 * fz
-            p_out[k, 5] = ai0 * fy - ai1 * fx
-            p_out[k, 6] = -(aj1 * fz - aj2 * fy)
-            p_out[k, 7] = -(aj2 * fx - aj0 * fz)
-            p_out[k, 8] = -(aj0 * fy - aj1 * fx)
-            mr = mur[mi, mj] * fN
-            p_out[k, 9] = mr * math.sqrt(ai0 * ai0 + ai1 * ai1 + ai2 * ai2)
-            p_out[k, 10] = mr * math.sqrt(aj0 * aj0 + aj1 * aj1 + aj2 * aj2)
+            p_out[k, 3] = c0
+            p_out[k, 4] = c1
+            p_out[k, 5] = c2
+            p_out[k, 6] = mur[mi, mj] * fN
     # --- planes and meshes, per sphere (each sphere owns its rows)
     for i in prange(ns):
         for c in range(7):
@@ -282,11 +282,8 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mrol
             dist = ((s_x[i, 0] - pl_p[p, 0]) * pl_n[p, 0] + (s_x[i, 1] - pl_p[p, 1]) * pl_n[p, 1]
                     + (s_x[i, 2] - pl_p[p, 2]) * pl_n[p, 2])
             delta = r - dist
-            pl_out[kk, 0] = 0.0
-            pl_out[kk, 1] = 0.0
-            pl_out[kk, 2] = 0.0
             if delta < -margin and pl_flag[kk] == 0:
-                continue
+                continue  # the wall total skips rows whose flag is 0
             n0, n1, n2 = pl_n[p, 0], pl_n[p, 1], pl_n[p, 2]
             c0 = s_x[i, 0] - n0 * dist
             c1 = s_x[i, 1] - n1 * dist
@@ -409,24 +406,33 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mrol
         t1 = 0.0
         t2 = 0.0
         mr = 0.0
+        xb0, xb1, xb2 = x[b, 0], x[b, 1], x[b, 2]
         for s in range(body_first[b], body_first[b + 1]):
             for k in range(nbr_ptr[s], nbr_ptr[s + 1]):
-                f0 += p_out[k, 0]
-                f1 += p_out[k, 1]
-                f2 += p_out[k, 2]
-                t0 += p_out[k, 3]
-                t1 += p_out[k, 4]
-                t2 += p_out[k, 5]
-                mr += p_out[k, 9]
+                if h_flag[k] == 0:
+                    continue
+                fx, fy, fz = p_out[k, 0], p_out[k, 1], p_out[k, 2]
+                a0, a1, a2 = p_out[k, 3] - xb0, p_out[k, 4] - xb1, p_out[k, 5] - xb2
+                f0 += fx
+                f1 += fy
+                f2 += fz
+                t0 += a1 * fz - a2 * fy
+                t1 += a2 * fx - a0 * fz
+                t2 += a0 * fy - a1 * fx
+                mr += p_out[k, 6] * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
             for kk in range(rev_ptr[s], rev_ptr[s + 1]):
                 k = rev_pair[kk]
-                f0 -= p_out[k, 0]
-                f1 -= p_out[k, 1]
-                f2 -= p_out[k, 2]
-                t0 += p_out[k, 6]
-                t1 += p_out[k, 7]
-                t2 += p_out[k, 8]
-                mr += p_out[k, 10]
+                if h_flag[k] == 0:
+                    continue
+                fx, fy, fz = -p_out[k, 0], -p_out[k, 1], -p_out[k, 2]
+                a0, a1, a2 = p_out[k, 3] - xb0, p_out[k, 4] - xb1, p_out[k, 5] - xb2
+                f0 += fx
+                f1 += fy
+                f2 += fz
+                t0 += a1 * fz - a2 * fy
+                t1 += a2 * fx - a0 * fz
+                t2 += a0 * fy - a1 * fx
+                mr += p_out[k, 6] * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
             f0 += s_ext[s, 0]
             f1 += s_ext[s, 1]
             f2 += s_ext[s, 2]
@@ -450,6 +456,8 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mrol
         for i in range(ns):
             for p in range(npl):
                 kk = i * npl + p
+                if pl_flag[kk] == 0:
+                    continue
                 pl_force[p, 0] -= pl_out[kk, 0]
                 pl_force[p, 1] -= pl_out[kk, 1]
                 pl_force[p, 2] -= pl_out[kk, 2]
@@ -721,8 +729,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
             t += dt
             _set_mesh_vel(prof_ptr, prof_t, prof_v, mesh_vel, nmesh, t)
             sphere_positions(x, q, s_body, s_off, s_x)
-            for b in range(nb):
-                omg[b, 0], omg[b, 1], omg[b, 2] = omega_of(q, L, inertia, b)
+            omega_into(q, L, inertia, omg)
             compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mroll, mass,
                            body_first, s_body, s_rad, s_mat, s_x, s_ext,
                            nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
@@ -750,8 +757,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
             t += dt
             _set_mesh_vel(prof_ptr, prof_t, prof_v, mesh_vel, nmesh, t)
             sphere_positions(x, q, s_body, s_off, s_x)
-            for b in range(nb):
-                omg[b, 0], omg[b, 1], omg[b, 2] = omega_of(q, L, inertia, b)
+            omega_into(q, L, inertia, omg)
         # work done on the particles by moving walls and meshes (the watch's energy budget)
         for p in range(npl):
             w_in -= (pl_force[p, 0] * pl_v[p, 0] + pl_force[p, 1] * pl_v[p, 1] + pl_force[p, 2] * pl_v[p, 2]) * dt

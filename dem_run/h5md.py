@@ -13,9 +13,10 @@ Layout (all float data in SI units, ``unit`` attributes on every time series)::
                                kinetic energy, ... sampled every ``force_interval_steps``
     /parameters                attributes: every scene value (``particles.count``...), dt, T_R, seed, model names;
                                ``scene_json`` (the whole scene) and ``provenance_json``
-    /checkpoint                the engine state (float64 datasets) + attributes step, time, driver_json
     /bed                       (bed files only) the relaxed bed's engine state and summary attributes
 
+While a run is going, its checkpoint (the engine state + attributes step, time, driver_json, and how many
+frames/samples the run file held then) is a separate file ``<run file>.ckpt``, replaced atomically each time.
 The root attribute ``schema`` is ``dem_run.run/1`` or ``dem_run.bed/1``; :func:`open_run` refuses anything
 else with a message naming both. Frames are chunked per frame and gzip-4 compressed.
 """
@@ -195,21 +196,31 @@ class RunFile:
         self._buf = {}
         self.h5.flush()
 
+    @property
+    def ckpt_path(self) -> Path:
+        """The checkpoint lives in its own file beside the run file: rewriting it never grows the run file."""
+        return self.path.with_name(self.path.name + ".ckpt")
+
     def write_checkpoint(self, step: int, time: float, state: dict, driver: dict) -> None:
-        """Flush, then replace /checkpoint with ``state`` (engine arrays) and ``driver`` (JSON-able)."""
+        """Flush, then atomically replace the checkpoint file with ``state`` (engine arrays) and ``driver``."""
         self.flush()
-        if "checkpoint" in self.h5:
-            del self.h5["checkpoint"]
-        g = self.h5.create_group("checkpoint")
-        for k, v in state.items():
-            g.create_dataset(k, data=np.asarray(v))
-        g.attrs["step"] = int(step)
-        g.attrs["time"] = float(time)
-        g.attrs["driver_json"] = json.dumps(driver, sort_keys=True)
-        g.attrs["frames"] = int(self.h5["particles/soil/position/step"].shape[0])
-        g.attrs["observables_json"] = json.dumps({name: int(self.h5[f"observables/{name}/step"].shape[0])
-                                                  for name in self.h5["observables"]})
-        self.h5.flush()
+        tmp = self.ckpt_path.with_name(self.ckpt_path.name + ".tmp")
+        with h5py.File(tmp, "w") as f:
+            f.attrs["schema"] = "dem_run.checkpoint/1"
+            for k, v in state.items():
+                f.create_dataset(k, data=np.asarray(v))
+            f.attrs["step"] = int(step)
+            f.attrs["time"] = float(time)
+            f.attrs["driver_json"] = json.dumps(driver, sort_keys=True)
+            f.attrs["frames"] = int(self.h5["particles/soil/position/step"].shape[0])
+            f.attrs["observables_json"] = json.dumps({name: int(self.h5[f"observables/{name}/step"].shape[0])
+                                                      for name in self.h5["observables"]})
+        os.replace(tmp, self.ckpt_path)
+
+    def drop_checkpoint(self) -> None:
+        for p in (self.ckpt_path, self.ckpt_path.with_name(self.ckpt_path.name + ".tmp")):
+            if p.exists():
+                p.unlink()
 
     def write_group(self, name: str, arrays: dict, attrs: dict) -> None:
         """A named group of arrays and attributes (the bed state, the metrics inputs)."""
@@ -234,20 +245,21 @@ class RunFile:
     # --- resuming ---------------------------------------------------------------------------------------
     def read_checkpoint(self) -> tuple[int, float, dict, dict]:
         """(step, time, state, driver) of the last checkpoint; truncates what was written after it."""
-        if "checkpoint" not in self.h5:
+        if not self.ckpt_path.is_file():
             raise InputError(f"{self.path}: has no checkpoint to resume from; start the run again")
-        g = self.h5["checkpoint"]
-        state = {k: g[k][()] for k in g}
-        nframes = int(g.attrs["frames"])
+        with h5py.File(self.ckpt_path, "r") as g:
+            state = {k: g[k][()] for k in g}
+            attrs = dict(g.attrs)
+        nframes = int(attrs["frames"])
         for grp in ("particles/soil", "particles/spheres"):
             for name in self.h5[grp]:
                 el = self.h5[f"{grp}/{name}"]
                 if isinstance(el, h5py.Group) and "value" in el:
                     _truncate(el, nframes)
-        for name, n in json.loads(g.attrs["observables_json"]).items():
+        for name, n in json.loads(attrs["observables_json"]).items():
             _truncate(self.h5[f"observables/{name}"], n)
         self._buf = {}
-        return int(g.attrs["step"]), float(g.attrs["time"]), state, json.loads(g.attrs["driver_json"])
+        return int(attrs["step"]), float(attrs["time"]), state, json.loads(attrs["driver_json"])
 
 
 # --- reading --------------------------------------------------------------------------------------------
@@ -289,7 +301,7 @@ class RunData:
             return int(f["particles/soil/position/step"].shape[0])
 
     def group(self, name: str) -> tuple[dict, dict]:
-        """Arrays and attributes of a named group (``bed``, ``checkpoint``, ``adhesion``)."""
+        """Arrays and attributes of a named group (``bed``, ``adhesion``, ``planter``)."""
         with h5py.File(self.path, "r") as f:
             if name not in f:
                 raise InputError(f"{self.path}: has no /{name} group; was it written by this dem-run?")

@@ -433,14 +433,15 @@ def execute(out: str | os.PathLike, *, schema: str, setup: Setup, eng, protocol:
                      n_bodies=int(eng.n_bodies), n_spheres=int(eng.n_spheres),
                      particle_steps_per_s=float(res.particle_steps_per_s), summary_json=json.dumps(summary))
         times = rf.h5["particles/spheres/position/time"][()]
-        del rf.h5["checkpoint"]  # a finished file is not resumable; the final state is its last frame
         rf.close()
+        rf.drop_checkpoint()  # a finished file is not resumable; its final state is its last frame
     except (KeyboardInterrupt, SystemExit):
         rf.close()
         log.warning("interrupted; resume with 'dem-run run --resume %s'", out)
         raise
     except BaseException:
         rf.close()
+        rf.drop_checkpoint()
         with contextlib.suppress(FileNotFoundError):
             work.unlink()
         raise
@@ -460,7 +461,7 @@ def resume_info(out: str | os.PathLike) -> tuple[Path, dict]:
     import h5py
 
     with h5py.File(work, "r") as f:
-        if "resume_json" not in f.attrs or "checkpoint" not in f:
+        if "resume_json" not in f.attrs or not work.with_name(work.name + ".ckpt").is_file():
             raise InputError(f"{work}: has no checkpoint to resume from; start the run again")
         return work, json.loads(f.attrs["resume_json"])
 

@@ -74,6 +74,8 @@ def test_checkpoint_truncates_later_frames_and_samples(tmp_path):
     rf.sample("kinetic_energy", 5, 5e-4, 1.0)
     state = {"x": np.arange(12.0).reshape(4, 3), "clock": np.array([5e-4, 5.0])}
     rf.write_checkpoint(5, 5e-4, state, {"protocol": {"phase": "settle"}, "wall_s": 1.5})
+    rf.write_checkpoint(5, 5e-4, state, {"protocol": {"phase": "settle"}, "wall_s": 1.5})  # replaced, not added
+    assert rf.ckpt_path.is_file() and "checkpoint" not in rf.h5
     rf.write_frame(10, 1e-3, _bodies(4, 1), {"pos": np.ones((7, 3))})
     rf.sample("kinetic_energy", 10, 1e-3, 2.0)
     rf.flush()
@@ -86,6 +88,8 @@ def test_checkpoint_truncates_later_frames_and_samples(tmp_path):
     assert rf.h5["particles/spheres/position/value"].shape[0] == 1
     assert rf.h5["observables/kinetic_energy/value"].shape[0] == 1
     rf.close()
+    rf.drop_checkpoint()
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["r.h5"]
 
 
 @pytest.mark.parametrize("schema,expect,err", [

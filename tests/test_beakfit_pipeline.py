@@ -50,3 +50,24 @@ def test_slow_grid_of_birds_and_rolls(name, roll):
 def test_cluttered_background_still_extracts():
     _, _, _, dp, dcurve = _run("S1", 5, clutter=6, roll_deg=-20.0)
     assert np.median(dp) <= 0.01 and dcurve <= 0.03
+
+
+def test_light_bird_on_dark_background_gives_the_same_contour():
+    s = synth.render(synth.SynthSpec(TABLE1["S2"], name="S2", seed=4, width=600, height=400))
+    a = contour.extract(s.image)
+    b = contour.extract(255 - s.image)
+    assert a.diagnostics["foreground"] == "dark" and b.diagnostics["foreground"] == "light"
+    np.testing.assert_allclose(a.contour.y_norm, b.contour.y_norm, atol=1e-3)  # up to rounding of the blur
+
+
+def test_two_beaks_on_one_head_are_refused():
+    import cv2
+
+    from beakplanter.errors import InputError
+
+    img = np.full((400, 800), 200, np.uint8)
+    cv2.circle(img, (400, 200), 60, 40, -1)
+    cv2.fillPoly(img, [np.array([[360, 180], [360, 230], [100, 210]], np.int32),
+                       np.array([[440, 180], [440, 230], [700, 205]], np.int32)], 40)
+    with pytest.raises(InputError, match="more than one candidate beak"):
+        contour.extract(img, where="two.png")

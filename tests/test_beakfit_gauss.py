@@ -118,3 +118,13 @@ def test_property_noisy_fit_is_canonical_admissible_and_no_worse_than_truth(p, s
     # the truth is one candidate, so a global search must reach at least its SSE
     assert fit.sse <= float(np.sum((gauss.model(X, p) - y) ** 2)) * (1 + 1e-9)
     assert 0 < fit.rmse_n < fit.rmse
+
+
+def test_stderr_matches_the_scatter_over_noise_replicates():
+    p = np.array(TABLE1["S2"])
+    y0 = gauss.model(X, p)
+    rng = np.random.default_rng(7)
+    fits = [gauss.fit_gauss(X, y0 + rng.normal(0, 0.02, X.size), 2, n_random=0) for _ in range(80)]
+    scatter = np.std([f.params for f in fits], axis=0, ddof=1)
+    reported = np.median([f.stderr for f in fits], axis=0)
+    np.testing.assert_allclose(reported / scatter, 1.0, atol=0.35)

@@ -143,11 +143,14 @@ def _turn(p: np.ndarray, i: np.ndarray, k: int) -> np.ndarray:
     return np.arctan2(cross, dot)
 
 
-def _refine(points: np.ndarray, blur: np.ndarray, level: float, mask: np.ndarray, dark_fg: bool) -> np.ndarray:
-    """Move each point along its outward normal to where ``blur`` crosses ``level`` (sub-pixel edge)."""
-    _refine.last_slopes = np.full(len(points), np.nan)
+def _refine(points: np.ndarray, blur: np.ndarray, level: float, mask: np.ndarray,
+            dark_fg: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Move each point along its outward normal to where ``blur`` crosses ``level`` (sub-pixel edge).
+
+    Returns the moved points and the grey-level slope across the edge at each crossing (NaN where none).
+    """
     if len(points) < 5:
-        return points
+        return points, np.full(len(points), np.nan)
     tang = np.gradient(ndimage.gaussian_filter1d(points, 2.0, axis=0, mode="nearest"), axis=0)
     tang /= np.maximum(np.linalg.norm(tang, axis=1, keepdims=True), 1e-9)
     normal = np.column_stack([tang[:, 1], -tang[:, 0]])
@@ -171,15 +174,14 @@ def _refine(points: np.ndarray, blur: np.ndarray, level: float, mask: np.ndarray
             f0, f1 = prof[j, k], prof[j, k + 1]
             offs[j] = ts[k] + 0.25 * (-f0) / (f1 - f0) if f1 != f0 else ts[k]
             slopes[j] = (f1 - f0) / 0.25
-    _refine.last_slopes = slopes
     good = np.isfinite(offs)
     if good.sum() < 3:
-        return points
+        return points, slopes
     offs[~good] = 0.0
     w = ndimage.gaussian_filter1d(good.astype(float), 1.5, mode="nearest")
     offs = ndimage.gaussian_filter1d(offs, 1.5, mode="nearest") / np.maximum(w, 1e-6)
     offs[~good] = 0.0
-    return points + offs[:, None] * normal
+    return points + offs[:, None] * normal, slopes
 
 
 def _ramp(s, a, b, s_tip, sig, d0):
@@ -275,7 +277,7 @@ def extract(image: np.ndarray, n_points: int = 100, *, where: str = "image", dow
                           interpolation=cv2.INTER_AREA)
     sx, sy = full_w / gray.shape[1], full_h / gray.shape[0]
     h, w = gray.shape
-    blur_u8, otsu_t, mask, dark_fg = _silhouette(gray, where)
+    _, otsu_t, mask, dark_fg = _silhouette(gray, where)
     blur = cv2.GaussianBlur(gray.astype(np.float32), (0, 0), BLUR_SIGMA)
 
     contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
@@ -412,19 +414,19 @@ def extract(image: np.ndarray, n_points: int = 100, *, where: str = "image", dow
 
     edge_sigma = 1.5
     if subpixel:
-        upper = _refine(upper, blur, level, mask, dark_fg)
+        upper, slopes = _refine(upper, blur, level, mask, dark_fg)
         # the steepest grey-level slope across a straight blurred edge is contrast / (σ·sqrt(2π))
-        slopes = _refine.last_slopes[len(upper) // 4: 3 * len(upper) // 4]
+        slopes = slopes[len(upper) // 4: 3 * len(upper) // 4]
         slopes = slopes[np.isfinite(slopes)]
         if slopes.size >= 5:
             edge_sigma = float(np.clip(abs(level_out - level_in) / (math.sqrt(2 * math.pi) * np.median(slopes)),
                                        0.8, 6.0))
-        lower = _refine(lower, blur, level, mask, dark_fg)
 
-    lower_full = lower
-    lower_more = _refine(resample(lower_all[:max(int(np.searchsorted(s_lo, 1.3 * s_base)), 4)], step=1.0),
-                         blur, level, mask, dark_fg) if subpixel else \
-        resample(lower_all[:max(int(np.searchsorted(s_lo, 1.3 * s_base)), 4)], step=1.0)
+    # a lower edge longer than needed; the axis loop trims it to the base's axial position
+    lower_more = resample(lower_all[:max(int(np.searchsorted(s_lo, 1.3 * s_base)), 4)], step=1.0)
+    if subpixel:
+        lower_more = _refine(lower_more, blur, level, mask, dark_fg)[0]
+    lower = lower_more[:max(len(lower), 3)]
     for _ in range(3):
         # PCA of the upper edge and the lower edge up to the base's axial position (first pass: equal arc length)
         both = np.vstack([resample(upper, step=1.0), resample(lower, step=1.0)])
@@ -437,7 +439,6 @@ def extract(image: np.ndarray, n_points: int = 100, *, where: str = "image", dow
         u_low = (lower_more - upper[0]) @ axis
         stop = int(np.argmax(u_low >= u_base)) if np.any(u_low >= u_base) else len(lower_more) - 1
         lower = lower_more[:max(stop + 1, 3)]
-    lower = lower if len(lower) >= 3 else lower_full
     dorsal = np.array([-axis[1], axis[0]])
     if ((upper - mean) @ dorsal).mean() < ((lower - mean) @ dorsal).mean():
         dorsal = -dorsal

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 PI = math.pi
@@ -26,7 +27,7 @@ def jkr_delta_c(R, E, g):
     """EDEM's most negative overlap with non-zero force (0 for g = 0)."""
     if g <= 0.0:
         return 0.0
-    ac = (AC_COEF * PI * g * R * R / E) ** (1.0 / 3.0)
+    ac = np.cbrt(AC_COEF * PI * g * R * R / E)
     return ac * ac / R - math.sqrt(4.0 * PI * g * ac / E)
 
 
@@ -35,7 +36,7 @@ def jkr_delta_min(R, E, g):
     """Minimum overlap of the JKR curve (the turning point c = 1/4): displacement-controlled pull-off."""
     if g <= 0.0:
         return 0.0
-    am = (0.25 * PI * g * R * R / E) ** (1.0 / 3.0)
+    am = np.cbrt(0.25 * PI * g * R * R / E)
     return am * am / R - math.sqrt(4.0 * PI * g * am / E)
 
 
@@ -43,23 +44,23 @@ def jkr_delta_min(R, E, g):
 def jkr_radius(delta, R, E, g, a_warm):
     """Contact radius on the stable branch for overlap delta (>= delta_min), Newton from a_warm (<= 0: cold)."""
     k = math.sqrt(4.0 * PI * g / E)
-    a_min = (0.25 * PI * g * R * R / E) ** (1.0 / 3.0)
     a = a_warm
-    if not a > a_min * 1.000001:
-        # right of the root by construction: f(sqrt(R d+) + 2 (kR)^(2/3)) >= 0
-        a = math.sqrt(R * max(delta, 0.0)) + 2.0 * (k * R) ** (2.0 / 3.0)
+    # a warm start is usable where delta'(a) > 0 (right of the turning point); else start right of the root:
+    # f(sqrt(R d+) + 2 (kR)^(2/3)) >= 0 by construction
+    if not (a > 0.0 and 2.0 * a / R > 0.5 * k / math.sqrt(a)):
+        c = np.cbrt(k * R)
+        a = math.sqrt(R * max(delta, 0.0)) + 2.0 * c * c
     for _ in range(60):
         sa = math.sqrt(a)
         f = a * a / R - k * sa - delta
         fp = 2.0 * a / R - 0.5 * k / sa
         if fp <= 0.0:
-            # below the turning point (delta < delta_min or a bad warm start): restart from the right
-            a = math.sqrt(R * max(delta, 0.0)) + 2.0 * (k * R) ** (2.0 / 3.0)
+            # below the turning point (only through round-off): restart from the right
+            c = np.cbrt(k * R)
+            a = math.sqrt(R * max(delta, 0.0)) + 2.0 * c * c
             continue
         step = f / fp
         a -= step
-        if a < a_min:
-            a = a_min
         if abs(step) <= 1e-14 * a:
             break
     return a
@@ -81,11 +82,11 @@ def normal_law(model, delta, R, E, g, a_warm, touched):
     if model == 2:
         if touched == 0 and delta < 0.0:
             return False, 0.0, 0.0, 0.0, 0
-        dmin = jkr_delta_min(R, E, g)
-        if delta <= dmin:
+        # the cut-offs lie at negative overlap: only compute them there
+        if delta < 0.0 and delta <= jkr_delta_min(R, E, g):
             return False, 0.0, 0.0, 0.0, 0
     else:
-        if delta < jkr_delta_c(R, E, g):
+        if delta < 0.0 and delta < jkr_delta_c(R, E, g):
             return False, 0.0, 0.0, 0.0, 0
     a = jkr_radius(delta, R, E, g, a_warm)
     a3 = a * a * a

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from dem_run.engine import restitution_beta
@@ -30,6 +30,8 @@ def kernel(model, flimit, dt, n, delta, vr, R, m, E, G, g, beta, mu, xi0, a0=0.0
        mu=st.floats(0.0, 1.0), touched=st.sampled_from([0, 1]), warm=st.booleans())
 def test_kernel_matches_reference(model, flimit, d_rel, n, vr, xi, e, mu, touched, warm):
     R, m, E, G, g, dt = 3.75e-4, 2.4e-6, 2.3e6, 4.5e5, 4.982, 1e-6
+    # a Hertz contact radius of ~1e-11 m makes xi = -eta v_t / S_t amplify round-off of v_t without bound
+    assume(model != 1 or not 0 < d_rel < 1e-8)
     n = np.array(n) / np.linalg.norm(n)
     delta = d_rel * 3.75e-4
     xi0 = np.array(xi) * 1e-5

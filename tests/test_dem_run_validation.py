@@ -344,3 +344,28 @@ def test_v17_slip_onset_without_rolling_friction():
 @pytest.mark.parametrize("R, tr", [(0.75e-3, 1.082479e-4), (1.0e-3, 1.443306e-4), (1.5e-3, 2.164959e-4)])
 def test_v20_rayleigh_step(R, tr):
     assert rayleigh_step(R, 2760, 1.5e6, 0.35) == pytest.approx(tr, rel=1e-6)
+
+
+# ---------------------------------------------------------------- dt/2 re-runs (validation-cases preamble)
+@pytest.mark.slow
+@pytest.mark.parametrize("case", ["v1", "v3", "v4", "v14"])
+def test_halving_dt_changes_less_than_half_the_tolerance(case):
+    if case == "v1":
+        q = [impact(table(4.8e10, 0.2, 2800), 0.01, (0, 0, -10.0), "sphere", 40.34e-6 / n)["f_max"] for n in (400, 800)]
+        assert abs(q[1] / q[0] - 1) < 2.5e-3
+    elif case == "v3":
+        q = [_v3(0.411, "plane", dt=6.104e-6 / n) for n in (150, 300)]
+        assert abs(q[1] - q[0]) < 1e-3
+    elif case == "v4":
+        th = math.radians(60)
+        vel = (3.9 * math.sin(th), 0.0, -3.9 * math.cos(th))
+        q = [impact(table(*AL2O3, e=0.98, mu=0.092), 2.5e-3, vel, "plane", 6.1e-6 / n)["w_out"][1] for n in (200, 400)]
+        assert abs(q[1] / q[0] - 1) < 7.5e-3
+    else:
+        q = [head_on(soil_pairs(), 8.0, dt, int(6e-4 / dt))[0] for dt in (1e-7, 5e-8)]
+        assert abs(q[1] - q[0]) < 0.01
+
+
+def test_halving_dt_fast_variant():
+    q = [_v3(0.411, "plane", dt=6.104e-6 / n) for n in (100, 200)]
+    assert abs(q[1] - q[0]) < 1e-3

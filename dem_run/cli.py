@@ -155,17 +155,21 @@ def bed(scene, out, seed, threads, overrides, force):
 @opts.path_out_opt(help="output run file (HDF5, schema dem_run.run/1)")
 @opts.seed_opt
 @click.option("--run-id", default=None, help="DOE run id recorded in the run and its metrics")
-@click.option("--offset-seed", is_flag=True,
-              help="replicate: shift the planter sideways by a random offset (up to one particle diameter) "
-                   "drawn from --seed, on the same bed")
+@click.option("--offset-seed/--no-offset", "offset_seed", default=None,
+              help="replicate: shift the planter sideways by a random offset (up to one particle diameter) drawn "
+                   "from --seed and --run-id, on the same bed [default: on when --run-id is given]")
 @opts.threads_opt
-def penetrate(bed_file, planter, out, seed, run_id, offset_seed, threads):
-    """Drive PLANTER.stl (mm) into BED.h5: down to depth, dwell, withdraw, hold."""
+@set_opt
+def penetrate(bed_file, planter, out, seed, run_id, offset_seed, threads, overrides):
+    """Drive PLANTER.stl (mm) into BED.h5: down to depth, dwell, withdraw, hold.
+
+    --set may change only [solver], [penetration] and [output] (the rest made the bed).
+    """
     from dem_run import penetrate as pn
 
     prov = provenance.make(tool="dem-run", seed=seed, inputs=[bed_file, planter])
     res = pn.penetrate(bed_file, planter, out, seed=seed, offset_seed=offset_seed, run_id=run_id, threads=threads,
-                       provenance=prov, progress=_progress())
+                       overrides=overrides, provenance=prov, progress=_progress())
     _done(res, "wrote")
     opts.emit_summary(outputs=[out], metrics=_summary(res))
 
@@ -193,5 +197,31 @@ def metrics(run_file, out, csv_path, plot_dir):
     formats.write_metrics(out, m, provenance.make(tool="dem-run", inputs=[run_file]))
     opts.emit_summary(outputs=[out, *outputs], metrics=mx.metrics_json_ready(m))
 
+
+@cli.command()
+@opts.common
+@opts.threads_opt
+def warm(threads):
+    """Compile (or load from the cache) every kernel a bed + penetration + metrics run uses.
+
+    Run once before starting DEM jobs in parallel, so that they do not all compile at once.
+    """
+    from dem_run import penetrate as pn
+
+    secs = pn.warm(threads=threads)
+    if opts.state.verbosity >= 0:
+        sys.stderr.write(f"dem-run: kernels ready ({secs:.1f} s)\n")
+    opts.emit_summary(metrics={"seconds": secs})
+
+
+def _add_bench():
+    try:
+        from dem_run.bench import bench as _bench
+    except ImportError:  # pragma: no cover - the benchmark module is optional
+        return
+    cli.add_command(_bench)
+
+
+_add_bench()
 
 main = opts.entry(cli, "dem-run")

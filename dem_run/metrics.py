@@ -7,6 +7,8 @@
 * Adhered mass: the three definitions of PHYSICS.md, found at the end of the run (``/adhesion``), × 2 for a half
   model; ``contact`` is the response.
 * Energy: work done by the planter on the soil, Σ −F·Δx over the samples of the whole stroke.
+* Cost: ``wall_time_s`` is the whole stroke; ``compute_time_s`` and the rates leave out the first chunk, which
+  carries the numba compile or cache load (seconds to minutes) rather than simulation.
 * Checks: the force while the tip is above the (median) bed surface should be zero within noise (particles stand
   up to a radius proud of the median, so a small force there is not an error); every particle is still in the
   bin (mass conserved).
@@ -102,6 +104,9 @@ def compute(path) -> tuple[Metrics, ForceDepth, h5md.RunData]:
     hi = np.asarray(p.get("box_hi", [np.inf] * 3))
     inside = np.all(np.isfinite(last["pos"]), axis=1) & np.all((last["pos"] >= lo) & (last["pos"] <= hi), axis=1)
     wall = float(data.attrs.get("wall_time_s", float("nan")))
+    steps = float(data.attrs.get("steps", 0))
+    steady = float(data.attrs.get("steady_steps_per_s", float("nan")))
+    steady = steady if np.isfinite(steady) else -1.0
     extra = dict(
         peak_resistance_smoothed_N=float(smooth[js]),
         depth_at_smoothed_peak_mm=float(fd.depth_m[d][js] * 1e3),
@@ -112,9 +117,12 @@ def compute(path) -> tuple[Metrics, ForceDepth, h5md.RunData]:
         adhesion_definition=spec["adhesion"],
         adhered_particles_contact=int(len(adhesion_arrays.get("contact", []))),
         wall_time_s=wall,
-        particle_steps_per_s=float(data.attrs.get("particle_steps_per_s", float("nan"))),
-        sphere_steps_per_s=float(data.attrs.get("n_spheres", 0)) * float(data.attrs.get("steps", 0)) / wall
-        if wall > 0 else float("nan"),
+        compute_time_s=steps / steady if steady > 0 else wall,
+        jit_and_load_s=float(data.attrs.get("first_chunk_s", float("nan"))),
+        particle_steps_per_s=float(data.attrs.get("n_bodies", 0)) * steady if steady > 0 else
+        float(data.attrs.get("particle_steps_per_s", float("nan"))),
+        sphere_steps_per_s=float(data.attrs.get("n_spheres", 0)) * (steady if steady > 0 else
+                                                                    float(data.attrs.get("steps", 0)) / wall),
         steps=int(data.attrs.get("steps", 0)),
         dt_s=float(p["dt_s"]),
         n_particles=int(data.attrs.get("n_bodies", 0)),

@@ -9,9 +9,11 @@ At the end the adhered soil is found three ways (PHYSICS.md): ``contact`` (bodie
 planter), ``layer`` (within one mean particle diameter, or ``layer_mm``) and ``cluster`` (everything connected to
 the ``contact`` set through particle contacts). Ids and masses go to ``/adhesion`` for ``dem-run metrics``.
 
-Replicates: ``--offset-seed`` shifts the planter sideways by a random offset of up to ``offset_max_mm`` (one mean
-particle diameter by default) drawn from ``--seed``: the same bed, a different realisation, much cheaper than a
-new bed (PHYSICS.md step 5). Without it the planter is centred and the seed only labels the run.
+Replicates: the planter is shifted sideways by a random offset of up to ``offset_max_mm`` (one mean particle
+diameter by default) drawn from an RNG seeded by ``--seed`` and ``--run-id``: the same bed, a different realisation,
+much cheaper than a new bed (PHYSICS.md step 5). This happens whenever a run id is given (the DOE runs: all share
+one bed and one seed, and the BBD centre points still differ) or ``--offset-seed`` is given; ``--no-offset`` keeps
+the planter centred.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +31,7 @@ from beakplanter.provenance import sha256_file
 from dem_run import bed as bd
 from dem_run import h5md
 from dem_run import run as rn
+from dem_run import scene as sc
 
 log = logging.getLogger(__name__)
 
@@ -118,11 +122,17 @@ def stroke(spec, surface_z: float) -> dict:
                 t_reach_depth=t1, t_withdraw=t2, t_withdrawn=t3, t_end=t4)
 
 
-def draw_offset(spec, scene, seed: int, use: bool) -> np.ndarray:
+def draw_offset(spec, scene, seed: int, use: bool, run_id: str | None = None) -> np.ndarray:
+    """Sideways planter offset, uniform in a disc of radius ``offset_max_mm``, from an RNG seeded by (seed, run_id).
+
+    Seeding by the run id as well makes the design's replicated points (the BBD centre runs) differ while every
+    run of a design shares one bed and one ``--seed``.
+    """
     if not use:
         return np.zeros(2)
     rmax = spec.offset_max_mm * 1e-3 if spec.offset_max_mm >= 0 else scene.particles.mean_diameter_m
-    rng = np.random.default_rng(seed)
+    key = [int(seed)] if run_id is None else [int(seed), zlib.crc32(str(run_id).encode())]
+    rng = np.random.default_rng(key)
     if scene.bin.half_model:  # a sideways shift across the symmetry plane would break the symmetry
         return np.array([0.0, rng.uniform(-rmax, rmax)])
     ang = rng.uniform(0, 2 * np.pi)
@@ -168,9 +178,28 @@ def connected_to(eng, seeds: np.ndarray) -> np.ndarray:
     return np.flatnonzero(np.isin(label, np.unique(label[seeds]))).astype(np.int64)
 
 
-def _build(bed_path, planter_path, seed: int, offset_seed: bool, threads):
+#: scene sections a penetration may change on a given bed (everything else made the bed)
+STROKE_SECTIONS = ("solver", "penetration", "output")
+
+
+def stroke_scene(scene: sc.Scene, overrides=()) -> sc.Scene:
+    """The bed's scene with ``section.key=value`` overrides of the stroke-only sections applied."""
+    if not overrides:
+        return scene
+    d = scene.to_dict()
+    for ov in overrides:
+        section = ov.partition("=")[0].strip().split(".")[0]
+        if section not in STROKE_SECTIONS:
+            raise InputError(f"--set {ov!r}: a penetration can only change {', '.join(STROKE_SECTIONS)}; "
+                             f"[{section}] made the bed, so build a new bed with 'dem-run bed --set {ov}'")
+        sc._apply_override(d, ov, scene.source)
+    return sc.from_dict(d, scene.source)
+
+
+def _build(bed_path, planter_path, seed: int, offset_seed: bool, threads, run_id=None, overrides=()):
     verts, tris = load_stl(planter_path)
     scene, summary, arrays, _ = bd.read_bed(bed_path)
+    scene = stroke_scene(scene, overrides)
     spec = scene.penetration
     surface = float(summary["surface_z_m"])
     st = stroke(spec, surface)
@@ -180,7 +209,7 @@ def _build(bed_path, planter_path, seed: int, offset_seed: bool, threads):
     if np.linalg.norm(tip[:2]) > 5e-3:
         log.warning("%s: the lowest vertex is %.1f mm off the z axis; the contract puts the tip at the origin",
                     planter_path, 1e3 * np.linalg.norm(tip[:2]))
-    off = draw_offset(spec, scene, seed, offset_seed)
+    off = draw_offset(spec, scene, seed, offset_seed, run_id)
     place = np.array([off[0], off[1], st["tip_start_z"] - verts[:, 2].min()])
     depth, up = spec.depth_mm * 1e-3, spec.withdraw_above_mm * 1e-3
     # adhered soil rides up to the withdrawn tip height + the buried length; park the plate above all of it
@@ -214,14 +243,22 @@ def _build(bed_path, planter_path, seed: int, offset_seed: bool, threads):
     return setup, eng, proto, params, verts, tris, place
 
 
-def penetrate(bed_path: str, planter_path: str, out: str, *, seed: int = 0, offset_seed: bool = False,
-              run_id: str | None = None, threads: int | None = None, provenance: dict, progress=None):
-    setup, eng, proto, params, verts, tris, place = _build(bed_path, planter_path, seed, offset_seed, threads)
+def penetrate(bed_path: str, planter_path: str, out: str, *, seed: int = 0, offset_seed: bool | None = None,
+              run_id: str | None = None, threads: int | None = None, overrides=(), provenance: dict, progress=None):
+    """Run the stroke. The planter is offset (replicate noise) when ``offset_seed`` is true, or when it is None
+    (the default) and a ``run_id`` is given; ``offset_seed=False`` keeps it centred."""
+    if offset_seed is None:
+        offset_seed = run_id is not None
+    overrides = list(overrides)
+    setup, eng, proto, params, verts, tris, place = _build(bed_path, planter_path, seed, offset_seed, threads,
+                                                           run_id, overrides)
     params["run_id"] = run_id
+    params["overrides"] = overrides
     params["bed_file"] = str(bed_path)
     params["planter_file"] = str(planter_path)
     resume = {"command": "penetrate", "bed": str(Path(bed_path).resolve()), "planter":
               str(Path(planter_path).resolve()), "seed": seed, "offset_seed": offset_seed, "run_id": run_id,
+              "overrides": overrides,
               "bed_sha256": sha256_file(bed_path), "planter_sha256": sha256_file(planter_path)}
 
     def extra(rf):
@@ -239,8 +276,44 @@ def resume_penetrate(out, info: dict, *, threads=None, progress=None):
         if not Path(path).is_file() or sha256_file(path) != info[key]:
             raise InputError(f"{path}: changed or missing since the run started; start the penetration again")
     setup, eng, proto, _, _, _, _ = _build(info["bed"], info["planter"], int(info["seed"]),
-                                           bool(info["offset_seed"]), threads)
+                                           bool(info["offset_seed"]), threads, info.get("run_id"),
+                                           info.get("overrides", ()))
     with h5py.File(rn.work_path(out), "r") as f:
         prov = json.loads(f["parameters"].attrs["provenance_json"])
     return rn.execute(out, schema=h5md.RUN_SCHEMA, setup=setup, eng=eng, protocol=proto, provenance=prov,
                       parameters={}, progress=progress, resume=True)
+
+
+def warm(threads: int | None = None) -> float:
+    """A tiny bed, penetration and metrics in a scratch folder: compiles or loads every kernel signature."""
+    import tempfile
+    import time
+
+    import trimesh
+
+    from dem_run import metrics as mx
+
+    t0 = time.perf_counter()
+    sets = ["particles.count=12", "bin.length_mm=120.0", "bin.width_mm=120.0", "bed.settle_check_s=0.01",
+            "bed.settle_max_s=0.02", "bed.compact_pressure_kPa=0.2", "bed.compact_max_s=0.02",
+            "bed.compact_hold_s=0.0", "bed.relax_s=0.0", "penetration.speed_m_s=0.5", "penetration.depth_mm=2.0",
+            "penetration.dwell_s=0.0", "penetration.withdraw_above_mm=1.0", "penetration.hold_s=0.0",
+            "penetration.start_gap_mm=1.0", "output.checkpoint_interval_s=1.0", "output.frame_interval_s=1.0"]
+    quiet = logging.getLogger("dem_run")
+    level = quiet.level
+    quiet.setLevel(logging.ERROR)  # the scratch bed is deliberately unsettled: no warnings about it
+    try:
+        with tempfile.TemporaryDirectory(prefix="dem-run-warm-") as d:
+            d = Path(d)
+            bd.make_bed("test", str(d / "bed.h5"), threads=threads, overrides=sets,
+                        provenance={"tool": "dem-run warm"})
+            cone = trimesh.creation.cone(20.0, 40.0, sections=12)
+            cone.apply_transform(trimesh.transformations.rotation_matrix(np.pi, [1, 0, 0]))
+            cone.apply_translation([0.0, 0.0, 40.0])  # tip down at the origin, as the planter contract says
+            cone.export(d / "cone.stl")
+            penetrate(str(d / "bed.h5"), str(d / "cone.stl"), str(d / "run.h5"), threads=threads,
+                      provenance={"tool": "dem-run warm"})
+            mx.compute(d / "run.h5")
+    finally:
+        quiet.setLevel(level)
+    return time.perf_counter() - t0

@@ -356,6 +356,7 @@ def drive(eng, protocol: Protocol, setup: Setup, rf: h5md.RunFile, *, progress: 
     t0 = _time.perf_counter()
     last_report = t0
     start_step = eng.step
+    first = None
     if eng.step == 0:
         rf.write_frame(eng.step, eng.time, eng.bodies(), eng.spheres())
     while True:
@@ -364,6 +365,8 @@ def drive(eng, protocol: Protocol, setup: Setup, rf: h5md.RunFile, *, progress: 
             break
         before = eng.step
         eng.run(n)
+        if first is None:  # the first chunk carries the JIT compile or cache load: keep it out of the rate
+            first = (eng.step, _time.perf_counter())
         protocol.after(eng)
         for name, val in protocol.sample(eng, setup).items():
             rf.sample(name, eng.step, eng.time, val)
@@ -385,8 +388,12 @@ def drive(eng, protocol: Protocol, setup: Setup, rf: h5md.RunFile, *, progress: 
     with h5md_last_frame(rf) as last:
         if last != eng.step:
             rf.write_frame(eng.step, eng.time, eng.bodies(), eng.spheres())
-    wall = wall_before + _time.perf_counter() - t0
+    t_end = _time.perf_counter()
+    wall = wall_before + t_end - t0
     summary = protocol.finish(eng, rf, setup)
+    if first is not None and eng.step > first[0] and t_end > first[1]:
+        summary["steady_steps_per_s"] = (eng.step - first[0]) / (t_end - first[1])
+        summary["first_chunk_s"] = first[1] - t0
     return wall, summary
 
 
@@ -431,7 +438,9 @@ def execute(out: str | os.PathLike, *, schema: str, setup: Setup, eng, protocol:
         res = RunResult(out, steps, eng.time, wall, eng.n_bodies, eng.n_spheres, summary)
         rf.set_attrs("/", steps=int(steps), sim_time_s=float(eng.time), wall_time_s=float(wall),
                      n_bodies=int(eng.n_bodies), n_spheres=int(eng.n_spheres),
-                     particle_steps_per_s=float(res.particle_steps_per_s), summary_json=json.dumps(summary))
+                     particle_steps_per_s=float(res.particle_steps_per_s), summary_json=json.dumps(summary),
+                     steady_steps_per_s=float(summary.get("steady_steps_per_s", float("nan"))),
+                     first_chunk_s=float(summary.get("first_chunk_s", float("nan"))))
         times = rf.h5["particles/spheres/position/time"][()]
         rf.close()
         rf.drop_checkpoint()  # a finished file is not resumable; its final state is its last frame

@@ -137,3 +137,24 @@ def test_penetrate_refuses_a_run_file_as_bed(tmp_path):
     text.write_text("not hdf5")
     code, _, err = dem("metrics", str(text), "-o", str(tmp_path / "m.json"))
     assert code == 1 and "not an HDF5 file" in err
+
+
+def test_run_with_a_moving_mesh_and_extra_wall(tmp_path):
+    import trimesh
+
+    trimesh.creation.cone(20.0, 60.0, sections=16).export(tmp_path / "cone.stl")
+    text = sc.preset_text("test") + (
+        '\n[[walls]]\npoint_mm = [0.0, 0.0, 0.0]\nnormal = [0.0, 0.0, 1.0]\nmaterial = "steel"\n'
+        '\n[[meshes]]\nfile = "cone.stl"\nposition_mm = [0.0, 0.0, 150.0]\n'
+        'motion_times_s = [0.0, 0.01]\nmotion_velocity_m_s = [[0.0, 0.0, -0.5], [0.0, 0.0, -0.5]]\n')
+    text = text.replace("count = 400", "count = 30").replace("duration_s = 0.05", "duration_s = 0.01")
+    scene = tmp_path / "s.toml"
+    scene.write_text(text)
+    out = tmp_path / "r.h5"
+    code, _, err = dem("-q", "run", str(scene), "-o", str(out))
+    assert code == 0, err
+    data = h5md.open_run(out)
+    _, t, off = data.observables["mesh_0_offset"]
+    assert off[-1, 2] == pytest.approx(-0.5 * t[-1], rel=1e-9)
+    assert "wall_0_force" in data.observables and "floor_force" in data.observables
+    assert data.parameters["planes"][-1] == "wall_0"

@@ -107,7 +107,7 @@ def test_same_seed_same_result_and_offset_changes_it(tiny_run):
     d, bed, stl, out = tiny_run
     again = d / "again.h5"
     code, _, err = invoke(cli, "dem-run", ["-q", "penetrate", str(bed), str(stl), "-o", str(again), "--seed", "2",
-                                           "--offset-seed"])
+                                           "--run-id", "bbd_3"])  # the offset is on by default with a run id
     assert code == 0, err
     a = h5md.open_run(out).observables["planter_force"][2]
     b = h5md.open_run(again).observables["planter_force"][2]
@@ -117,3 +117,33 @@ def test_same_seed_same_result_and_offset_changes_it(tiny_run):
                                            "--offset-seed"])
     assert code == 0, err
     assert h5md.open_run(other).parameters["planter_offset_m"] != h5md.open_run(out).parameters["planter_offset_m"]
+
+
+def test_run_id_seeds_the_offset_and_overrides_are_stroke_only(tiny_run):
+    d, bed, stl, out = tiny_run
+    scene = sc.load("test")
+    spec = scene.penetration
+    a = pn.draw_offset(spec, scene, 0, True, "bbd_13")
+    b = pn.draw_offset(spec, scene, 0, True, "bbd_14")
+    assert not np.array_equal(a, b)
+    assert np.array_equal(a, pn.draw_offset(spec, scene, 0, True, "bbd_13"))
+    runs = {}
+    for name, extra in (("ida", ["--run-id", "bbd_13"]), ("centred", ["--run-id", "bbd_13", "--no-offset"]),
+                        ("dt", ["--set", "solver.dt_fraction=0.1"])):
+        p = d / f"{name}.h5"
+        code, _, err = invoke(cli, "dem-run", ["-q", "penetrate", str(bed), str(stl), "-o", str(p), *extra])
+        assert code == 0, err
+        runs[name] = h5md.open_run(p)
+    assert runs["ida"].parameters["replicate"] == "offset"
+    assert runs["centred"].parameters["planter_offset_m"] == [0.0, 0.0]
+    assert runs["dt"].parameters["dt_fraction"] == 0.1 and runs["dt"].scene["solver"]["dt_fraction"] == 0.1
+    code, _, err = invoke(cli, "dem-run", ["penetrate", str(bed), str(stl), "-o", str(d / "x.h5"), "--set",
+                                           "particles.count=3"])
+    assert code == 1 and "a penetration can only change solver, penetration, output" in err
+    assert not (d / "x.h5").exists()
+
+
+def test_warm_command():
+    code, _, err = invoke(cli, "dem-run", ["warm"])
+    assert code == 0, err
+    assert err.startswith("dem-run: kernels ready (") and err.count("\n") == 1

@@ -47,7 +47,7 @@ def jkr_radius(delta, R, E, g, a_warm):
     a = a_warm
     # a warm start is usable where delta'(a) > 0 (right of the turning point); else start right of the root:
     # f(sqrt(R d+) + 2 (kR)^(2/3)) >= 0 by construction
-    if not (a > 0.0 and 2.0 * a / R > 0.5 * k / math.sqrt(a)):
+    if not (a > 0.0 and 16.0 * a * a * a > k * k * R * R):  # delta'(a) > 0, without a sqrt
         c = np.cbrt(k * R)
         a = math.sqrt(R * max(delta, 0.0)) + 2.0 * c * c
     for _ in range(60):
@@ -139,15 +139,15 @@ def contact_force(model, flimit, dt, n0, n1, n2, delta, vr0, vr1, vr2, R, m, E, 
     x0 = xi[k, 0]
     x1 = xi[k, 1]
     x2 = xi[k, 2]
-    old = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
-    if old > 0.0:
+    old2 = x0 * x0 + x1 * x1 + x2 * x2
+    if old2 > 0.0:
         xn = x0 * n0 + x1 * n1 + x2 * n2
         x0 -= xn * n0
         x1 -= xn * n1
         x2 -= xn * n2
-        new = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+        new2 = x0 * x0 + x1 * x1 + x2 * x2
         # a spring (almost) along the normal has no tangential direction left to keep: drop it
-        s = old / new if new > 1e-6 * old else 0.0
+        s = math.sqrt(old2 / new2) if new2 > 1e-12 * old2 else 0.0
         x0 *= s
         x1 *= s
         x2 *= s
@@ -159,10 +159,10 @@ def contact_force(model, flimit, dt, n0, n1, n2, delta, vr0, vr1, vr2, R, m, E, 
     ft2 = -st * x2 - eta_t * vt2
     fN = coulomb_normal(flimit, f_el, f_rep, R, g)
     cap = mu * fN
-    ftm = math.sqrt(ft0 * ft0 + ft1 * ft1 + ft2 * ft2)
-    if ftm > cap:
-        if ftm > 0.0:
-            s = cap / ftm
+    ftm2 = ft0 * ft0 + ft1 * ft1 + ft2 * ft2
+    if ftm2 > cap * cap:
+        if ftm2 > 0.0:
+            s = cap / math.sqrt(ftm2)
             ft0 *= s
             ft1 *= s
             ft2 *= s

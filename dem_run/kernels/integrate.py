@@ -245,9 +245,10 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mrol
                 continue  # out of range: the gather skips pairs whose flag is 0
             bj = s_body[j]
             mj = s_mat[j]
-            n0 = d0 / dist
-            n1 = d1 / dist
-            n2 = d2 / dist
+            inv = 1.0 / dist
+            n0 = d0 * inv
+            n1 = d1 * inv
+            n2 = d2 * inv
             lever = ri - 0.5 * delta
             c0 = s_x[i, 0] - n0 * lever
             c1 = s_x[i, 1] - n1 * lever

@@ -80,7 +80,7 @@ def contact_ref(model, flimit, dt, n, delta, vr, R, m, E, G, g, beta, mu, xi, to
     if mag > 0:
         xi = xi - (xi @ n) * n
         # rotate into the tangent plane keeping the length; a spring along the normal is dropped
-        xi = xi * (mag / np.linalg.norm(xi)) if np.linalg.norm(xi) > 1e-6 * mag else np.zeros(3)
+        xi = xi * (mag / np.linalg.norm(xi)) if np.linalg.norm(xi) > 1e-6 * mag else np.zeros(3)  # |.|^2 > 1e-12
     xi = xi + vt * dt
     ft = -st * xi - eta_t * vt
     if flimit == 0:

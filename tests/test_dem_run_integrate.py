@@ -116,3 +116,15 @@ def test_watch_stops_explicit_euler_blow_up():
     with pytest.raises(SimulationError, match=pattern):
         eng.run(100000)
     assert np.all(np.isfinite(eng.x))
+
+
+def test_kernel_files_share_one_mtime():
+    """Editing one kernel file must invalidate numba's cache of all (see dem_run/kernels/__init__.py)."""
+    import os
+
+    import dem_run.kernels as k
+
+    k._sync_mtimes()
+    here = os.path.dirname(k.__file__)
+    stamps = {os.stat(os.path.join(here, f)).st_mtime_ns for f in k._KERNEL_FILES}
+    assert len(stamps) == 1

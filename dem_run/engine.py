@@ -649,18 +649,22 @@ class Engine:
         tri = self.tri[sel] + self.mesh_off[k][None, None, :]
         sp = self.spheres()
         m = self.mesh_mat[k]
-        rng = np.array([self._pair_range(self.s_mat[s], m, self.s_rad[s]) for s in range(self.n_spheres)])
+        rng = np.zeros(self.n_spheres)
+        for mat in np.unique(self.s_mat):
+            sel_s = self.s_mat == mat
+            rng[sel_s] = self._pair_range(mat, m, self.s_rad[sel_s])
         hit = kmesh.spheres_near_triangles(sp["pos"], self.s_rad + rng + float(extra_range), tri)
         return np.unique(self.s_body[hit])
 
     def _pair_range(self, mi, mj, rstar):
-        """|delta_c| for one material pair and effective radius (0 without cohesion)."""
+        """|delta_c| for one material pair and effective radius (scalar or array; 0 without cohesion)."""
+        rstar = np.asarray(rstar, dtype=float)
         g = self._mat_gamma[mi, mj]
         if g <= 0:
-            return 0.0
+            return np.zeros_like(rstar)
         E = self.pairs.E_star[mi, mj]
         ac = np.cbrt(9 * np.pi * g * rstar * rstar / (2 * E) * (0.75 - 1 / np.sqrt(2)))
-        return float(-(ac * ac / rstar - np.sqrt(4 * np.pi * g * ac / E)))
+        return -(ac * ac / rstar - np.sqrt(4 * np.pi * g * ac / E))
 
     # ------------------------------------------------------------------ changing the scene
     def set_mesh_motion(self, k, times, velocities) -> None:

@@ -95,3 +95,23 @@ def test_thread_count_does_not_change_results(threads):
         Engine.PARALLEL_MIN_SPHERES = old
         Engine.set_threads(numba.config.NUMBA_NUM_THREADS)
     assert np.array_equal(base.bodies()["pos"], other.bodies()["pos"])
+
+
+def test_buffer_overflow_grows_and_continues():
+    """Lists that outgrow their buffers are rebuilt into larger ones without changing the result."""
+    ref_eng = settle_run(skin=2e-4, steps=300)
+    import dem_run.engine as de
+
+    orig = de.Engine._alloc_lists
+
+    def tiny_first(self, cap_pairs, cap_mesh):
+        orig(self, min(cap_pairs, 4) if not getattr(self, "_grown", False) else cap_pairs, cap_mesh)
+        self._grown = True
+
+    de.Engine._alloc_lists = tiny_first
+    try:
+        eng = settle_run(skin=2e-4, steps=300)
+    finally:
+        de.Engine._alloc_lists = orig
+    assert len(eng.nbr_j) > 4
+    assert np.array_equal(eng.bodies()["pos"], ref_eng.bodies()["pos"])

@@ -8,7 +8,9 @@ boundary, a run resumed from a checkpoint takes exactly the same steps as an uni
 
 Output files: the run writes to a hidden working file ``.<name>.partial`` beside the target; on success it is
 renamed onto the target (and the XDMF sidecar written), on a failure it is removed (no partial output), and
-when the process is killed it stays there for ``dem-run run --resume <target>``.
+when the process is interrupted (Ctrl-C, SIGTERM: the file is closed cleanly) or killed it stays there, with its
+checkpoint ``.<name>.partial.ckpt``, for ``dem-run run --resume <target>``. (A SIGKILL in the middle of an HDF5
+write can leave the working file unreadable; the resume then says so.)
 """
 
 from __future__ import annotations
@@ -414,7 +416,11 @@ def execute(out: str | os.PathLike, *, schema: str, setup: Setup, eng, protocol:
     work = work_path(out)
     wall_before = 0.0
     if resume:
-        rf = h5md.RunFile(work, "r+")
+        try:
+            rf = h5md.RunFile(work, "r+")
+        except OSError as exc:
+            raise InputError(f"{work}: the interrupted run's file is unreadable ({exc}); it was probably killed "
+                             f"mid-write: start the run again") from None
         try:
             step, t, state, driver = rf.read_checkpoint()
             eng.set_state(state)
@@ -433,7 +439,8 @@ def execute(out: str | os.PathLike, *, schema: str, setup: Setup, eng, protocol:
             write_extra(rf)
         rf.write_checkpoint(eng.step, eng.time, eng.get_state(), {"protocol": protocol.state, "wall_s": 0.0})
     try:
-        wall, summary = drive(eng, protocol, setup, rf, progress=progress, wall_before=wall_before)
+        with _term_as_interrupt():
+            wall, summary = drive(eng, protocol, setup, rf, progress=progress, wall_before=wall_before)
         steps = eng.step
         res = RunResult(out, steps, eng.time, wall, eng.n_bodies, eng.n_spheres, summary)
         rf.set_attrs("/", steps=int(steps), sim_time_s=float(eng.time), wall_time_s=float(wall),
@@ -457,6 +464,29 @@ def execute(out: str | os.PathLike, *, schema: str, setup: Setup, eng, protocol:
     os.replace(work, out)
     h5md.write_xdmf(h5md.xdmf_path(out), out.name, times, eng.n_spheres)
     return res
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM during a run: handled like Ctrl-C, so the HDF5 file is closed cleanly and stays resumable."""
+
+
+@contextlib.contextmanager
+def _term_as_interrupt():
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise Terminated()
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 def resume_info(out: str | os.PathLike) -> tuple[Path, dict]:

@@ -123,3 +123,40 @@ def test_bed_and_penetration_resume_bit_identical(tmp_path, monkeypatch):
     assert set(a) == set(b)
     for name in a:
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
+def test_sigterm_leaves_a_resumable_run(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "t.h5"
+    sets = ["particles.count=40", "solver.duration_s=5.0", "output.checkpoint_interval_s=0.002"]
+    cmd = [sys.executable, "-c", "from dem_run.cli import main; main()", "run", "test", "-o", str(out),
+           *sum([["--set", s] for s in sets], [])]
+    env = dict(os.environ)
+    p = subprocess.Popen(cmd, env=env, stderr=subprocess.PIPE, text=True)
+    ckpt = tmp_path / ".t.h5.partial.ckpt"
+    def ckpt_step():
+        try:
+            with h5py.File(ckpt, "r") as f:
+                return int(f.attrs["step"])
+        except (OSError, KeyError):
+            return 0
+
+    deadline = time.time() + 300  # the first chunk may compile the kernels
+    while ckpt_step() == 0 and time.time() < deadline and p.poll() is None:
+        time.sleep(0.2)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode != 0
+    assert "resume with 'dem-run run --resume" in err
+    assert not out.exists() and rn.work_path(out).exists() and ckpt.exists()
+    step = rn.h5md.RunFile(rn.work_path(out), "r+")
+    try:
+        s, t, state, driver = step.read_checkpoint()
+    finally:
+        step.close()
+    assert s > 0

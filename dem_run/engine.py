@@ -226,6 +226,7 @@ def mesh_topology(tri, tri_mesh):
 
 
 def _rotmat(q):
+    """Rotation matrix of a unit quaternion (w, x, y, z); with q of shape (4, n) the result is (3, 3, n)."""
     w, x, y, z = q
     return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
                      [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
@@ -297,11 +298,9 @@ class Engine:
         self.q = np.ascontiguousarray(q)
         self.v = np.ascontiguousarray(v.copy())
         # world angular momentum L = R I R^T omega
-        L = np.empty((nb, 3))
-        for b in range(nb):
-            R = _rotmat(self.q[b])
-            L[b] = R @ (self.inertia[b] * (R.T @ w[b]))
-        self.L = L
+        R = _rotmat(self.q.T).transpose(2, 0, 1)  # (nb, 3, 3)
+        wb = np.einsum("bji,bj->bi", R, w)
+        self.L = np.ascontiguousarray(np.einsum("bij,bj->bi", R, self.inertia * wb))
         self.F = np.zeros((nb, 3))
         self.T = np.zeros((nb, 3))
         self.Mroll = np.zeros(nb)

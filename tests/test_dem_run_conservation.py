@@ -68,3 +68,15 @@ def test_resume_is_bit_identical(integrator):
     for k in ("x", "q", "v", "L"):
         assert np.array_equal(getattr(a, k), getattr(b, k)), k
     assert a.time == b.time and a.step == b.step
+
+
+def test_initial_omega_round_trips_for_rotated_clumps():
+    eng = cloud()
+    rng = np.random.default_rng(1)
+    tpl = [clumps.template("single"), clumps.template("double"), clumps.template("triple")]
+    n = len(eng.x)
+    w = rng.normal(0, 50, (n, 3))
+    q = rng.normal(size=(n, 4))
+    e2 = Engine(eng.cfg, pairs(), body_pos=eng.x, body_quat=q, body_omega=w, body_template=eng.body_template,
+                body_scale=eng.body_scale, templates=tpl)
+    np.testing.assert_allclose(e2.bodies()["omega"], w, rtol=1e-12, atol=1e-12)

@@ -61,11 +61,18 @@ def run_scene(name, threads, procs, repeats, steps, work, peer):
                 pr = B.measure_peer(sc, p, work=work, steps=steps)
                 d = dict(particle_steps_per_s=pr.particle_steps_per_s, peak_rss_mb=pr.peak_rss_mb,
                          particles=pr.particles, steps=pr.steps, loop_s=pr.loop_s, log=pr.log, repeat=rep,
-                         load=loadavg())
+                         load=loadavg(), cpu_share=pr.cpu_share)
                 runs.append(("liggghts", p, d))
                 print(f"  [{name} r{rep + 1}] liggghts {p} proc: {pr.particle_steps_per_s:.3g} p-steps/s, "
                       f"peak RSS {pr.peak_rss_mb:.0f} MB", flush=True)
     return runs
+
+
+def _share(r):
+    """CPU share of a run (dem-run: timed loop, per thread; LIGGGHTS: whole rank lifetime, mean over ranks)."""
+    if "detail" in r:
+        return r["detail"]["extra"].get("cpu_share")
+    return r.get("cpu_share")
 
 
 def summarize(name, runs, threads, procs):
@@ -76,10 +83,12 @@ def summarize(name, runs, threads, procs):
             if not sel:
                 continue
             rates = [r["particle_steps_per_s"] for r in sel]
+            shares = [_share(r) for r in sel if _share(r)]
             out[f"{code}_{c}"] = {"particle_steps_per_s": statistics.median(rates), "min": min(rates),
                                   "max": max(rates), "runs": len(rates),
                                   "peak_rss_mb": statistics.median(r["peak_rss_mb"] for r in sel),
-                                  "particles": sel[0]["particles"]}
+                                  "particles": sel[0]["particles"],
+                                  "cpu_share": statistics.median(shares) if shares else None}
             if code == "dem-run":
                 out[f"{code}_{c}"]["state_mb"] = sel[0]["detail"]["state_mb"]
                 out[f"{code}_{c}"]["baseline_rss_mb"] = sel[0]["detail"]["baseline_rss_mb"]
@@ -89,6 +98,10 @@ def summarize(name, runs, threads, procs):
         if a and b:
             out[f"ratio_{c}"] = a["particle_steps_per_s"] / b["particle_steps_per_s"]
             out[f"rss_ratio_{c}"] = a["peak_rss_mb"] / b["peak_rss_mb"]
+            if a["cpu_share"] and b["cpu_share"]:
+                # per CPU-second of the busy process: what contention from other jobs cannot distort as much
+                out[f"cpu_ratio_{c}"] = (a["particle_steps_per_s"] / a["cpu_share"]) / (
+                    b["particle_steps_per_s"] / b["cpu_share"])
     return out
 
 
@@ -98,7 +111,7 @@ def markdown(summaries, threads, procs, meta):
              ""]
     head = ["scene", "spheres"]
     head += [f"dem-run {t} thr" for t in threads] + [f"LIGGGHTS {p} proc" for p in procs]
-    head += [f"ratio {t}" for t in threads]
+    head += [f"ratio {t}" for t in threads] + [f"ratio {t} per CPU-s" for t in threads]
     head += [f"RSS dem-run {t} thr [MB]" for t in threads] + [f"RSS LIGGGHTS {p} proc [MB]" for p in procs]
     lines.append("| " + " | ".join(head) + " |")
     lines.append("|" + "---|" * len(head))
@@ -109,9 +122,10 @@ def markdown(summaries, threads, procs, meta):
             for c in counts:
                 v = s.get(f"{code}_{c}")
                 row.append(f"{v['particle_steps_per_s']:.3g}" if v else "-")
-        for t in threads:
-            r = s.get(f"ratio_{t}")
-            row.append(f"{r:.2f}" if r else "-")
+        for key in ("ratio", "cpu_ratio"):
+            for t in threads:
+                r = s.get(f"{key}_{t}")
+                row.append(f"{r:.2f}" if r else "-")
         for code, counts in (("dem-run", threads), ("liggghts", procs)):
             for c in counts:
                 v = s.get(f"{code}_{c}")

@@ -369,3 +369,19 @@ def test_halving_dt_changes_less_than_half_the_tolerance(case):
 def test_halving_dt_fast_variant():
     q = [_v3(0.411, "plane", dt=6.104e-6 / n) for n in (100, 200)]
     assert abs(q[1] - q[0]) < 1e-3
+
+
+# ---------------------------------------------------------------- V7: two spheres with spin (self-convergence)
+def test_v7_two_spheres_with_spin_self_convergence():
+    """Al alloy spheres, R = 0.1 m, 0.2 m/s each, the upper one spinning at 10 rad/s (mu 0.4, e 0.5): no closed
+    form; the rebound converges with dt and the rigid-body sliding limit bounds the tangential impulse."""
+    pairs = table(7.0e10, 0.33, 2700, e=0.5, mu=0.4)
+    out = []
+    for n in (150, 300):
+        r = impact(pairs, 0.1, (0, 0, -0.2), "sphere", 5e-4 / n, omega=(0, 10.0, 0))
+        out.append((r["v_out"][0], r["w_out"][1], r["v_out"][2]))
+    (vt1, w1, vn1), (vt2, w2, vn2) = out
+    assert vt2 == pytest.approx(vt1, rel=1e-2) and w2 == pytest.approx(w1, rel=1e-2)
+    assert vn2 / 0.2 == pytest.approx(0.5, abs=2e-3)
+    # impulse bounded by Coulomb: |dv_t| <= mu (1 + e) v_n,rel / 2 per sphere (v_n,rel = 0.4 m/s)
+    assert 0 < abs(vt2) <= 0.4 * 1.5 * 0.4 / 2 * 1.001

@@ -523,12 +523,68 @@ def load_meshes(scene: sc.Scene, pa: mt.PairArrays) -> list:
     return meshes
 
 
+PARTICLE_COLUMNS = ["x_mm", "y_mm", "z_mm", "template", "radius_mm"]
+
+
+def read_particle_list(scene: sc.Scene) -> dict:
+    """The explicit particle list of ``particles.file``: positions [m], templates, component radii [m], quaternions."""
+    import csv
+
+    base = Path(scene.source).parent if not scene.source.startswith("preset:") else Path(".")
+    path = Path(scene.particles.file)
+    if not path.is_absolute() and not path.exists():
+        path = base / path
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+    except FileNotFoundError:
+        raise InputError(f"{scene.source}: particles.file = {scene.particles.file!r}: no such file") from None
+    if not rows or rows[0][:5] != PARTICLE_COLUMNS or len(rows[0]) not in (5, 9):
+        raise InputError(f"{path}: expected the header {','.join(PARTICLE_COLUMNS)}[,qw,qx,qy,qz]; got "
+                         f"{','.join(rows[0]) if rows else 'an empty file'}")
+    body = rows[1:]
+    if not body:
+        raise InputError(f"{path}: lists no particles")
+    names = {n: i for i, n in enumerate(TEMPLATE_NAMES)}
+    pos, tid, rad, quat = [], [], [], []
+    for k, row in enumerate(body, start=2):
+        try:
+            x, y, z, r = float(row[0]), float(row[1]), float(row[2]), float(row[4])
+            t = names[row[3]] if row[3] in names else int(row[3])
+            q = [float(v) for v in row[5:9]] if len(row) >= 9 else [1.0, 0.0, 0.0, 0.0]
+        except (ValueError, IndexError):
+            raise InputError(f"{path}: line {k}: expected numbers (template: single/double/triple or 0-2)") from None
+        if not (r > 0 and math.isfinite(r)):
+            raise InputError(f"{path}: line {k}: radius_mm = {row[4]}: radii must be > 0")
+        if t not in (0, 1, 2):
+            raise InputError(f"{path}: line {k}: template {row[3]!r}: use single, double or triple")
+        if not np.linalg.norm(q) > 0:
+            raise InputError(f"{path}: line {k}: the quaternion is zero")
+        pos.append((x * 1e-3, y * 1e-3, z * 1e-3))
+        tid.append(t)
+        rad.append(r * 1e-3)
+        quat.append(q)
+    q = np.asarray(quat, float)
+    return dict(pos=np.asarray(pos), template=np.asarray(tid, np.int64), scale=np.asarray(rad),
+                quat=q / np.linalg.norm(q, axis=1)[:, None])
+
+
 def build_run(scene: sc.Scene, seed: int, threads: int | None = None):
-    """Setup, engine and protocol of ``dem-run run``: particles inserted in the bin, walls, meshes."""
+    """Setup, engine and protocol of ``dem-run run``: particles inserted in the bin (or listed), walls, meshes."""
     rng = np.random.default_rng(seed)
-    parts = draw_particles(scene, rng)
-    pos, top = insert_particles(scene, parts, rng)
+    if scene.particles.file:
+        parts = read_particle_list(scene)
+        pos = parts["pos"]
+        top = float(np.max(pos[:, 2] + _template_bounds()[parts["template"]] * parts["scale"]))
+    else:
+        parts = draw_particles(scene, rng)
+        pos, top = insert_particles(scene, parts, rng)
     setup = bin_setup(scene, top_z=top + scene.particles.radius_range_m[1])
+    if scene.particles.file:  # the time step comes from the smallest listed radius
+        r_min = float(parts["scale"].min())
+        setup.rayleigh = mt.time_step(r_min, scene.material(scene.particles.material), scene.solver.dt_fraction,
+                                      scene.solver.max_dt_fraction)
+        setup.box_hi[2] = max(setup.box_hi[2], top + 4 * float(parts["scale"].max()))
     setup.meshes = load_meshes(scene, setup.pairs)
     if setup.meshes:
         top = max(float(m[0][:, 2].max()) for m in setup.meshes)

@@ -60,6 +60,8 @@ class ParticlesSpec:
     coarse_grain: float = _opt(1.0, lo=0, lo_open=True, hi=50, doc="scale factor s on radii (γ·s)")
     mix: tuple = _opt((0.60, 0.25, 0.15), doc="fractions of single/double/triple clumps")
     insert_packing: float = _opt(0.25, lo=0.01, hi=0.4, doc="solid fraction of the random insertion column")
+    file: str = _opt("", doc="explicit particle list (CSV x_mm,y_mm,z_mm,template,radius_mm[,qw,qx,qy,qz]) for "
+                             "'dem-run run', instead of count/size/mix")
 
     @property
     def radius_range_m(self) -> tuple[float, float]:

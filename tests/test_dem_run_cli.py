@@ -158,3 +158,21 @@ def test_run_with_a_moving_mesh_and_extra_wall(tmp_path):
     assert off[-1, 2] == pytest.approx(-0.5 * t[-1], rel=1e-9)
     assert "wall_0_force" in data.observables and "floor_force" in data.observables
     assert data.parameters["planes"][-1] == "wall_0"
+
+
+def test_explicit_particle_list(tmp_path):
+    (tmp_path / "bodies.csv").write_text("x_mm,y_mm,z_mm,template,radius_mm\n0,0,20,single,5\n30,0,20,double,4\n"
+                                         "-30,0,20,2,3\n")
+    text = sc.preset_text("test").replace("duration_s = 0.05", "duration_s = 0.005") + ""
+    text = text.replace('insert_packing = 0.25', 'insert_packing = 0.25\nfile = "bodies.csv"')
+    scene = tmp_path / "s.toml"
+    scene.write_text(text)
+    out = tmp_path / "r.h5"
+    code, _, err = dem("-q", "run", str(scene), "-o", str(out))
+    assert code == 0, err
+    data = h5md.open_run(out)
+    assert list(h5md.open_run(out).frame(0)["species"]) == [0, 1, 2]
+    assert data.parameters["rayleigh_radius_m"] == pytest.approx(3e-3)
+    (tmp_path / "bodies.csv").write_text("x_mm,y_mm,z_mm,template,radius_mm\n0,0,20,single,-5\n")
+    code, _, err = dem("run", str(scene), "-o", str(out))
+    assert code == 1 and "line 2: radius_mm = -5: radii must be > 0" in err

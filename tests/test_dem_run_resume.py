@@ -133,7 +133,7 @@ def test_sigterm_leaves_a_resumable_run(tmp_path):
     import time
 
     out = tmp_path / "t.h5"
-    sets = ["particles.count=40", "solver.duration_s=5.0", "output.checkpoint_interval_s=0.002"]
+    sets = ["particles.count=40", "solver.duration_s=100.0", "output.checkpoint_interval_s=0.002"]
     cmd = [sys.executable, "-c", "from dem_run.cli import main; main()", "run", "test", "-o", str(out),
            *sum([["--set", s] for s in sets], [])]
     env = dict(os.environ)

@@ -118,13 +118,14 @@ def test_watch_stops_explicit_euler_blow_up():
     assert np.all(np.isfinite(eng.x))
 
 
-def test_kernel_files_share_one_mtime():
-    """Editing one kernel file must invalidate numba's cache of all (see dem_run/kernels/__init__.py)."""
-    import os
+def test_kernel_cache_is_keyed_by_all_kernel_sources():
+    """Editing any kernel file must start a fresh numba cache (see dem_run/kernels/__init__.py)."""
+    from numba.core import config
 
     import dem_run.kernels as k
+    from dem_run.kernels import integrate
 
-    k._sync_mtimes()
-    here = os.path.dirname(k.__file__)
-    stamps = {os.stat(os.path.join(here, f)).st_mtime_ns for f in k._KERNEL_FILES}
-    assert len(stamps) == 1
+    if not config.CACHE_DIR:
+        pytest.skip("NUMBA_CACHE_DIR not set: numba's default in-tree cache is used")
+    assert f"dem_kernels_{k.sources_digest()}" in integrate.run_steps._cache._cache_path
+    assert "dem_kernels_" not in config.CACHE_DIR  # restored for everybody else

@@ -2,30 +2,41 @@
 
 ``contact``: pair force laws (Hertz–Mindlin, EDEM JKR, hysteretic JKR), ``neighbors``: cell list + Verlet skin,
 ``mesh``: sphere–triangle closest points and the contact rule, ``integrate``: the step loop ``run_steps``.
+
+numba's on-disk cache is keyed by the source of the one file a function is defined in, so an edit to
+``contact.py`` would leave ``integrate.run_steps`` (which compiles ``contact_force`` into itself) loading stale
+machine code. Where a cache directory is configured (``NUMBA_CACHE_DIR``, as the Makefile and CI do), the kernels
+therefore cache into a subdirectory named after a digest of all four kernel sources: any edit starts a fresh
+cache, and equal sources share one. The setting is restored once the kernels are compiled-or-loaded-lazily
+(numba fixes a function's cache location when it is decorated), so other packages' caches are unaffected.
 """
 
+import hashlib
 import os
 
 _KERNEL_FILES = ("contact.py", "mesh.py", "neighbors.py", "integrate.py")
 
 
-def _sync_mtimes():
-    """Give every kernel file the newest modification time among them.
-
-    numba's on-disk cache is stamped with the (mtime, size) of the one file a function is defined in, so editing
-    ``contact.py`` would leave ``integrate.run_steps`` (which inlines it) running stale cached code. With equal
-    mtimes, an edit to any kernel file invalidates the cache of all of them. Read-only installs are left alone.
-    """
+def sources_digest() -> str:
+    """sha256 (first 16 hex digits) of the kernel sources, in a fixed order."""
     here = os.path.dirname(os.path.abspath(__file__))
+    h = hashlib.sha256()
+    for f in _KERNEL_FILES:
+        with open(os.path.join(here, f), "rb") as fh:
+            h.update(fh.read())
+    return h.hexdigest()[:16]
+
+
+def _import_with_versioned_cache():
+    from numba.core import config
+
+    base = config.CACHE_DIR
+    if base:
+        config.CACHE_DIR = os.path.join(base, f"dem_kernels_{sources_digest()}")
     try:
-        paths = [os.path.join(here, f) for f in _KERNEL_FILES]
-        stamps = [os.stat(p).st_mtime_ns for p in paths]
-        newest = max(stamps)
-        for p, t in zip(paths, stamps, strict=True):
-            if t != newest:
-                os.utime(p, ns=(newest, newest))
-    except OSError:
-        pass
+        from dem_run.kernels import contact, integrate, mesh, neighbors  # noqa: F401
+    finally:
+        config.CACHE_DIR = base
 
 
-_sync_mtimes()
+_import_with_versioned_cache()

@@ -387,9 +387,9 @@ def drive(eng, protocol: Protocol, setup: Setup, rf: h5md.RunFile, *, progress: 
             progress(Progress(eng.step, protocol.total_steps, eng.time, wall_before + now - t0, eta,
                               rate * eng.n_bodies, protocol.state.get("phase", protocol.kind)))
     # the last state is always a frame
-    with h5md_last_frame(rf) as last:
-        if last != eng.step:
-            rf.write_frame(eng.step, eng.time, eng.bodies(), eng.spheres())
+    steps = rf.h5["particles/soil/position/step"]
+    if steps.shape[0] == 0 or int(steps[-1]) != eng.step:
+        rf.write_frame(eng.step, eng.time, eng.bodies(), eng.spheres())
     t_end = _time.perf_counter()
     wall = wall_before + t_end - t0
     summary = protocol.finish(eng, rf, setup)
@@ -397,12 +397,6 @@ def drive(eng, protocol: Protocol, setup: Setup, rf: h5md.RunFile, *, progress: 
         summary["steady_steps_per_s"] = (eng.step - first[0]) / (t_end - first[1])
         summary["first_chunk_s"] = first[1] - t0
     return wall, summary
-
-
-@contextlib.contextmanager
-def h5md_last_frame(rf: h5md.RunFile):
-    steps = rf.h5["particles/soil/position/step"]
-    yield int(steps[-1]) if steps.shape[0] else -1
 
 
 def execute(out: str | os.PathLike, *, schema: str, setup: Setup, eng, protocol: Protocol, provenance: dict,
@@ -638,10 +632,3 @@ def resume_run(out: str, *, threads: int | None = None, progress: Callable | Non
 
         return penetrate.resume_penetrate(out, info, threads=threads, progress=progress)
     raise InputError(f"{work}: unknown run kind {cmd!r}; start it again")
-
-
-def check_finite_result(value: float, what: str) -> float:
-    if not math.isfinite(value):
-        raise SimulationError(f"{what} is not finite; the run is not trustworthy, rerun with a smaller dt_fraction")
-    return value
-

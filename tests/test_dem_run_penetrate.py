@@ -147,3 +147,29 @@ def test_warm_command():
     code, _, err = invoke(cli, "dem-run", ["warm"])
     assert code == 0, err
     assert err.startswith("dem-run: kernels ready (") and err.count("\n") == 1
+
+
+def test_half_model_bed_and_penetration(tmp_path):
+    import trimesh
+
+    bed = tmp_path / "half.h5"
+    code, _, err = make_tiny_bed(bed, extra=[*STROKE, "bin.half_model=true", "particles.count=25"])
+    assert code == 0, err
+    scene, summary, arrays, data = pn.bd.read_bed(bed)
+    assert scene.bin.half_model and "symmetry" in data.parameters["planes"]
+    assert np.all(arrays["body/pos"][:, 0] > 0)  # nothing crossed the symmetry wall
+    cone = trimesh.creation.cone(30.0, 120.0, sections=24)
+    cone.apply_transform(trimesh.transformations.rotation_matrix(np.pi, [1, 0, 0]))
+    cone.apply_translation([0.0, 0.0, 120.0])
+    stl = tmp_path / "cone.stl"
+    cone.export(stl)
+    out = tmp_path / "run.h5"
+    code, _, err = invoke(cli, "dem-run", ["-q", "penetrate", str(bed), str(stl), "-o", str(out)])
+    assert code == 0, err
+    run = h5md.open_run(out)
+    assert run.parameters["symmetry_factor"] == 2.0
+    assert run.group("planter")[0]["vertices"][:, 0].min() >= -1e-12
+    m, fd, _ = mx.compute(out)
+    _, _, raw = run.observables["planter_force"]
+    np.testing.assert_allclose(fd.force_N, 2.0 * raw)
+    assert m.extra["half_model"] is True

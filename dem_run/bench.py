@@ -694,8 +694,13 @@ def profile_engine(eng, steps: int) -> dict:
         acc[name] += b[0] - a[0]
         cpu[name] += b[1] - a[1]
 
-    t_all = now()
-    for step in range(steps):
+    # one untimed step first: each piece is its own numba entry point, compiled (or loaded) on first call
+    for step in range(-1, steps):
+        if step == 0:
+            for k in phases:
+                acc[k] = cpu[k] = 0.0
+            rebuilds = 0
+            t_all = now()
         c0 = now()
         need = _kernel_call(ki._need_rebuild, ns)
         c1 = now()
@@ -744,6 +749,7 @@ def profile_engine(eng, steps: int) -> dict:
     noplanes = dict(pl_p=np.zeros((0, 3)), pl_n=np.zeros((0, 3)), pl_v=np.zeros((0, 3)),
                     pl_mat=np.zeros(0, np.int64), pl_xi=np.zeros((0, 3)), pl_a=np.zeros(0),
                     pl_flag=np.zeros(0, np.int64), pl_out=np.zeros((0, 3)), pl_force=np.zeros((0, 3)))
+    _kernel_call(ki.compute_forces, ns, nbr_ptr=empty, rev_ptr=empty)  # compile/load outside the timing
     f_full = timed()
     f_nopairs = timed(nbr_ptr=empty, rev_ptr=empty)
     f_noplanes = timed(**noplanes)
@@ -754,7 +760,7 @@ def profile_engine(eng, steps: int) -> dict:
     for k in hist:
         ns[k][...] = saved[k]
     # the engine's own arrays were advanced in place; its clock must follow
-    eng.step += steps
+    eng.step += steps + 1
     eng.time = ns["t"]
     eng._forces_valid = False
     active = int(np.count_nonzero(ns["h_flag"][:int(ns["nbr_ptr"][-1])]))

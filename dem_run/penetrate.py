@@ -198,7 +198,7 @@ def stroke_scene(scene: sc.Scene, overrides=()) -> sc.Scene:
 
 def _build(bed_path, planter_path, seed: int, offset_seed: bool, threads, run_id=None, overrides=()):
     verts, tris = load_stl(planter_path)
-    scene, summary, arrays, _ = bd.read_bed(bed_path)
+    scene, summary, arrays, bed_data = bd.read_bed(bed_path)
     scene = stroke_scene(scene, overrides)
     spec = scene.penetration
     surface = float(summary["surface_z_m"])
@@ -239,7 +239,8 @@ def _build(bed_path, planter_path, seed: int, offset_seed: bool, threads, run_id
                                planter_place_m=list(map(float, place)), offset_seed=bool(offset_seed),
                                replicate="offset" if offset_seed else "none",
                                symmetry_factor=2.0 if scene.bin.half_model else 1.0,
-                               bed_summary=summary, layer_m=layer)
+                               bed_summary=summary, layer_m=layer, bed_key=bed_data.attrs.get("bed_key"),
+                               bed_seed=bed_data.provenance.get("seed"))
     return setup, eng, proto, params, verts, tris, place
 
 

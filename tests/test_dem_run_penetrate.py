@@ -89,6 +89,7 @@ def test_penetration_file_and_metrics(tiny_run):
     assert tip.min() == pytest.approx(st["surface_z"] - 0.005, abs=1e-6)
     assert tip[-1] == pytest.approx(st["surface_z"] + 0.005, abs=1e-6)
     assert data.parameters["replicate"] == "offset" and data.parameters["run_id"] == "bbd_3"
+    assert data.parameters["bed_key"] == h5md.open_run(bed).attrs["bed_key"]
     arrays, attrs = data.group("adhesion")
     assert set(arrays["contact"]) <= set(arrays["layer"]) and set(arrays["contact"]) <= set(arrays["cluster"])
     assert data.group("planter")[0]["triangles"].shape[1] == 3

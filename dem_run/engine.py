@@ -527,7 +527,8 @@ class Engine:
         else:
             cause = f"kernel status {status}"
         raise SimulationError(f"dem-run: unstable at step {self.step} (t = {t:.6g} s, dt = {cfg.dt:.4g} s): {cause}; "
-                              "reduce dt_fraction (try half of it) or check the particle/wall setup")
+                              f"reduce dt_fraction (try half of it: dt = {cfg.dt / 2:.4g} s) or check the "
+                              "particle/wall setup")
 
     def _kernel_args(self, n_steps):
         from dem_run.kernels import integrate

@@ -18,17 +18,23 @@ def _progress():
     if opts.state.verbosity < 0:
         return None
 
+    live = sys.stderr.isatty()
+
     def show(p):
         total = f"/{p.total_steps}" if p.total_steps else ""
         eta = f", ETA {p.eta_s:.0f} s" if p.eta_s is not None else ""
-        sys.stderr.write(f"dem-run: [{p.phase}] step {p.step}{total}, t = {p.sim_time:.4f} s{eta}, "
-                         f"{p.particles_per_s:.3g} particle-steps/s\n")
+        line = (f"dem-run: [{p.phase}] step {p.step}{total}, t = {p.sim_time:.4f} s{eta}, "
+                f"{p.particles_per_s:.3g} particle-steps/s")
+        # a terminal gets one line rewritten in place; a log gets a line per report
+        sys.stderr.write(f"\r{line}\x1b[K" if live else f"{line}\n")
         sys.stderr.flush()
 
     return show
 
 
 def _done(res, what: str) -> None:
+    if opts.state.verbosity >= 0 and sys.stderr.isatty():
+        sys.stderr.write("\r\x1b[K")
     if opts.state.verbosity >= 0:
         sys.stderr.write(f"dem-run: {what} {res.path}: {res.steps} steps, {res.sim_time_s:.4g} s simulated in "
                          f"{res.wall_time_s:.1f} s ({res.particle_steps_per_s:.3g} particle-steps/s)\n")

@@ -120,3 +120,37 @@ def test_mesh_motion_profile_and_force_on_moving_mesh():
     eng.run(400)
     assert len(eng.bodies_touching_mesh(0)) == 0
     assert len(eng.bodies_touching_mesh(0, extra_range=0.05)) == 1
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10**6), where=st.sampled_from(["face", "edge", "vertex"]))
+def test_convex_mesh_one_contact_anywhere(seed, where):
+    """Around a tessellated convex body a sphere feels exactly one contact, whether its closest point lies on a
+    face, an edge or a vertex: the force equals the analytic sphere-plane force at that overlap, along the normal
+    from the closest point."""
+    import trimesh
+
+    ico = trimesh.creation.icosphere(subdivisions=2, radius=0.02)
+    verts, tris = np.asarray(ico.vertices), np.asarray(ico.faces)
+    fn = np.asarray(ico.face_normals)
+    rng = np.random.default_rng(seed)
+    r, d = 1e-3, 2e-6
+    t = int(rng.integers(len(tris)))
+    a, b, c = verts[tris[t]]
+    if where == "face":
+        w = rng.dirichlet([1, 1, 1])
+        s, n = w[0] * a + w[1] * b + w[2] * c, fn[t]
+    elif where == "edge":
+        # a point on edge ab; the normal halfway between the two faces sharing it
+        s = a + rng.uniform(0.05, 0.95) * (b - a)
+        share = [k for k in range(len(tris)) if {*tris[t][:2]} <= set(tris[k])]
+        n = fn[share].sum(axis=0)
+    else:
+        s = a
+        n = fn[[k for k in range(len(tris)) if tris[t][0] in tris[k]]].sum(axis=0)
+    n = n / np.linalg.norm(n)
+    pos = s + (r - d) * n
+    f_mesh, eng = one_step_force("mesh", pos, r, mesh=(verts, tris))
+    f_plane, _ = one_step_force("plane", (0, 0, r - d), r)
+    assert np.linalg.norm(f_mesh) == pytest.approx(np.linalg.norm(f_plane), rel=1e-6)
+    np.testing.assert_allclose(f_mesh / np.linalg.norm(f_mesh), n, atol=1e-6)

@@ -44,13 +44,13 @@ def loadavg():
         return None
 
 
-def run_scene(name, threads, procs, repeats, steps, work, peer):
+def run_scene(name, threads, procs, repeats, steps, work, peer, relax=0):
     sc = B.get_scene(name)
     B.load_bed(sc, work)  # settle / insert once, untimed
     runs = []
     for rep in range(repeats):
         for t in threads:
-            r = B.measure_dem_subprocess(name, t, steps=steps, work=work)
+            r = B.measure_dem_subprocess(name, t, steps=steps, work=work, relax=relax)
             r["repeat"] = rep
             r["load"] = loadavg()
             runs.append(("dem-run", t, r))
@@ -135,9 +135,14 @@ def markdown(summaries, threads, procs, meta):
 
 
 def jit_times(work):
+    import shutil
+
     env = B._tmp_cache_env()
-    cold = B.measure_dem_subprocess("bed20k", 1, steps=1, work=work, env=env)
-    warm = B.measure_dem_subprocess("bed20k", 1, steps=1, work=work, env=env)
+    try:
+        cold = B.measure_dem_subprocess("bed20k", 1, steps=1, work=work, env=env)
+        warm = B.measure_dem_subprocess("bed20k", 1, steps=1, work=work, env=env)
+    finally:
+        shutil.rmtree(env["NUMBA_CACHE_DIR"], ignore_errors=True)
 
     def pick(r):
         return {"first_step_s": r["detail"]["first_step_s"], "since_start_s": r["detail"]["extra"]["since_start_s"],
@@ -174,6 +179,8 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=None, help="repeats per case [3 with --all, else 1]")
     ap.add_argument("--steps", type=int, default=None, help="timed steps (default: each scene's, as the decks)")
     ap.add_argument("--no-peer", action="store_true", help="dem-run only")
+    ap.add_argument("--relax", type=int, default=0,
+                    help="untimed dem-run steps before timing (bed relaxing into JKR) [0: time from the peer's bed]")
     ap.add_argument("--jit", action="store_true", help="first-run vs cached-run JIT timing")
     ap.add_argument("--profile", action="store_true", help="profile the 20k bed")
     ap.add_argument("--profile-steps", type=int, default=400)
@@ -192,12 +199,12 @@ def main(argv=None):
         print("LIGGGHTS not found: dem-run only", file=sys.stderr)
     meta = dict(when=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), host=platform.node(),
                 cpus=os.cpu_count(), load_start=loadavg(), repeats=repeats, threads=threads, procs=procs,
-                steps=a.steps, argv=sys.argv, python=sys.version.split()[0])
+                steps=a.steps, relax=a.relax, argv=sys.argv, python=sys.version.split()[0])
     t_start = time.perf_counter()
     res = {"schema": "dem_run.bench_table/1", "meta": meta, "runs": {}, "summary": []}
     for name in scenes:
         print(f"{name}:", flush=True)
-        runs = run_scene(name, threads, procs, repeats, a.steps, work, peer)
+        runs = run_scene(name, threads, procs, repeats, a.steps, work, peer, a.relax)
         res["runs"][name] = [{"code": k, "n": n, **r} for k, n, r in runs]
         res["summary"].append(summarize(name, runs, threads, procs))
     if a.all or a.jit:

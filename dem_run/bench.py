@@ -541,8 +541,12 @@ def state_bytes(eng) -> int:
 
 
 def measure_dem(scene: Scene, threads: int | None, steps: int | None = None, bed: Bed | None = None,
-                work=None, order: str = "as-given") -> DemResult:
-    """Build the engine on the scene's bed, take one untimed step, time ``steps`` steps (in this process)."""
+                work=None, order: str = "as-given", relax: int = 0) -> DemResult:
+    """Build the engine on the scene's bed, take one untimed step (+ ``relax`` more), time ``steps`` steps.
+
+    ``relax``: untimed steps that let the peer's bed relax into dem-run's contact law first (the SJKR-settled
+    bed is not quite in JKR equilibrium; see docs/dem_performance.md). Runs in this process.
+    """
     steps = scene.steps if steps is None else int(steps)
     if bed is None:
         bed = load_bed(scene, work)
@@ -556,6 +560,8 @@ def measure_dem(scene: Scene, threads: int | None, steps: int | None = None, bed
     eng.run(1)
     first = time.perf_counter() - t0
     ready = _process_age_s()
+    if relax > 0:
+        eng.run(int(relax))
     t0 = time.perf_counter()
     c0 = time.process_time()
     eng.run(steps)
@@ -569,18 +575,20 @@ def measure_dem(scene: Scene, threads: int | None, steps: int | None = None, bed
                      peak_rss_mb=_peak_rss_mb(), baseline_rss_mb=base_rss, state_mb=state_bytes(eng) / 2**20,
                      first_step_s=first, bed_source=bed.source, contact=scene.contact,
                      extra=dict(pairs_in_list=int(eng.nbr_ptr[-1]), kinetic_energy_J=eng.kinetic_energy(),
-                                order=order, since_start_s=ready, cpu_s=cpu,
+                                order=order, since_start_s=ready, cpu_s=cpu, relax_steps=int(relax),
                                 cpu_share=cpu / wall / max(nthreads, 1) if wall > 0 else None))
 
 
 def measure_dem_subprocess(scene: str, threads: int, steps: int | None = None, work=None,
-                           env: dict | None = None, timeout: float | None = None) -> dict:
+                           env: dict | None = None, timeout: float | None = None, relax: int = 0) -> dict:
     """:func:`measure_dem` in a fresh Python process (so its peak RSS is this run's alone); returns the JSON."""
     cmd = [sys.executable, "-m", "dem_run.bench", scene, "--threads", str(threads), "--json"]
     if steps is not None:
         cmd += ["--steps", str(steps)]
     if work is not None:
         cmd += ["--work", str(work)]
+    if relax:
+        cmd += ["--relax", str(int(relax))]
     e = dict(os.environ, **(env or {}))
     e.setdefault("NUMBA_CACHE_DIR", str(repo_root() / ".numba_cache"))
     t0 = time.perf_counter()
@@ -784,19 +792,21 @@ def profile_engine(eng, steps: int) -> dict:
 @click.option("--peer", type=click.Choice(["liggghts"]), default=None,
               help="also time the peer on the same bed, right after dem-run")
 @click.option("--steps", type=click.IntRange(1), default=None, help="timed steps (default: the scene's)")
+@click.option("--relax", type=click.IntRange(0), default=0, show_default=True,
+              help="untimed dem-run steps before the timing (the peer's bed relaxing into dem-run's contact law)")
 @click.option("--work", type=click.Path(file_okay=False), default=None,
               help="folder for the cached beds and peer logs [default: $DEM_BENCH_WORK or build/dem_bench]")
 @click.option("--json", "as_json", is_flag=True, help="print the result as one JSON object on stdout")
 @click.option("-o", "--out", type=click.Path(dir_okay=False, writable=True), default=None,
               help="also write the JSON to this file (atomically)")
-def bench(scene, threads, peer, steps, work, as_json, out):
+def bench(scene, threads, peer, steps, relax, work, as_json, out):
     """Particle-steps per second and peak memory of dem-run on a benchmark SCENE (beside LIGGGHTS with --peer).
 
     SCENE: bed20k, bed50k, bed20k-plain (Hertz-Mindlin only), clumps7k, or tiny (tests). The bed is settled
     once by LIGGGHTS where it is installed (else by dem-run from a lattice) and cached in the work folder.
     """
     sc = get_scene(scene)
-    res = measure_dem(sc, threads, steps, work=work)
+    res = measure_dem(sc, threads, steps, work=work, relax=relax)
     pres = None
     if peer == "liggghts":
         if not liggghts_available():

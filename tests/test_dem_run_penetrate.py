@@ -174,3 +174,43 @@ def test_half_model_bed_and_penetration(tmp_path):
     _, _, raw = run.observables["planter_force"]
     np.testing.assert_allclose(fd.force_N, 2.0 * raw)
     assert m.extra["half_model"] is True
+
+
+def _planter_cone(path, radius_mm=55.0, height_mm=250.0):
+    """A watertight stand-in planter: a cone, tip down at the origin, 110 mm across at the top (the contract frame)."""
+    import trimesh
+
+    cone = trimesh.creation.cone(radius_mm, height_mm, sections=48)
+    cone.apply_transform(trimesh.transformations.rotation_matrix(np.pi, [1, 0, 0]))
+    cone.apply_translation([0.0, 0.0, height_mm])
+    cone.export(path)
+    return path
+
+
+def _preset_experiment(tmp_path, preset):
+    bed, run, met = tmp_path / "bed.h5", tmp_path / "run.h5", tmp_path / "m.json"
+    stl = _planter_cone(tmp_path / "planter.stl")
+    for args in (["bed", preset, "-o", str(bed)], ["penetrate", str(bed), str(stl), "-o", str(run)],
+                 ["metrics", str(run), "-o", str(met)]):
+        code, _, err = invoke(cli, "dem-run", ["-q", *args])
+        assert code == 0, err
+    m = formats.read_metrics(met)
+    scene = sc.load(preset)
+    assert m.extra["particles_lost"] == 0 and m.extra["n_particles"] == scene.particles.count
+    assert m.peak_resistance_N > 0
+    assert 0 < m.depth_at_peak_mm <= scene.penetration.depth_mm + 1e-6
+    # no force before the tip is near the soil (particles stand at most a radius proud of the median surface)
+    assert m.extra["force_before_contact_N"] <= 0.05 * m.peak_resistance_N
+    assert m.extra["bed_bulk_density_kg_m3"] > 500 and m.extra["bed_coordination_number"] > 1
+    return m
+
+
+def test_test_preset_experiment(tmp_path):
+    """The CI smoke path: bed + penetration + metrics of the `test` preset."""
+    _preset_experiment(tmp_path, "test")
+
+
+@pytest.mark.slow
+def test_default_preset_experiment(tmp_path):
+    m = _preset_experiment(tmp_path, "default")
+    assert m.depth_at_peak_mm > 40.0  # the resistance grows with depth in this bed

@@ -148,8 +148,9 @@ class MeshSpec:
     file: str = _opt("")
     material: str = _opt("steel")
     position_mm: tuple = _opt((0.0, 0.0, 0.0), doc="translation applied to the STL (mm) after loading")
-    motion_times_s: tuple = _opt((0.0,), doc="start times of the piecewise-constant velocity segments")
-    motion_velocity_m_s: tuple = _opt(((0.0, 0.0, 0.0),), doc="velocity of each segment [m/s]")
+    motion_times_s: tuple = _opt((0.0,), doc="velocity knots [s]: linear between knots, constant outside; "
+                                             "a step change is two knots at the same time")
+    motion_velocity_m_s: tuple = _opt(((0.0, 0.0, 0.0),), doc="velocity at each knot [m/s]")
 
 
 @dataclass(frozen=True)

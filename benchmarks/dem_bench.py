@@ -34,6 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
 
+from beakplanter.errors import InputError  # noqa: E402
 from dem_run import bench as B  # noqa: E402
 
 
@@ -204,7 +205,12 @@ def main(argv=None):
     res = {"schema": "dem_run.bench_table/1", "meta": meta, "runs": {}, "summary": []}
     for name in scenes:
         print(f"{name}:", flush=True)
-        runs = run_scene(name, threads, procs, repeats, a.steps, work, peer, a.relax)
+        try:
+            runs = run_scene(name, threads, procs, repeats, a.steps, work, peer, a.relax)
+        except InputError as exc:  # e.g. clumps7k without LIGGGHTS: the others still run
+            print(f"  skipped: {exc}", flush=True)
+            res.setdefault("skipped", {})[name] = str(exc)
+            continue
         res["runs"][name] = [{"code": k, "n": n, **r} for k, n, r in runs]
         res["summary"].append(summarize(name, runs, threads, procs))
     if a.all or a.jit:

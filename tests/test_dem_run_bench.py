@@ -154,3 +154,31 @@ def test_cone_hole_removes_the_spheres_it_would_overlap():
     inside = (rel[:, 2] > 0) & (rho < rel[:, 2] * 0.5)
     assert not inside.any()
     assert mat == 1 and vels[0][2] < 0
+
+
+def test_bench_table_summary_and_markdown():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "dem_bench.py"
+    spec = importlib.util.spec_from_file_location("dem_bench_script", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+
+    def dem(rate, share):
+        return {"particle_steps_per_s": rate, "peak_rss_mb": 200.0, "particles": 20000,
+                "detail": {"state_mb": 30.0, "baseline_rss_mb": 100.0, "bed_source": "liggghts",
+                           "extra": {"cpu_share": share}}}
+
+    def lig(rate, share):
+        return {"particle_steps_per_s": rate, "peak_rss_mb": 50.0, "particles": 20000, "cpu_share": share}
+
+    runs = [("dem-run", 1, dem(1e6, 0.5)), ("dem-run", 1, dem(3e6, 0.5)), ("dem-run", 1, dem(2e6, 0.5)),
+            ("liggghts", 1, lig(4e6, 1.0))]
+    s = mod.summarize("bed20k", runs, [1], [1])
+    assert s["dem-run_1"]["particle_steps_per_s"] == 2e6 and s["dem-run_1"]["runs"] == 3
+    assert s["ratio_1"] == pytest.approx(0.5)
+    assert s["cpu_ratio_1"] == pytest.approx(1.0)
+    assert s["rss_ratio_1"] == pytest.approx(4.0)
+    md = mod.markdown([s], [1], [1], dict(when="t", host="h", cpus=2, load_start=[0.0], repeats=3))
+    assert "| bed20k | 20000 | 2e+06 | 4e+06 | 0.50 | 1.00 | 200 | 50 |" in md

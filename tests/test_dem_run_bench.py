@@ -182,3 +182,11 @@ def test_bench_table_summary_and_markdown():
     assert s["rss_ratio_1"] == pytest.approx(4.0)
     md = mod.markdown([s], [1], [1], dict(when="t", host="h", cpus=2, load_start=[0.0], repeats=3))
     assert "| bed20k | 20000 | 2e+06 | 4e+06 | 0.50 | 1.00 | 200 | 50 |" in md
+
+
+def test_registered_as_dem_run_bench(tmp_path, no_peer):
+    from dem_run.cli import cli
+
+    code, out, err = invoke(cli, "dem-run", ["bench", "tiny", "--steps", "2", "--json", "--work", str(tmp_path)])
+    assert code == 0, err
+    assert json.loads(out)["scene"] == "tiny"

@@ -34,8 +34,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
 
-from beakplanter.errors import InputError  # noqa: E402
+from beakplanter.errors import InputError, SimulationError  # noqa: E402
 from dem_run import bench as B  # noqa: E402
+
+FAILURES: dict = {}
 
 
 def loadavg():
@@ -49,9 +51,15 @@ def run_scene(name, threads, procs, repeats, steps, work, peer, relax=0):
     sc = B.get_scene(name)
     B.load_bed(sc, work)  # settle / insert once, untimed
     runs = []
+    failures = FAILURES.setdefault(name, [])
     for rep in range(repeats):
         for t in threads:
-            r = B.measure_dem_subprocess(name, t, steps=steps, work=work, relax=relax)
+            try:
+                r = B.measure_dem_subprocess(name, t, steps=steps, work=work, relax=relax)
+            except SimulationError as exc:  # recorded; the other cases still run
+                print(f"  [{name} r{rep + 1}] dem-run  {t} thr : FAILED {exc}", flush=True)
+                failures.append(dict(code="dem-run", n=t, repeat=rep, error=str(exc)))
+                continue
             r["repeat"] = rep
             r["load"] = loadavg()
             runs.append(("dem-run", t, r))
@@ -59,7 +67,12 @@ def run_scene(name, threads, procs, repeats, steps, work, peer, relax=0):
                   f"peak RSS {r['peak_rss_mb']:.0f} MB", flush=True)
         if peer:
             for p in procs:
-                pr = B.measure_peer(sc, p, work=work, steps=steps)
+                try:
+                    pr = B.measure_peer(sc, p, work=work, steps=steps)
+                except SimulationError as exc:
+                    print(f"  [{name} r{rep + 1}] liggghts {p} proc: FAILED {exc}", flush=True)
+                    failures.append(dict(code="liggghts", n=p, repeat=rep, error=str(exc)))
+                    continue
                 d = dict(particle_steps_per_s=pr.particle_steps_per_s, peak_rss_mb=pr.peak_rss_mb,
                          particles=pr.particles, steps=pr.steps, loop_s=pr.loop_s, log=pr.log, repeat=rep,
                          load=loadavg(), cpu_share=pr.cpu_share)
@@ -221,6 +234,7 @@ def main(argv=None):
         print("profile of the settled 20k bed ...", flush=True)
         res["profile"] = profile(work, threads, a.profile_steps)
         print(json.dumps(res["profile"], indent=1))
+    res["failures"] = {k: v for k, v in FAILURES.items() if v}
     meta["total_wall_s"] = time.perf_counter() - t_start
     meta["load_end"] = loadavg()
     stamp = time.strftime("%Y%m%dT%H%M%S")

@@ -124,7 +124,7 @@ def build_report(b: Path, preset: str, seed: int) -> str:
     lines += ["## 2. Plackett–Burman factor levels (Table 2)", ""]
     lines += _table(["factor", "low", "high", "paper low", "paper high"],
                     [[n, _f(lo), _f(hi), _f(PAPER_TABLE2.get(n, (None, None))[0]),
-                      _f(PAPER_TABLE2.get(n, (None, None))[1])] for n, (lo, hi) in space.levels().items()])
+                      _f(PAPER_TABLE2.get(n, (None, None))[1])] for n, (lo, hi) in space.levels.items()])
 
     # -- Table 4 / 5 -----------------------------------------------------------------------------------------------
     pb = read_design(_need(b / "pb" / "results.csv"))

@@ -159,6 +159,10 @@ class EngineConfig:
     ``watch_overlap``: stop when an overlap exceeds this fraction of the smaller radius. ``check_interval``: steps
     between stability checks inside the kernel. ``energy_factor``: kinetic energy may grow by at most this factor
     (plus the work done by gravity, moving walls and the cohesive energy available) between checks.
+    ``sort_interval``: every this many steps (0: never) the bodies are re-ordered internally along a Morton curve
+    of their cells, so that neighbours sit close in memory. All query methods (``bodies()``, ``spheres()``,
+    ``contact_pairs()``, ``bodies_touching_mesh()``, ``omega()``) keep the caller's numbering; the raw state
+    arrays (``eng.x``, ``eng.v``, ...) are then in the internal order.
     """
 
     dt: float
@@ -173,6 +177,7 @@ class EngineConfig:
     watch_overlap: float = 0.1
     check_interval: int = 50
     energy_factor: float = 10.0
+    sort_interval: int = 0
 
     def validate(self):
         if not (self.dt > 0 and math.isfinite(self.dt)):
@@ -188,6 +193,8 @@ class EngineConfig:
             raise InputError("solver: skin must be > 0")
         if not self.watch_overlap > 0:
             raise InputError("solver: watch_overlap must be > 0")
+        if int(self.sort_interval) < 0:
+            raise InputError("solver: sort_interval must be >= 0 (0: never re-order)")
 
 
 def mesh_topology(tri, tri_mesh):
@@ -242,6 +249,7 @@ class Engine:
 
     #: below this many spheres the kernels run on one thread
     PARALLEL_MIN_SPHERES = 4000
+    _last_sort = -1
 
     def __init__(self, cfg: EngineConfig, pairs: PairTable, *, body_pos, body_quat=None, body_vel=None,
                  body_omega=None, body_template=None, body_scale, templates=None, body_material=None,
@@ -319,6 +327,11 @@ class Engine:
         self._alloc_lists(max(16, 8 * ns), max(16, 4 * ns) if self.n_meshes else 16)
         self._need_build = True
         self._forces_valid = False
+        # internal index -> the caller's body / sphere id (identity until a re-order)
+        self._body_id = np.arange(nb, dtype=np.int64)
+        self._sphere_id = np.arange(ns, dtype=np.int64)
+        self._inv_body = self._body_id.copy()
+        self._inv_sphere = self._sphere_id.copy()
         self.set_threads(cfg.threads)
 
     # ------------------------------------------------------------------ setup helpers
@@ -454,9 +467,16 @@ class Engine:
         # small systems: a parallel region costs more than it saves (and oversubscribed machines make it worse)
         if self.n_spheres < self.PARALLEL_MIN_SPHERES:
             numba.set_num_threads(1)
+        interval = int(self.cfg.sort_interval)
         try:
             while done < n_steps:
-                status, steps_done, info = integrate.run_steps(*self._kernel_args(n_steps - done))
+                chunk = n_steps - done
+                if interval > 0:
+                    if self.step % interval == 0 and self.step != self._last_sort:
+                        self._morton_sort()
+                        self._last_sort = self.step
+                    chunk = min(chunk, interval - self.step % interval)
+                status, steps_done, info = integrate.run_steps(*self._kernel_args(chunk))
                 done += int(steps_done)
                 self.step += int(steps_done)
                 self.time = float(self._clock[0])
@@ -470,6 +490,79 @@ class Engine:
                 self._raise(status, info)
         finally:
             numba.set_num_threads(prev_threads)
+
+    def _morton_sort(self):
+        """Re-order the bodies along a Morton (Z-order) curve of cells of twice the largest sphere radius."""
+        cell = 2.0 * float(self.s_rad.max())
+        c = np.floor((self.x - self.x.min(axis=0)) / cell).astype(np.int64)
+        c = np.clip(c, 0, (1 << 21) - 1).astype(np.uint64)
+
+        def spread(v):
+            v = v & np.uint64(0x1FFFFF)
+            v = (v | (v << np.uint64(32))) & np.uint64(0x1F00000000FFFF)
+            v = (v | (v << np.uint64(16))) & np.uint64(0x1F0000FF0000FF)
+            v = (v | (v << np.uint64(8))) & np.uint64(0x100F00F00F00F00F)
+            v = (v | (v << np.uint64(4))) & np.uint64(0x10C30C30C30C30C3)
+            v = (v | (v << np.uint64(2))) & np.uint64(0x1249249249249249)
+            return v
+
+        code = spread(c[:, 0]) | (spread(c[:, 1]) << np.uint64(1)) | (spread(c[:, 2]) << np.uint64(2))
+        perm = np.argsort(code, kind="stable")
+        if not np.array_equal(perm, np.arange(len(perm))):
+            self._reorder(perm)
+
+    def _reorder(self, bperm):
+        """Permute every per-body and per-sphere array (and the contact lists) to the body order ``bperm``
+        (new index -> current index). Pair springs whose two spheres swap roles change sign."""
+        from dem_run.kernels import neighbors
+
+        bperm = np.asarray(bperm, np.int64)
+        nb, ns = self.n_bodies, self.n_spheres
+        counts = np.diff(self.body_first)
+        new_counts = counts[bperm]
+        new_first = np.zeros(nb + 1, np.int64)
+        new_first[1:] = np.cumsum(new_counts)
+        sperm = np.repeat(self.body_first[:-1][bperm] - new_first[:-1], new_counts) + np.arange(ns)
+        sinv = np.empty(ns, np.int64)
+        sinv[sperm] = np.arange(ns)
+        for k in ("x", "q", "v", "L", "F", "T", "Mroll", "mass", "inertia", "body_template", "body_scale",
+                  "body_material", "_body_id"):
+            setattr(self, k, np.ascontiguousarray(getattr(self, k)[bperm]))
+        for k in ("s_off", "s_rad", "s_mat", "s_x", "x_ref", "_sphere_id"):
+            setattr(self, k, np.ascontiguousarray(getattr(self, k)[sperm]))
+        self.body_first = new_first
+        self.s_body = np.repeat(np.arange(nb, dtype=np.int64), new_counts)
+        npl = len(self.pl_p)
+        if npl:
+            self.pl_xi = np.ascontiguousarray(self.pl_xi.reshape(ns, npl, 3)[sperm].reshape(-1, 3))
+            self.pl_a = np.ascontiguousarray(self.pl_a.reshape(ns, npl)[sperm].reshape(-1))
+            self.pl_flag = np.ascontiguousarray(self.pl_flag.reshape(ns, npl)[sperm].reshape(-1))
+        # mesh candidates: rows move with their sphere, entries keep their (ascending) triangle order
+        m_len = np.diff(self.mc_ptr)[sperm]
+        new_mptr = np.zeros(ns + 1, np.int64)
+        new_mptr[1:] = np.cumsum(m_len)
+        take = np.repeat(self.mc_ptr[:-1][sperm] - new_mptr[:-1], m_len) + np.arange(new_mptr[-1])
+        for k in ("mc_tri", "mc_xi", "mc_a", "mc_flag"):
+            arr = getattr(self, k)
+            arr[: len(take)] = arr[take]
+        self.mc_ptr[:] = new_mptr
+        # sphere pairs: renumber, keep i < j (the spring is i's relative to j: swapping flips it), re-sort
+        n = int(self.nbr_ptr[-1])
+        i_new = sinv[np.repeat(np.arange(ns), np.diff(self.nbr_ptr))]
+        j_new = sinv[self.nbr_j[:n]]
+        swap = i_new > j_new
+        lo, hi = np.where(swap, j_new, i_new), np.where(swap, i_new, j_new)
+        xi = np.where(swap[:, None], -self.h_xi[:n], self.h_xi[:n])
+        order = np.lexsort((hi, lo))
+        self.nbr_ptr[0] = 0
+        self.nbr_ptr[1:] = np.cumsum(np.bincount(lo, minlength=ns))
+        self.nbr_j[:n] = hi[order]
+        self.h_xi[:n] = xi[order]
+        self.h_a[:n] = self.h_a[:n][order]
+        self.h_flag[:n] = self.h_flag[:n][order]
+        neighbors.build_reverse(self.nbr_ptr, self.nbr_j, ns, self.rev_ptr, self.rev_pair)
+        self._inv_body = np.argsort(self._body_id)
+        self._inv_sphere = np.argsort(self._sphere_id)
 
     def _grow(self, status):
         """Enlarge the neighbour buffers (x1.5) keeping nothing: the kernel rebuilt the lists from scratch."""
@@ -577,29 +670,40 @@ class Engine:
     def n_spheres(self) -> int:
         return len(self.s_rad)
 
-    def omega(self) -> np.ndarray:
-        """World angular velocities (nb, 3) from the angular momentum."""
+    def _omega_internal(self):
         from dem_run.kernels import integrate
 
         return integrate.omega_all(self.q, self.L, self.inertia)
 
+    def omega(self) -> np.ndarray:
+        """World angular velocities (nb, 3) from the angular momentum, in the caller's body order."""
+        return self._omega_internal()[self._inv_body]
+
     def bodies(self) -> dict:
-        """Body state: ``pos, quat, vel, omega`` (world), ``template, scale, material, mass, inertia`` (copies)."""
-        return dict(pos=self.x.copy(), quat=self.q.copy(), vel=self.v.copy(), omega=self.omega(),
-                    template=self.body_template.copy(), scale=self.body_scale.copy(),
-                    material=self.body_material.copy(), mass=self.mass.copy(), inertia=self.inertia.copy())
+        """Body state in the caller's order: ``pos, quat, vel, omega`` (world), ``template, scale, material, mass,
+        inertia`` (copies)."""
+        o = self._inv_body
+        return dict(pos=self.x[o], quat=self.q[o], vel=self.v[o], omega=self.omega(),
+                    template=self.body_template[o], scale=self.body_scale[o], material=self.body_material[o],
+                    mass=self.mass[o], inertia=self.inertia[o])
 
     def spheres(self) -> dict:
-        """Component spheres: ``pos`` (ns, 3) world centres, ``radius`` (ns,), ``body`` (ns,), ``material`` (ns,)."""
+        """Component spheres in the caller's order: ``pos`` (ns, 3) world centres, ``radius``, ``body`` (the
+        caller's body id), ``material``."""
+        pos = self._sphere_pos_internal()
+        o = self._inv_sphere
+        return dict(pos=pos[o], radius=self.s_rad[o], body=self._body_id[self.s_body][o], material=self.s_mat[o])
+
+    def _sphere_pos_internal(self):
         from dem_run.kernels import integrate
 
         pos = np.empty((self.n_spheres, 3))
         integrate.sphere_positions(self.x, self.q, self.s_body, self.s_off, pos)
-        return dict(pos=pos, radius=self.s_rad.copy(), body=self.s_body.copy(), material=self.s_mat.copy())
+        return pos
 
     def kinetic_energy(self) -> float:
         """Translational + rotational kinetic energy of all bodies [J]."""
-        w = self.omega()
+        w = self._omega_internal()
         return float(0.5 * np.sum(self.mass * np.sum(self.v**2, axis=1)) + 0.5 * np.sum(w * self.L))
 
     def _mesh_index(self, k):
@@ -636,9 +740,10 @@ class Engine:
         """
         from dem_run.kernels import neighbors
 
-        pos = self.spheres()["pos"]
+        pos = self._sphere_pos_internal()
         ii, jj, dd = neighbors.active_pairs(self.nbr_ptr, self.nbr_j, self.h_flag, pos, self.s_rad)
-        return np.stack([ii, jj], axis=1), dd
+        a, b = self._sphere_id[ii], self._sphere_id[jj]
+        return np.stack([np.minimum(a, b), np.maximum(a, b)], axis=1), dd
 
     def bodies_touching_mesh(self, k, extra_range: float = 0.0) -> np.ndarray:
         """Ids of bodies with a sphere within the JKR attraction range (+ ``extra_range`` [m]) of mesh k's surface."""
@@ -647,14 +752,14 @@ class Engine:
         k = self._mesh_index(k)
         sel = self.tri_mesh == k
         tri = self.tri[sel] + self.mesh_off[k][None, None, :]
-        sp = self.spheres()
+        pos = self._sphere_pos_internal()
         m = self.mesh_mat[k]
         rng = np.zeros(self.n_spheres)
         for mat in np.unique(self.s_mat):
             sel_s = self.s_mat == mat
             rng[sel_s] = self._pair_range(mat, m, self.s_rad[sel_s])
-        hit = kmesh.spheres_near_triangles(sp["pos"], self.s_rad + rng + float(extra_range), tri)
-        return np.unique(self.s_body[hit])
+        hit = kmesh.spheres_near_triangles(pos, self.s_rad + rng + float(extra_range), tri)
+        return np.unique(self._body_id[self.s_body[hit]])
 
     def _pair_range(self, mi, mj, rstar):
         """|delta_c| for one material pair and effective radius (scalar or array; 0 without cohesion)."""
@@ -702,11 +807,21 @@ class Engine:
         d.update(self._history_snapshot())
         d["clock"] = np.array([self.time, float(self.step)])
         d["flags"] = np.array([int(self._need_build), int(self._forces_valid)], np.int64)
+        d["body_id"] = self._body_id.copy()  # internal order of the arrays above (see sort_interval)
+        d["last_sort"] = np.array([self._last_sort], np.int64)
         return d
 
     def set_state(self, d: dict) -> None:
         """Restore a state from :meth:`get_state` (same bodies, planes and meshes)."""
         try:
+            if "body_id" in d:
+                target = np.asarray(d["body_id"], np.int64)
+                if target.shape != self._body_id.shape:
+                    raise InputError(f"engine state: {len(target)} bodies, this system has {self.n_bodies}")
+                if not np.array_equal(target, self._body_id):
+                    # bring this engine's constants into the checkpoint's internal order first
+                    self._reorder(self._inv_body[target])
+                self._last_sort = int(np.asarray(d.get("last_sort", [-1]))[0])
             for k in self._STATE_KEYS:
                 a = np.asarray(d[k])
                 cur = getattr(self, k)

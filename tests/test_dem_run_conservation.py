@@ -80,3 +80,41 @@ def test_initial_omega_round_trips_for_rotated_clumps():
     e2 = Engine(eng.cfg, pairs(), body_pos=eng.x, body_quat=q, body_omega=w, body_template=eng.body_template,
                 body_scale=eng.body_scale, templates=tpl)
     np.testing.assert_allclose(e2.bodies()["omega"], w, rtol=1e-12, atol=1e-12)
+
+
+# ---------------------------------------------------------------- internal Morton re-ordering (sort_interval)
+def cloud_sorted(sort_interval, integrator="euler"):
+    eng = cloud(integrator=integrator)
+    eng.cfg.sort_interval = sort_interval
+    return eng
+
+
+def test_morton_reordering_keeps_the_callers_numbering():
+    a = cloud_sorted(0)
+    b = cloud_sorted(100)
+    a.run(2500)
+    b.run(2500)
+    assert not np.array_equal(b._body_id, np.arange(b.n_bodies))  # it did re-order
+    # same physics up to summation-order round-off (a short run: little chaotic amplification yet)
+    np.testing.assert_allclose(b.bodies()["pos"], a.bodies()["pos"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(b.bodies()["omega"], a.bodies()["omega"], rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(b.spheres()["pos"], a.spheres()["pos"], rtol=0, atol=1e-12)
+    assert np.array_equal(b.spheres()["body"], a.spheres()["body"])
+    pa = {tuple(p) for p in a.contact_pairs()[0].tolist()}
+    pb = {tuple(p) for p in b.contact_pairs()[0].tolist()}
+    assert pa == pb and len(pa) > 5
+    assert b.kinetic_energy() == pytest.approx(a.kinetic_energy(), rel=1e-9)
+
+
+@pytest.mark.parametrize("integrator", ["euler", "verlet"])
+def test_resume_with_reordering_is_bit_identical(integrator):
+    a = cloud_sorted(250, integrator)
+    a.run(1100)
+    state = a.get_state()
+    b = cloud_sorted(250, integrator)
+    b.set_state(state)
+    a.run(700)
+    b.run(300)
+    b.run(400)
+    for k in ("pos", "quat", "vel", "omega"):
+        assert np.array_equal(a.bodies()[k], b.bodies()[k]), k

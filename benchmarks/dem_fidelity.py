@@ -231,6 +231,7 @@ class Row:
     force_before_contact_N: float
     steps: int
     bed_file: str
+    mean_resistance_deep_N: float  # mean over the last DEEP_BAND_M of the descent: far less noisy than the peak
     extra: dict = field(default_factory=dict)
 
 
@@ -255,7 +256,13 @@ def make_bed(cfg: Config, work: Path, base: str, threads: int, base_count: int, 
     return path
 
 
+#: the band of the downward stroke (ending at full depth) over which the mean resistance is taken
+DEEP_BAND_M = 0.010
+
+
 def run_config(cfg: Config, work: Path, base: str, planters, threads: int, base_count: int, log) -> list[Row]:
+    import numpy as np
+
     from beakplanter import provenance
     from dem_run import metrics as mx
     from dem_run import penetrate as pn
@@ -279,14 +286,16 @@ def run_config(cfg: Config, work: Path, base: str, planters, threads: int, base_
             loop = res.wall_time_s
             cost_file.write_text(json.dumps(dict(wall_s=pt.wall_s, cpu_s=pt.cpu_s, loop_wall_s=loop)))
         c = json.loads(cost_file.read_text())
-        m, _, _ = mx.compute(str(run))
+        m, fd, _ = mx.compute(str(run))
         e = m.extra
+        deep = fd.descending & (fd.depth_m >= fd.depth_m.max() - DEEP_BAND_M)
         rows.append(Row(cfg.name, cfg.group, which, cfg.note, cfg.s, cfg.bin, e["n_particles"], e["dt_s"],
                         m.peak_resistance_N, e["peak_resistance_smoothed_N"], m.depth_at_peak_mm,
                         m.adhered_mass_g["contact"], m.adhered_mass_g["layer"], m.adhered_mass_g["cluster"],
                         c["wall_s"], c["cpu_s"], c["loop_wall_s"], bt.wall_s, bt.cpu_s,
                         e["bed_bulk_density_kg_m3"], e["bed_coordination_number"], e["bed_surface_mm"],
                         e["particles_lost"], e["force_before_contact_N"], e["steps"], bed.name,
+                        float(np.mean(fd.resistance_N[deep])) if np.any(deep) else float("nan"),
                         extra=dict(energy_J=e["energy_J"], max_depth_mm=e["max_depth_mm"],
                                    planter_offset_mm=e["planter_offset_mm"],
                                    adhered_particles_contact=e["adhered_particles_contact"])))
@@ -325,8 +334,8 @@ def replicate_noise(rows: list[dict]) -> dict:
     for p in {r["planter"] for r in rows}:
         reps = [r for r in rows if r["planter"] == p and r["group"] in ("base", "replicate")]
         d = {}
-        for key in ("peak_resistance_N", "adhered_contact_g"):
-            v = [r[key] for r in reps]
+        for key in ("peak_resistance_N", "adhered_contact_g", "mean_resistance_deep_N"):
+            v = [r[key] for r in reps if key in r]
             if len(v) < 2:
                 d[key] = None
                 continue
@@ -346,6 +355,8 @@ def add_errors(rows: list[dict], reference: str) -> None:
             continue
         r["peak_error"] = rel_err(r["peak_resistance_N"], f["peak_resistance_N"])
         r["adhered_error"] = rel_err(r["adhered_contact_g"], f["adhered_contact_g"], ADHERED_FLOOR_G)
+        if "mean_resistance_deep_N" in r and "mean_resistance_deep_N" in f:
+            r["deep_error"] = rel_err(r["mean_resistance_deep_N"], f["mean_resistance_deep_N"])
 
 
 def summarize(rows: list[dict], reference: str, noise: dict, planters=PLANTERS) -> list[dict]:
@@ -372,7 +383,9 @@ def summarize(rows: list[dict], reference: str, noise: dict, planters=PLANTERS) 
         pe = max(r["peak_error"] for r in rs)
         ae = max(r["adhered_error"] for r in rs)
         o = order(rs)
-        out.append(dict(config=c, group=rs[0]["group"], note=rs[0]["note"], planters=len(rs),
+        de = [r["deep_error"] for r in rs if "deep_error" in r]
+        out.append(dict(deep_error=max(de) if de else float("nan"),
+                        config=c, group=rs[0]["group"], note=rs[0]["note"], planters=len(rs),
                         cpu_s=statistics.fmean(r["pen_cpu_s"] for r in rs),
                         wall_s=statistics.fmean(r["pen_wall_s"] for r in rs),
                         bed_cpu_s=rs[0]["bed_cpu_s"], n_particles=rs[0]["n_particles"],
@@ -406,14 +419,14 @@ def analyse(rows: list[dict], reference: str | None = None) -> dict:
 
 def table_md(rows: list[dict]) -> str:
     head = ("| config | planter | particles | peak [N] | depth [mm] | adhered contact / layer / cluster [g] | "
-            "pen. CPU [s] | pen. wall [s] | bed CPU [s] | peak err | adh. err |")
-    lines = [head, "|" + "---|" * 11]
+            "deep mean [N] | pen. CPU [s] | pen. wall [s] | bed CPU [s] | peak err | deep err |")
+    lines = [head, "|" + "---|" * 12]
     for r in rows:
         lines.append(f"| {r['config']} | {r['planter']} | {r['n_particles']} | {r['peak_resistance_N']:.2f} | "
                      f"{r['depth_at_peak_mm']:.1f} | {r['adhered_contact_g']:.1f} / {r['adhered_layer_g']:.1f} / "
-                     f"{r['adhered_cluster_g']:.1f} | {r['pen_cpu_s']:.0f} | {r['pen_wall_s']:.0f} | "
-                     f"{r['bed_cpu_s']:.0f} | {100 * r.get('peak_error', math.nan):.1f} % | "
-                     f"{100 * r.get('adhered_error', math.nan):.1f} % |")
+                     f"{r['adhered_cluster_g']:.1f} | {r.get('mean_resistance_deep_N', math.nan):.2f} | "
+                     f"{r['pen_cpu_s']:.0f} | {r['pen_wall_s']:.0f} | {r['bed_cpu_s']:.0f} | "
+                     f"{100 * r.get('peak_error', math.nan):.1f} % | {100 * r.get('deep_error', math.nan):.1f} % |")
     return "\n".join(lines) + "\n"
 
 

@@ -10,6 +10,7 @@ import math
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from beakplanter.errors import InputError
@@ -160,3 +161,41 @@ def test_one_configuration_end_to_end(tmp_path):
     # a second call reuses bed and run (no new cost)
     again = fid.run_config(cfg, tmp_path, "test", ["conventional"], 1, 30, msgs.append)
     assert again[0].pen_cpu_s == r.pen_cpu_s and again[0].peak_resistance_N == r.peak_resistance_N
+
+
+peer = _load("dem_peer_penetrate")
+
+
+def test_peer_summary_and_bins():
+    depth = np.array([-0.004, -0.001, 0.006, 0.027, 0.047, 0.066, 0.0695])
+    force = np.array([0.02, -0.01, 1.0, 3.0, 8.0, 17.0, 21.0])
+    s = peer.summary(depth, force)
+    assert s["peak_N"] == 21.0 and s["depth_at_peak_mm"] == pytest.approx(69.5)
+    assert s["max_abs_force_before_contact_N"] == pytest.approx(0.02)
+    assert s["binned_N"]["65-70_mm"] == pytest.approx(19.0) and s["binned_N"]["5-10_mm"] == 1.0
+    assert peer.n_down(6.47855e-5) == round(0.075 / 0.1 / 6.47855e-5)
+
+
+def test_peer_down_deck_runs_only_the_descent():
+    deck = peer.DOWN_DECK
+    assert "run ${ndown}" in deck and "mvup" not in deck and "cohesion ${coh}" in deck
+    for var in ("restart", "stl", "zsurf", "gap", "vel", "depth", "dt", "outdir", "xc", "yc"):
+        assert "${" + var + "}" in deck
+
+
+def test_peer_dem_side_on_a_tiny_bed(tmp_path, monkeypatch):
+    """The dem-run half of the cross-check on 40 spheres: the cone moves at the set speed, forces are sampled."""
+    g = np.stack(np.meshgrid(np.arange(4), np.arange(5), np.arange(2), indexing="ij"), -1).reshape(-1, 3)
+    pos = g * 0.0041 + np.array([0.064, 0.062, 0.002])
+    rows = [f"{i + 1} 1 {p[0]} {p[1]} {p[2]} 0 0 0 0.002 0 0 0" for i, p in enumerate(pos)]
+    dump = tmp_path / "bed.dump"
+    dump.write_text("ITEM: TIMESTEP\n0\nITEM: ATOMS id type x y z vx vy vz radius omegax omegay omegaz\n"
+                    + "\n".join(rows) + "\n")
+    monkeypatch.setattr(peer, "GAP", 0.001)
+    monkeypatch.setattr(peer, "DEPTH", 0.004)
+    zs = float(pos[:, 2].max() + 0.002)
+    r = peer.run_dem(tmp_path, dump, zs, "plain", 6.47855e-5)
+    assert r["n_spheres"] == len(pos) and r["steps"] == peer.n_down(6.47855e-5)
+    assert r["max_depth_mm"] == pytest.approx(4.0, abs=0.1)
+    assert r["peak_N"] > 0  # the tip ends 4 mm into a packed layer: it must push
+    assert abs(r["max_abs_force_before_contact_N"]) < 1e-9  # zero before the tip reaches the top

@@ -1,0 +1,292 @@
+"""dem-run against LIGGGHTS on the same cone-penetration scene (issue 6, cross-checks).
+
+The scene of ``shared/peers/REPORT.md`` §6: the 100 mm x 100 mm cone (``shared/peers/meshes/cone_d100_h100.stl``,
+tip down) pushed at 0.1 m/s from 5 mm above the surface to 70 mm below it, into the ``pen20k`` bed (20,000
+spheres, r in 6 bins of 1.625-2.875 mm, 140 x 140 mm steel box), dt = 6.47855e-5 s. Only the downward stroke is
+run: the peak is at full depth (REPORT.md: 21.7 N at 69.7 mm) and the withdrawal would triple the cost.
+
+Same bed: LIGGGHTS settles ``pen20k`` once (``benchmarks/peers/liggghts/settle.in`` through
+``dem_run.bench.settle_with_liggghts``, cached); its restart starts the LIGGGHTS stroke and its dump (positions,
+radii, velocities, angular velocities) is loaded into ``dem_run.engine.Engine`` (``dem_run.bench.bed_from_dump``).
+Same surface (``benchmarks/peers/tools/analyze.py surface``), same start height, speed, depth, force sampling
+(every 10 steps), steel walls and tool with Table 3 soil-steel parameters, Hertz-Mindlin tangential history and
+constant-directional-torque rolling friction in both codes.
+
+Pairs:
+
+* ``plain``: dem-run ``hertz-mindlin`` (γ = 0) against LIGGGHTS ``cohesion off``: the closest like-for-like.
+* ``cohesive``: dem-run EDEM JKR (γ_ss = 4.982, γ_sw = 2.027 J/m², pull-off 3πγR*) against LIGGGHTS ``sjkr`` with
+  k chosen so that its largest attraction equals that pull-off (REPORT.md §3, c = 3: k_ss = 220,719, k_sw =
+  206,060 J/m³). SJKR attracts only while overlapping (no neck, no tension at δ < 0, no hysteresis) and k really
+  depends on R* (matched at the mean radius): only the maximum attraction is the same.
+
+    python benchmarks/dem_peer_penetrate.py [--pairs plain,cohesive] [--work build/dem_peer_penetrate]
+
+Writes ``benchmarks/out/dem_peer_penetrate.json`` (peak, depth at peak, 5 mm binned forces, wall and CPU seconds of
+each run) and ``benchmarks/dem_peer_penetrate.png`` (force against depth). dem-run runs single-threaded, LIGGGHTS
+on one process: timings from a shared 2-core machine, compare them only as a ratio measured in the same call.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import importlib.util
+import json
+import math
+import os
+import resource
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+CONE = Path(os.environ.get("DEM_PEER_CONE", ROOT.parent / "shared" / "peers" / "meshes" / "cone_d100_h100.stl"))
+if not CONE.exists():
+    CONE = Path("/work/shared/peers/meshes/cone_d100_h100.stl")
+OUT_JSON = ROOT / "benchmarks" / "out" / "dem_peer_penetrate.json"
+OUT_PNG = ROOT / "benchmarks" / "dem_peer_penetrate.png"
+SCHEMA = "benchmarks.dem_peer_penetrate/1"
+
+BOX = (0.14, 0.14, 0.35)
+N_SPHERES = 20000
+SPEED = 0.1  # m/s
+DEPTH = 0.070  # m below the surface
+GAP = 0.005  # m above the surface at the start
+SAMPLE = 10  # steps between force samples (LIGGGHTS: fix print 10)
+#: SJKR energy densities [J/m^3] whose largest attraction equals the EDEM-JKR pull-off 3 pi gamma R* at the mean
+#: radius (REPORT.md section 3, c = 3), so the cohesive pair has the same pull-off in both codes
+K_SS, K_SW = 220719.0, 206060.0
+
+DOWN_DECK = """# written by benchmarks/dem_peer_penetrate.py: shared/peers/liggghts/penetrate.in, downward stroke only
+atom_style    granular
+atom_modify   map array
+boundary      f f f
+processors    * * 1
+newton        off
+communicate   single vel yes
+units         si
+read_restart  ${restart}
+neighbor      0.0015 bin
+neigh_modify  delay 0
+include       materials.in
+timestep      ${dt}
+fix           gravi all gravity 9.81 vector 0.0 0.0 -1.0
+include       walls.in
+variable z0 equal ${zsurf}+${gap}
+fix tool all mesh/surface/stress file ${stl} type 2 move ${xc} ${yc} ${z0} stress on reference_point ${xc} ${yc} ${z0}
+fix wtool all wall/gran model hertz tangential history cohesion ${coh} rolling_friction ${rf} mesh n_meshes 1 """ \
+    """meshes tool store_force yes
+fix integr all nve/sphere
+variable t    equal step*dt
+variable fx   equal f_tool[1]
+variable fy   equal f_tool[2]
+variable fz   equal f_tool[3]
+variable ztip equal f_tool[9]
+variable dep  equal ${zsurf}-f_tool[9]
+fix frec all print 10 "${t} ${ztip} ${dep} ${fx} ${fy} ${fz}" file ${outdir}/force.txt screen no title """ \
+    """"# t[s] z_tip[m] depth[m] Fx[N] Fy[N] Fz[N]"
+thermo_style  custom step atoms ke v_ztip v_fz cpu
+thermo        1000
+thermo_modify lost ignore norm no
+variable ndown equal round((${gap}+${depth})/${vel}/${dt})
+fix mvdown all move/mesh mesh tool linear 0. 0. -${vel}
+run ${ndown}
+print "PEN_DONE"
+"""
+
+
+def _load_analyze():
+    path = ROOT / "benchmarks" / "peers" / "tools" / "analyze.py"
+    spec = importlib.util.spec_from_file_location("peer_analyze", path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["peer_analyze"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def n_down(dt: float) -> int:
+    return int(round((GAP + DEPTH) / SPEED / dt))
+
+
+@contextlib.contextmanager
+def cost(out: dict, children: bool = False):
+    who = resource.RUSAGE_CHILDREN if children else resource.RUSAGE_SELF
+    r0, w0 = resource.getrusage(who), time.perf_counter()
+    try:
+        yield
+    finally:
+        r1 = resource.getrusage(who)
+        out["wall_s"] = time.perf_counter() - w0
+        out["cpu_s"] = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+
+
+def bench_scene():
+    from dem_run import bench
+
+    return bench.Scene("pen20k", "bed", N_SPHERES, BOX, 0, settle_steps=14000, fill=0.30)
+
+
+def settled_bed(work: Path) -> tuple[Path, Path, float, dict]:
+    """(restart, dump, surface z [m], settle cost) of the LIGGGHTS pen20k bed (settled once, cached)."""
+    from dem_run import bench
+
+    paths = bench._bed_paths(work, "pen20k")
+    c = {}
+    if not (paths["restart"].exists() and paths["dump"].exists()):
+        with cost(c, children=True):
+            bench.settle_with_liggghts(bench_scene(), work)
+        (work / "pen20k.settle_cost.json").write_text(json.dumps(c))
+    elif (work / "pen20k.settle_cost.json").exists():
+        c = json.loads((work / "pen20k.settle_cost.json").read_text())
+    zs = float(_load_analyze().surface(str(paths["dump"]))[0])
+    return paths["restart"], paths["dump"], zs, c
+
+
+def binned(depth_m: np.ndarray, force: np.ndarray, edges_mm=(5, 10, 25, 30, 45, 50, 65, 70)) -> dict:
+    """Mean force in the 5 mm bins around 10, 30, 50 and 65-70 mm (REPORT.md's table)."""
+    d = depth_m * 1e3
+    out = {}
+    for lo, hi in zip(edges_mm[::2], edges_mm[1::2], strict=True):
+        sel = (d >= lo) & (d < hi)
+        out[f"{lo}-{hi}_mm"] = float(np.mean(force[sel])) if np.any(sel) else float("nan")
+    return out
+
+
+def summary(depth_m: np.ndarray, force: np.ndarray) -> dict:
+    i = int(np.argmax(force))
+    pre = force[depth_m < 0]
+    return dict(peak_N=float(force[i]), depth_at_peak_mm=float(depth_m[i] * 1e3),
+                max_depth_mm=float(depth_m.max() * 1e3), binned_N=binned(depth_m, force),
+                max_abs_force_before_contact_N=float(np.max(np.abs(pre))) if len(pre) else float("nan"))
+
+
+def run_liggghts(work: Path, restart: Path, zs: float, pair: str, dt: float) -> dict:
+    from dem_run import bench
+
+    out = work / f"lig_{pair}"
+    out.mkdir(exist_ok=True)
+    deck = work / "penetrate_down.in"
+    deck.write_text(DOWN_DECK)
+    coh = "off" if pair == "plain" else "sjkr"
+    var = dict(restart=restart, Lx=BOX[0], Ly=BOX[1], stl=CONE,
+               xc=BOX[0] / 2, yc=BOX[1] / 2, zsurf=f"{zs:.6f}", depth=DEPTH, vel=SPEED,
+               gap=GAP, kss=K_SS, ksw=K_SW, coh=coh, rf="cdt", dt=dt, outdir=out)
+    c = {}
+    with cost(c, children=True):
+        text, _, _ = bench.run_liggghts(str(deck), var, 1, out / "log.lammps")
+    loops = bench.parse_loop_times(text)
+    f = np.loadtxt(out / "force.txt", comments="#", ndmin=2)
+    res = summary(f[:, 2], f[:, 5])
+    res.update(code="liggghts", pair=pair, model=f"hertz + history + cdt, cohesion {coh}", steps=n_down(dt),
+               loop_s=sum(x[0] for x in loops), **c)
+    np.savetxt(work / f"curve_liggghts_{pair}.txt", f[:, [2, 5]], header="depth_m Fz_N")
+    return res
+
+
+def run_dem(work: Path, dump: Path, zs: float, pair: str, dt: float, threads: int = 1) -> dict:
+    import trimesh
+
+    from dem_run import bench
+
+    scene = dataclasses.replace(bench_scene(), contact="hertz-mindlin" if pair == "plain" else "edem-jkr")
+    bed = bench.bed_from_dump(dump, scene)
+    m = trimesh.load(CONE, file_type="stl", force="mesh", process=True)
+    verts = np.asarray(m.vertices, float)
+    tip0 = verts[np.argmin(verts[:, 2])]
+    z0 = zs + GAP
+    verts = verts - tip0 + np.array([BOX[0] / 2, BOX[1] / 2, z0])
+    mesh = (verts, np.asarray(m.faces, np.int64), 1, [0.0], [[0.0, 0.0, -SPEED]])
+    eng = bench.make_engine(scene, bed, threads=threads, meshes=[mesh])
+    steps = n_down(dt)
+    depth, force = [], []
+    c = {}
+    with cost(c):
+        while eng.step < steps:
+            eng.run(min(SAMPLE, steps - eng.step))
+            depth.append(zs - (z0 + eng.mesh_offset(0)[2]))
+            force.append(eng.mesh_force(0)[2])
+    depth, force = np.asarray(depth), np.asarray(force)
+    res = summary(depth, force)
+    res.update(code="dem-run", pair=pair, model=f"{scene.contact} + CDT rolling (Table 3)", steps=steps,
+               n_spheres=int(eng.n_spheres), **c)
+    np.savetxt(work / f"curve_demrun_{pair}.txt", np.column_stack([depth, force]), header="depth_m Fz_N")
+    return res
+
+
+def chart(work: Path, results: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    style = {("dem-run", "plain"): ("C0", "-"), ("liggghts", "plain"): ("C1", "-"),
+             ("dem-run", "cohesive"): ("C0", "--"), ("liggghts", "cohesive"): ("C1", "--")}
+    for r in results:
+        name = "demrun" if r["code"] == "dem-run" else "liggghts"
+        f = np.loadtxt(work / f"curve_{name}_{r['pair']}.txt", ndmin=2)
+        col, ls = style[(r["code"], r["pair"])]
+        ax.plot(f[:, 0] * 1e3, f[:, 1], ls, color=col, lw=0.8,
+                label=f"{r['code']} {r['pair']}: peak {r['peak_N']:.1f} N at {r['depth_at_peak_mm']:.0f} mm")
+    ax.axhline(0, color="k", lw=0.4)
+    ax.set_xlabel("cone tip depth below the surface [mm]")
+    ax.set_ylabel("F_z on the cone [N]")
+    ax.set_title("cone penetration, same 20k-sphere bed: dem-run vs LIGGGHTS 3.8", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+    tmp.replace(path)
+
+
+def main(argv=None):
+    from beakplanter.atomic import atomic_open
+    from dem_run import bench
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--work", type=Path, default=ROOT / "build" / "dem_peer_penetrate")
+    ap.add_argument("--pairs", default="plain,cohesive")
+    ap.add_argument("--codes", default="liggghts,dem-run")
+    ap.add_argument("--out", type=Path, default=OUT_JSON)
+    ap.add_argument("--png", type=Path, default=OUT_PNG)
+    a = ap.parse_args(argv)
+    os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
+    if not bench.liggghts_available():
+        print("LIGGGHTS is not installed (apt-get install liggghts); nothing to compare", file=sys.stderr)
+        return 1
+    a.work.mkdir(parents=True, exist_ok=True)
+    restart, dump, zs, settle_cost = settled_bed(a.work)
+    print(f"pen20k bed: surface {zs * 1e3:.1f} mm (settled by LIGGGHTS, {settle_cost})", flush=True)
+    old = {}
+    if a.out.exists():
+        with contextlib.suppress(ValueError, KeyError):
+            old = {(r["code"], r["pair"]): r for r in json.loads(a.out.read_text())["results"]}
+    for pair in a.pairs.split(","):
+        for code in a.codes.split(","):
+            r = run_liggghts(a.work, restart, zs, pair, bench.DT) if code == "liggghts" else \
+                run_dem(a.work, dump, zs, pair, bench.DT)
+            old[(code, pair)] = r
+            print(json.dumps(r), flush=True)
+            results = list(old.values())
+            doc = dict(schema=SCHEMA, bed=dict(name="pen20k", spheres=N_SPHERES, box_m=BOX, surface_m=zs,
+                                               settle_cost=settle_cost),
+                       cone=str(CONE), speed_m_s=SPEED, depth_m=DEPTH, gap_m=GAP, dt_s=bench.DT,
+                       sjkr_k=dict(soil_soil=K_SS, soil_steel=K_SW), results=results,
+                       updated=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+            a.out.parent.mkdir(parents=True, exist_ok=True)
+            with atomic_open(a.out, "w") as fh:
+                json.dump(doc, fh, indent=1)
+            chart(a.work, results, a.png)
+    for r in old.values():
+        print(f"{r['code']:8s} {r['pair']:8s} peak {r['peak_N']:6.2f} N at {r['depth_at_peak_mm']:5.1f} mm  "
+              f"wall {r['wall_s']:6.0f} s  CPU {r['cpu_s']:6.0f} s")
+    return 0 if all(math.isfinite(r["peak_N"]) for r in old.values()) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

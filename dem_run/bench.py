@@ -56,6 +56,9 @@ SCHEMA = "dem_run.bench/1"
 # LIGGGHTS' settled SJKR beds hold overlaps of 7 % (median) to 17 % (max) of the smaller radius (E = 4 MPa soil under
 # a 40-90 mm column): the engine's default 10 % watch would stop at step 1, so the benchmark watches at 30 %.
 WATCH_OVERLAP = 0.3
+# internal Morton re-ordering every this many steps (EngineConfig.sort_interval, where the engine has it): the
+# benchmark measures the engine as designed, not its (off) default; DEM_BENCH_SORT_INTERVAL overrides, 0 = off
+SORT_INTERVAL = 1000
 
 
 @dataclass(frozen=True)
@@ -413,6 +416,10 @@ def engine_bodies(scene: Scene, bed: Bed) -> dict:
                 body_template=np.zeros(nb, np.int64), templates=[t], body_material=np.zeros(nb, np.int64))
 
 
+def sort_interval() -> int:
+    return int(os.environ.get("DEM_BENCH_SORT_INTERVAL", SORT_INTERVAL))
+
+
 def make_engine(scene: Scene, bed: Bed, threads: int | None = None, order: str = "as-given", meshes=()):
     """An Engine for the scene: the bed's bodies, five steel walls (floor and sides; open top), dt, skin.
 
@@ -427,9 +434,12 @@ def make_engine(scene: Scene, bed: Bed, threads: int | None = None, order: str =
         perm = morton_order(kw["body_pos"], 2.0 * SKIN + 2 * max(RADIUS_BINS))
         for k in ("body_pos", "body_vel", "body_omega", "body_scale", "body_template", "body_material"):
             kw[k] = kw[k][perm]
+    extra = {}
+    if "sort_interval" in {f.name for f in dataclasses.fields(EngineConfig)}:
+        extra["sort_interval"] = sort_interval()
     cfg = EngineConfig(dt=DT, domain_lo=(-0.02, -0.02, -0.02), domain_hi=(lx + 0.02, ly + 0.02, lz + 0.5),
                        integrator="euler", contact=scene.contact, friction_limit="edem", skin=SKIN, threads=threads,
-                       watch_overlap=WATCH_OVERLAP)
+                       watch_overlap=WATCH_OVERLAP, **extra)
     steel = 1
     planes = [((0, 0, 0), (0, 0, 1), steel), ((0, 0, 0), (1, 0, 0), steel), ((lx, 0, 0), (-1, 0, 0), steel),
               ((0, 0, 0), (0, 1, 0), steel), ((0, ly, 0), (0, -1, 0), steel)]
@@ -576,6 +586,7 @@ def measure_dem(scene: Scene, threads: int | None, steps: int | None = None, bed
                      first_step_s=first, bed_source=bed.source, contact=scene.contact,
                      extra=dict(pairs_in_list=int(eng.nbr_ptr[-1]), kinetic_energy_J=eng.kinetic_energy(),
                                 order=order, since_start_s=ready, cpu_s=cpu, relax_steps=int(relax),
+                                sort_interval=int(getattr(eng.cfg, "sort_interval", 0)),
                                 cpu_share=cpu / wall / max(nthreads, 1) if wall > 0 else None))
 
 

@@ -284,7 +284,8 @@ def headline(verify_json):
     click.echo(f"report: {report}")
     for resp, r in ver["responses"].items():
         click.echo(f"  {resp}: conventional {_f(r.get('reference'), 2)}, optimum {_f(r['simulated'], 2)} "
-                   f"(predicted {_f(r['predicted'], 2)}), reduction {_f(r.get('reduction_pct'), 1)} %")
+                   f"(predicted {_f(r['predicted'], 2)}), reduction "
+                   + ("n/a" if r.get("reduction_pct") is None else f"{_f(r['reduction_pct'], 1)} %"))
 
 
 if __name__ == "__main__":

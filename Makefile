@@ -4,6 +4,10 @@ SHELL := bash
 .DELETE_ON_ERROR:
 .SECONDARY:
 MAKEFLAGS += --no-builtin-rules
+# Run as many recipes at once as there are cores, unless the caller chose (make -jN).
+ifeq ($(filter -j%,$(MAKEFLAGS)),)
+MAKEFLAGS += -j$(shell nproc)
+endif
 
 PYTHON ?= python3
 VENV ?= .venv

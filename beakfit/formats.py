@@ -22,7 +22,7 @@ import numpy as np
 
 from beakplanter.atomic import atomic_open
 from beakplanter.errors import InputError
-from beakplanter.provenance import check_schema
+from beakplanter.provenance import read_tagged_json
 
 FIT_SCHEMA = "beakfit.fit/1"
 TRUTH_SCHEMA = "beakfit.truth/1"
@@ -155,16 +155,7 @@ def _nan(v) -> float:
 
 def read_fit(path: str | os.PathLike) -> GaussFit:
     """Read a ``beakfit.fit/1`` JSON file written by :func:`write_fit`."""
-    try:
-        with open(path, encoding="utf-8") as fh:
-            doc = json.load(fh)
-    except FileNotFoundError as exc:
-        raise InputError(f"{path}: no such fit file; run 'beakfit fit CONTOUR.csv -o {path}'") from exc
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno}); regenerate it") from exc
-    if not isinstance(doc, dict):
-        raise InputError(f"{path}: expected a JSON object with schema {FIT_SCHEMA!r}")
-    check_schema(doc.get("schema"), FIT_SCHEMA, str(path))
+    doc = read_tagged_json(path, FIT_SCHEMA, f"run 'beakfit fit CONTOUR.csv -o {path}'", what="fit")
     try:
         terms = [GaussTerm(float(t["a"]), float(t["b"]), float(t["c"])) for t in doc["terms"]]
         fit = GaussFit(
@@ -313,13 +304,7 @@ def write_truth(path: str | os.PathLike, truth: dict, provenance: dict) -> None:
 
 
 def read_truth(path: str | os.PathLike) -> dict:
-    try:
-        with open(path, encoding="utf-8") as fh:
-            doc = json.load(fh)
-    except FileNotFoundError as exc:
-        raise InputError(f"{path}: no such truth file; run 'beakfit synth ... --truth {path}'") from exc
-    check_schema(doc.get("schema"), TRUTH_SCHEMA, str(path))
-    return doc
+    return read_tagged_json(path, TRUTH_SCHEMA, f"run 'beakfit synth ... --truth {path}'", what="truth")
 
 
 def _jsonable(obj):

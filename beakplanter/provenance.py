@@ -9,7 +9,7 @@ import sys
 from collections.abc import Iterable
 
 from beakplanter import __version__
-from beakplanter.errors import SchemaError
+from beakplanter.errors import InputError, SchemaError
 
 
 def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
@@ -71,3 +71,28 @@ def check_schema(found: object, expected: str, where: str) -> int:
             f"use a beakplanter release that writes {found!r}"
         )
     return int(found_minor) if found_minor.isdigit() else 0
+
+
+def read_tagged_json(path: str | os.PathLike, schema: str, hint: str, what: str | None = None) -> dict:
+    """Load a JSON object and check its ``"schema"`` tag against ``schema`` (see :func:`check_schema`).
+
+    ``hint`` says how to make the file (``"run 'doe fit ...'"``) and ends the message when it is missing or
+    unreadable; ``what`` names the kind of file in that message (``"no such fit file"``).
+    """
+    import json
+
+    kind = f"{what} file" if what else "file"
+    try:
+        with open(path, encoding="utf-8") as fh:
+            doc = json.load(fh)
+    except FileNotFoundError as exc:
+        raise InputError(f"{path}: no such {kind}; {hint}") from exc
+    except IsADirectoryError as exc:
+        raise InputError(f"{path}: is a folder, not a {kind}; {hint}") from exc
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        where = f" ({exc.msg} at line {exc.lineno})" if isinstance(exc, json.JSONDecodeError) else ""
+        raise InputError(f"{path}: not valid JSON{where}; regenerate it ({hint})") from exc
+    if not isinstance(doc, dict):
+        raise InputError(f"{path}: expected a JSON object with schema {schema!r}")
+    check_schema(doc.get("schema"), schema, str(path))
+    return doc

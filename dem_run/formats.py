@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 from beakplanter.atomic import atomic_open
 from beakplanter.errors import InputError
-from beakplanter.provenance import check_schema
+from beakplanter.provenance import read_tagged_json
 
 METRICS_SCHEMA = "dem_run.metrics/1"
 
@@ -53,16 +53,7 @@ def write_metrics(path: str | os.PathLike, metrics: Metrics, provenance: dict) -
 
 
 def read_metrics(path: str | os.PathLike) -> Metrics:
-    try:
-        with open(path, encoding="utf-8") as fh:
-            doc = json.load(fh)
-    except FileNotFoundError as exc:
-        raise InputError(f"{path}: no such metrics file; run 'dem-run metrics RUN.h5 -o {path}'") from exc
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno}); regenerate it") from exc
-    if not isinstance(doc, dict):
-        raise InputError(f"{path}: expected a JSON object with schema {METRICS_SCHEMA!r}")
-    check_schema(doc.get("schema"), METRICS_SCHEMA, str(path))
+    doc = read_tagged_json(path, METRICS_SCHEMA, f"run 'dem-run metrics RUN.h5 -o {path}'", what="metrics")
     try:
         peak = float(doc.pop("peak_resistance_N"))
         depth = float(doc.pop("depth_at_peak_mm"))

@@ -29,7 +29,7 @@ from scipy import stats
 
 from beakplanter.atomic import atomic_open
 from beakplanter.errors import InputError
-from beakplanter.provenance import check_schema
+from beakplanter.provenance import check_schema, read_tagged_json
 
 FACTORS_SCHEMA = "doe.factors/1"
 EFFECTS_SCHEMA = "doe.effects/1"
@@ -489,17 +489,7 @@ def _json_default(obj):
 
 
 def _load_json(path, schema: str, hint: str) -> dict:
-    try:
-        with open(path, encoding="utf-8") as fh:
-            doc = json.load(fh)
-    except FileNotFoundError as exc:
-        raise InputError(f"{path}: no such file; {hint}") from exc
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno}); regenerate it") from exc
-    if not isinstance(doc, dict):
-        raise InputError(f"{path}: expected a JSON object with schema {schema!r}")
-    check_schema(doc.get("schema"), schema, str(path))
-    return doc
+    return read_tagged_json(path, schema, hint)
 
 
 def read_effects(path: str | os.PathLike) -> dict:

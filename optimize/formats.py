@@ -26,7 +26,7 @@ import numpy as np
 
 from beakplanter.atomic import atomic_open
 from beakplanter.errors import InputError
-from beakplanter.provenance import check_schema
+from beakplanter.provenance import read_tagged_json
 
 OPTIMUM_SCHEMA = "optimize.optimum/1"
 VERIFY_SCHEMA = "optimize.verify/1"
@@ -109,17 +109,7 @@ def _dump(path, doc: dict) -> None:
 
 
 def _load(path, schema: str, what: str, how: str) -> dict:
-    try:
-        with open(path, encoding="utf-8") as fh:
-            doc = json.load(fh)
-    except FileNotFoundError as exc:
-        raise InputError(f"{path}: no such {what} file; {how}") from exc
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{path}: not valid JSON ({exc.msg} at line {exc.lineno}); regenerate it ({how})") from exc
-    if not isinstance(doc, dict):
-        raise InputError(f"{path}: expected a JSON object with schema {schema!r}")
-    check_schema(doc.get("schema"), schema, str(path))
-    return doc
+    return read_tagged_json(path, schema, how, what=what)
 
 
 def write_optimum(path: str | os.PathLike, opt: Optimum, provenance: dict) -> None:

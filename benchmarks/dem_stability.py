@@ -108,7 +108,7 @@ def main(argv=None):
                 for f in fracs:
                     val, msg = fn(f, integ, armed)
                     rows.append((f, val, msg))
-                    short = msg.split(": ")[-1][:70] if msg else ""
+                    short = msg.split("): ", 1)[-1].split("; reduce")[0][:70] if msg else ""
                     print(f"{case:11s} {integ:14s} watch={'on ' if armed else 'off'} dt/T_R={f:5.2f} "
                           f"value={'-' if val is None else f'{val:.6g}'} {short}")
                 res[(case, integ, armed)] = rows

@@ -147,7 +147,7 @@ def test_run_with_a_moving_mesh_and_extra_wall(tmp_path):
         '\n[[walls]]\npoint_mm = [0.0, 0.0, 0.0]\nnormal = [0.0, 0.0, 1.0]\nmaterial = "steel"\n'
         '\n[[meshes]]\nfile = "cone.stl"\nposition_mm = [0.0, 0.0, 150.0]\n'
         'motion_times_s = [0.0, 0.01]\nmotion_velocity_m_s = [[0.0, 0.0, -0.5], [0.0, 0.0, -0.5]]\n')
-    text = text.replace("count = 400", "count = 30").replace("duration_s = 0.05", "duration_s = 0.01")
+    text = text.replace("count = 500", "count = 30").replace("duration_s = 0.05", "duration_s = 0.01")
     scene = tmp_path / "s.toml"
     scene.write_text(text)
     out = tmp_path / "r.h5"

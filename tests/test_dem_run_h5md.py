@@ -56,12 +56,12 @@ def test_layout_is_h5md_1_1(tmp_path):
         assert f["particles/spheres/position/value"].shape == (3, 7, 3)
         assert list(f["particles/spheres/species"][()]) == [0, 1, 1, 2, 2, 2, 0]
         assert f["observables/planter_force/value"].shape == (3, 3)
-        assert f["parameters"].attrs["particles.count"] == 400
+        assert f["parameters"].attrs["particles.count"] == 500
         assert f["parameters"].attrs["seed"] == 3
         assert json.loads(f["parameters"].attrs["scene_json"])["scene"]["name"] == "test"
     data = h5md.open_run(p)
     assert data.schema == h5md.RUN_SCHEMA
-    assert data.scene["particles"]["count"] == 400
+    assert data.scene["particles"]["count"] == 500
     np.testing.assert_array_equal(data.observables["planter_force"][2][:, 2], [0, 1, 2])
     fr = data.frame(-1)
     assert fr["time"] == pytest.approx(2e-3) and fr["pos"][0, 0] == 2.0 and fr["sphere_pos"].shape == (7, 3)

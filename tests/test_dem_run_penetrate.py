@@ -64,14 +64,12 @@ def test_stl_in_micrometres_refused(tmp_path):
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
-    import trimesh
 
     d = tmp_path_factory.mktemp("pen")
     bed = d / "bed.h5"
     code, _, err = make_tiny_bed(bed, extra=STROKE)
     assert code == 0, err
-    stl = d / "cone.stl"
-    trimesh.creation.cone(30.0, 120.0, sections=24).export(stl)
+    stl = _planter_cone(d / "cone.stl", 30.0, 120.0)
     out = d / "run.h5"
     code, _, err = invoke(cli, "dem-run", ["-q", "penetrate", str(bed), str(stl), "-o", str(out), "--run-id",
                                            "bbd_3", "--seed", "2", "--offset-seed"])
@@ -151,7 +149,6 @@ def test_warm_command():
 
 
 def test_half_model_bed_and_penetration(tmp_path):
-    import trimesh
 
     bed = tmp_path / "half.h5"
     code, _, err = make_tiny_bed(bed, extra=[*STROKE, "bin.half_model=true", "particles.count=25"])
@@ -159,11 +156,7 @@ def test_half_model_bed_and_penetration(tmp_path):
     scene, summary, arrays, data = pn.bd.read_bed(bed)
     assert scene.bin.half_model and "symmetry" in data.parameters["planes"]
     assert np.all(arrays["body/pos"][:, 0] > 0)  # nothing crossed the symmetry wall
-    cone = trimesh.creation.cone(30.0, 120.0, sections=24)
-    cone.apply_transform(trimesh.transformations.rotation_matrix(np.pi, [1, 0, 0]))
-    cone.apply_translation([0.0, 0.0, 120.0])
-    stl = tmp_path / "cone.stl"
-    cone.export(stl)
+    stl = _planter_cone(tmp_path / "cone.stl", 30.0, 120.0)
     out = tmp_path / "run.h5"
     code, _, err = invoke(cli, "dem-run", ["-q", "penetrate", str(bed), str(stl), "-o", str(out)])
     assert code == 0, err

@@ -80,12 +80,10 @@ def test_failure_leaves_no_output(tmp_path, monkeypatch):
 
 
 def test_bed_and_penetration_resume_bit_identical(tmp_path, monkeypatch):
-    import trimesh
-
     from dem_run import bed as bd
     from dem_run import penetrate as pn
     from tests.test_dem_run_bed import TINY
-    from tests.test_dem_run_penetrate import STROKE
+    from tests.test_dem_run_penetrate import STROKE, _planter_cone
 
     sets = [*TINY, *STROKE]
     full = tmp_path / "full_bed.h5"
@@ -108,8 +106,7 @@ def test_bed_and_penetration_resume_bit_identical(tmp_path, monkeypatch):
     for name in a:
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
 
-    stl = tmp_path / "cone.stl"
-    trimesh.creation.cone(30.0, 120.0, sections=24).export(stl)
+    stl = _planter_cone(tmp_path / "cone.stl", 30.0, 120.0)
     pfull = tmp_path / "pen_full.h5"
     pn.penetrate(str(full), str(stl), str(pfull), provenance={})
     pcut = tmp_path / "pen_cut.h5"

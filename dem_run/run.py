@@ -241,7 +241,8 @@ def make_engine(setup: Setup, bodies: dict, threads: int | None = None):
                        friction_limit=s.solver.friction_limit,
                        skin=s.solver.skin * s.particles.radius_range_m[0],
                        threads=threads if threads else (s.solver.threads or None),
-                       watch_overlap=s.solver.watch_overlap)
+                       watch_overlap=s.solver.watch_overlap,
+                       sort_interval=None if s.solver.sort_interval < 0 else s.solver.sort_interval)
     nb = len(bodies["pos"])
     soil = pa.index(s.particles.material)
     return Engine(cfg, pairs, body_pos=bodies["pos"], body_quat=bodies["quat"], body_vel=bodies.get("vel"),

@@ -124,6 +124,7 @@ class SolverSpec:
     friction_limit: str = _opt("edem", choices=FRICTION_LIMITS)
     skin: float = _opt(0.5, lo=0, lo_open=True, hi=5, doc="Verlet skin as a fraction of the largest radius")
     threads: int = _opt(0, lo=0, hi=1024, doc="kernel threads (0 = numba's default)")
+    sort_interval: int = _opt(-1, lo=-1, doc="Morton re-ordering every N steps (0 never, -1 the engine's choice)")
     watch_overlap: float = _opt(0.5, lo=0, lo_open=True, hi=1, doc="stop if an overlap exceeds this × r")
     duration_s: float = _opt(0.1, lo=0, lo_open=True, doc="simulated time of 'dem-run run' [s]")
 

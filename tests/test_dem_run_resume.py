@@ -41,15 +41,17 @@ def _interrupting(monkeypatch, at_step):
     monkeypatch.setattr(rn.FixedDuration, "after", after)
 
 
-def test_resume_is_bit_identical(tmp_path, monkeypatch):
+@pytest.mark.parametrize("sort", ["solver.sort_interval=0", "solver.sort_interval=7"])
+def test_resume_is_bit_identical(tmp_path, monkeypatch, sort):
+    sets = [*SMALL, sort]
     full = tmp_path / "full.h5"
-    code, _, err = invoke(cli, "dem-run", ["-q", "run", "test", "-o", str(full), *sum([["--set", s] for s in SMALL],
+    code, _, err = invoke(cli, "dem-run", ["-q", "run", "test", "-o", str(full), *sum([["--set", s] for s in sets],
                                                                                      [])])
     assert code == 0, err
     cut = tmp_path / "cut.h5"
     _interrupting(monkeypatch, at_step=27)
     with pytest.raises(Killed):
-        rn.run_scene("test", str(cut), seed=0, overrides=SMALL, provenance={"tool": "test"})
+        rn.run_scene("test", str(cut), seed=0, overrides=sets, provenance={"tool": "test"})
     assert not cut.exists()
     assert rn.work_path(cut).exists()
     code, _, err = invoke(cli, "dem-run", ["-q", "run", "--resume", str(cut)])

@@ -162,7 +162,9 @@ class EngineConfig:
     ``sort_interval``: every this many steps (0: never) the bodies are re-ordered internally along a Morton curve
     of their cells, so that neighbours sit close in memory. All query methods (``bodies()``, ``spheres()``,
     ``contact_pairs()``, ``bodies_touching_mesh()``, ``omega()``) keep the caller's numbering; the raw state
-    arrays (``eng.x``, ``eng.v``, ...) are then in the internal order.
+    arrays (``eng.x``, ``eng.v``, ...) are then in the internal order. None (default): ``Engine.SORT_INTERVAL``
+    (1000) for systems of at least ``Engine.SORT_MIN_SPHERES`` spheres, 0 (caller's order throughout) below, where
+    the whole state fits in the caches and re-ordering gains nothing (~30 % less CPU on a 20k bed).
     """
 
     dt: float
@@ -177,7 +179,7 @@ class EngineConfig:
     watch_overlap: float = 0.1
     check_interval: int = 50
     energy_factor: float = 10.0
-    sort_interval: int = 0
+    sort_interval: int | None = None
 
     def validate(self):
         if not (self.dt > 0 and math.isfinite(self.dt)):
@@ -193,7 +195,7 @@ class EngineConfig:
             raise InputError("solver: skin must be > 0")
         if not self.watch_overlap > 0:
             raise InputError("solver: watch_overlap must be > 0")
-        if int(self.sort_interval) < 0:
+        if self.sort_interval is not None and int(self.sort_interval) < 0:
             raise InputError("solver: sort_interval must be >= 0 (0: never re-order)")
 
 
@@ -249,6 +251,9 @@ class Engine:
 
     #: below this many spheres the kernels run on one thread
     PARALLEL_MIN_SPHERES = 4000
+    # sort_interval=None: Morton re-ordering every SORT_INTERVAL steps from this many spheres on
+    SORT_MIN_SPHERES = 4000
+    SORT_INTERVAL = 1000
     _last_sort = -1
 
     def __init__(self, cfg: EngineConfig, pairs: PairTable, *, body_pos, body_quat=None, body_vel=None,
@@ -467,7 +472,7 @@ class Engine:
         # small systems: a parallel region costs more than it saves (and oversubscribed machines make it worse)
         if self.n_spheres < self.PARALLEL_MIN_SPHERES:
             numba.set_num_threads(1)
-        interval = int(self.cfg.sort_interval)
+        interval = self.sort_interval_steps()
         try:
             while done < n_steps:
                 chunk = n_steps - done
@@ -490,6 +495,12 @@ class Engine:
                 self._raise(status, info)
         finally:
             numba.set_num_threads(prev_threads)
+
+    def sort_interval_steps(self) -> int:
+        """The re-ordering interval in effect (``EngineConfig.sort_interval``, None resolved by system size)."""
+        if self.cfg.sort_interval is None:
+            return self.SORT_INTERVAL if self.n_spheres >= self.SORT_MIN_SPHERES else 0
+        return int(self.cfg.sort_interval)
 
     def _morton_sort(self):
         """Re-order the bodies along a Morton (Z-order) curve of cells of twice the largest sphere radius."""

@@ -92,11 +92,11 @@ $(B)/bbd/results.csv: $(B)/bbd/design.csv $(BBD_RUNS:%=$(B)/bbd/run/%/metrics.js
 	$(BIN)/doe collect $^ -o $@
 
 $(B)/bbd/model_Y1.json $(B)/bbd/anova_Y1.md &: $(B)/bbd/results.csv
-	$(BIN)/doe fit $< --response Y1 --model $(MODEL_Y1) -o $(B)/bbd/model_Y1.json --report $(B)/bbd/anova_Y1.md \
+	$(BIN)/doe fit $< --response Y1 --model $(MODEL_Y1) --allow-constant -o $(B)/bbd/model_Y1.json --report $(B)/bbd/anova_Y1.md \
 	  --plots $(B)/bbd/plots_Y1
 
 $(B)/bbd/model_Y2.json $(B)/bbd/anova_Y2.md &: $(B)/bbd/results.csv
-	$(BIN)/doe fit $< --response Y2 --model $(MODEL_Y2) -o $(B)/bbd/model_Y2.json --report $(B)/bbd/anova_Y2.md \
+	$(BIN)/doe fit $< --response Y2 --model $(MODEL_Y2) --allow-constant -o $(B)/bbd/model_Y2.json --report $(B)/bbd/anova_Y2.md \
 	  --plots $(B)/bbd/plots_Y2
 
 # -- stage 4: optimum, verification and the comparison planters (Table 9, Figs. 10-11) ----------------------------

@@ -449,3 +449,41 @@ def model_document(fit: Fit) -> dict:
         "notices": fit.notices,
     }
     return clean_json(doc)
+
+
+def constant_model_document(table: DesignTable, response: str, alpha: float = 0.05) -> dict:
+    """The ``doe.model/1`` body for a response that is the same in every run (``doe fit --allow-constant``).
+
+    There is nothing to fit: the model is that constant (term ``Intercept`` only, zero residual). The ANOVA
+    statistics are undefined and written as null, and a notice says why, so that a workflow can go on and
+    ``optimize`` can recognise a response that cannot steer the optimum.
+    """
+    col, y = _design_y(table, response)
+    n = len(y)
+    value = float(y[0])
+    alias = {v: k for k, v in ALIASES.items()}.get(col)
+    notice = (f"{col} is {value:g} in every one of the {n} runs: there is nothing to model, so the model is that "
+              f"constant and no ANOVA is possible")
+    return {
+        "response": col,
+        **({"response_alias": alias} if alias else {}),
+        "model": "constant",
+        "factors": {k: {"low": lo, "high": hi} for k, (lo, hi) in table.factors.items()},
+        "fixed": dict(table.fixed),
+        "terms": ["Intercept"],
+        "alpha": alpha,
+        "n_runs": n,
+        "anova": {"model": {"df": 0, "ss": 0.0, "ms": None, "F": None, "p": None},
+                  "residual": {"df": n - 1, "ss": 0.0, "ms": 0.0, "F": None, "p": None},
+                  "total": {"df": n - 1, "ss": 0.0, "ms": None, "F": None, "p": None}},
+        **{k: None for k in ("r2", "adj_r2", "pred_r2", "press", "adeq_precision", "cv_pct")},
+        "std_dev": 0.0,
+        "mean": value,
+        "coefficients": {"coded": {"Intercept": value}, "real": {"Intercept": value}},
+        "observed": [float(v) for v in y],
+        "sigma2": 0.0,
+        "df_resid": n - 1,
+        "xtx_inv": [[1.0 / n]],
+        "warnings": [],
+        "notices": [notice],
+    }

@@ -204,15 +204,29 @@ def _parse_points(values, where: str) -> list[dict[str, float]]:
 @click.option("--report", type=click.Path(dir_okay=False), default=None, help="Markdown ANOVA report")
 @click.option("--plots", type=click.Path(file_okay=False), default=None,
               help="folder for diagnostic and response-surface PNGs (created)")
+@click.option("--allow-constant", is_flag=True,
+              help="a response that is the same in every run gives a constant model and a warning, not an error")
 @click.option("--predict", "points", multiple=True, metavar="a2=V,b2=V,...",
               help="also predict at this point (repeatable); outside the design space it warns")
 @_alpha_opt
-def fit(input, response, model, out, report, plots, points, alpha):
+def fit(input, response, model, out, report, plots, points, alpha, allow_constant):
     """Least-squares model of one response of INPUT (results CSV) with Design-Expert's ANOVA."""
+    import numpy as np
+
     from beakplanter.atomic import atomic_open
     from doe import anova, formats
 
     table = formats.read_design(input)
+    if allow_constant and np.ptp(table.response(table.response_name(response))) == 0:
+        doc = anova.constant_model_document(table, response, alpha=alpha)
+        formats.write_model(out, doc, _prov(inputs=[input]))
+        log.warning("%s: %s", doc["response"], doc["notices"][0])
+        if report:
+            with atomic_open(report) as fh:
+                fh.write(f"# No model for {doc['response']}\n\nData: `{input}`. {doc['notices'][0]}.\n")
+        opts.emit_summary(outputs=[out] + ([report] if report else []),
+                          metrics={"response": doc["response"], "model": "constant"})
+        return
     res = anova.fit_model(table, response, model, alpha=alpha)
     if points:
         anova.predict_points(res, _parse_points(points, "--predict"))

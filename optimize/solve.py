@@ -149,12 +149,22 @@ def build_desirability(ms: ModelSet, goals: Mapping[str, str | tuple[str, float 
 
     out = []
     for key, (kind, target) in resolved.items():
+        observed = np.asarray(ms.model(key).observed, dtype=float)
+        if lookup(limits, key) is None and observed.size and np.ptp(observed) == 0:
+            # Every design run gave the same value (e.g. no soil adheres in any run): the response cannot
+            # rank one setting above another, and its default limits would be empty. Leave it out of D.
+            log.warning("%s is %g in every design run: it cannot steer the optimum and is left out of D; "
+                        "give --limits %s=L:U to keep it", key, observed[0], key)
+            continue
         w = lookup(weights, key)
         w_lo, w_hi = (w if isinstance(w, tuple) else (w, None)) if w is not None else (1.0, None)
         imp = lookup(importances, key)
         out.append(default_goal(key, kind, ms.model(key).observed, target=target, limits=lookup(limits, key),
                                 weight=float(w_lo), weight_high=w_hi,
                                 importance=3.0 if imp is None else float(imp)))
+    if not out:
+        raise InputError("every response is the same in every design run: there is nothing to optimise; "
+                         "check the runs' metrics")
     return Desirability(tuple(out))
 
 
@@ -187,7 +197,8 @@ def front_of_models(ms: ModelSet, goals: Mapping[str, tuple[str, float | None]],
     desir = build_desirability(ms, full, limits, weights, importances)
     front = pareto_front(lambda x: ms.predict(x, names), ms.lower, ms.upper, senses=[full[n][0] for n in names],
                          n_points=n_points)
-    return FrontResult(front, desir, desir(front.y))
+    used = [names.index(r) for r in desir.responses]  # a constant response is left out of D
+    return FrontResult(front, desir, desir(front.y[:, used]))
 
 
 def _t_interval(model, x: np.ndarray, alpha: float) -> tuple[float, float]:

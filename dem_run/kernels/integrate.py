@@ -65,7 +65,10 @@ def rotate_inv(q, b, v0, v1, v2):
 
 @njit(cache=True)
 def omega_of(q, L, inertia, b):
-    """World angular velocity of body b: R I^-1 R^T L."""
+    """World angular velocity of body b: R I^-1 R^T L (L / I for an isotropic body: spheres, most of a bed)."""
+    i0 = inertia[b, 0]
+    if i0 == inertia[b, 1] and i0 == inertia[b, 2]:
+        return L[b, 0] / i0, L[b, 1] / i0, L[b, 2] / i0
     l0, l1, l2 = rotate_inv(q, b, L[b, 0], L[b, 1], L[b, 2])
     return rotate(q, b, l0 / inertia[b, 0], l1 / inertia[b, 1], l2 / inertia[b, 2])
 
@@ -497,8 +500,12 @@ def kick(x, q, v, L, F, T, Mroll, mass, inertia, h):
             wn = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
             if wn > 0.0:
                 u0, u1, u2 = w0 / wn, w1 / wn, w2 / wn
-                b0, b1, b2 = rotate_inv(q, b, u0, u1, u2)
-                c = b0 * b0 / inertia[b, 0] + b1 * b1 / inertia[b, 1] + b2 * b2 / inertia[b, 2]
+                i0 = inertia[b, 0]
+                if i0 == inertia[b, 1] and i0 == inertia[b, 2]:
+                    c = 1.0 / i0  # u^T I^-1 u of a unit u
+                else:
+                    b0, b1, b2 = rotate_inv(q, b, u0, u1, u2)
+                    c = b0 * b0 / inertia[b, 0] + b1 * b1 / inertia[b, 1] + b2 * b2 / inertia[b, 2]
                 mmax = wn / (h * c)
                 if M > mmax:
                     M = mmax

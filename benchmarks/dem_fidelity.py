@@ -256,6 +256,13 @@ def make_bed(cfg: Config, work: Path, base: str, threads: int, base_count: int, 
     return path
 
 
+def recorded_bed(run: Path) -> str:
+    """The bed file a penetration run was made from (its parameters record it)."""
+    from dem_run import h5md
+
+    return h5md.open_run(run, h5md.RUN_SCHEMA).parameters["bed_file"]
+
+
 #: the band of the downward stroke (ending at full depth) over which the mean resistance is taken
 DEEP_BAND_M = 0.010
 
@@ -268,7 +275,16 @@ def run_config(cfg: Config, work: Path, base: str, planters, threads: int, base_
     from dem_run import penetrate as pn
 
     bt = Timer()
-    bed = make_bed(cfg, work, base, threads, base_count, bt)
+    done = [work / f"run_{cfg.name}_{w}.h5" for w in planters]
+    if all(r.exists() and r.with_suffix(".cost.json").exists() for r in done):
+        # finished runs keep the bed they ran on, even if the preset has changed since (a new bed key)
+        bed = Path(recorded_bed(done[0]))
+        cost = bed.with_name(bed.stem + ".cost.json")
+        if cost.exists():
+            c = json.loads(cost.read_text())
+            bt.wall_s, bt.cpu_s = c["wall_s"], c["cpu_s"]
+    else:
+        bed = make_bed(cfg, work, base, threads, base_count, bt)
     log(f"{cfg.name}: bed {bed.name} ({bt.wall_s:.0f} s wall, {bt.cpu_s:.0f} s CPU)")
     rows = []
     for which in planters:
@@ -308,8 +324,9 @@ def run_config(cfg: Config, work: Path, base: str, planters, threads: int, base_
 
 # --- analysis (pure functions over the rows, tested) -----------------------------------------------------
 
-#: adhered masses below this are compared in absolute terms (a relative error of a near-zero mass means nothing)
-ADHERED_FLOOR_G = 1.0
+#: adhered-mass errors are relative to max(reference, this): the finest runs hold ~0 g, and a relative error of a
+#: near-zero mass means nothing; 10 g is below the paper's 15-25 g, so one 4 g clump counts as a 40 % error
+ADHERED_FLOOR_G = 10.0
 
 
 def rel_err(value: float, ref: float, floor: float = 1e-9) -> float:

@@ -56,7 +56,7 @@ def chart(doc: dict, path: Path) -> Path:
     ax.set_ylabel("worst error vs reference [%]")
     ax.set_title(f"dem-run fidelity: error against cost (reference: {doc.get('reference')}; open = ordering "
                  f"reversed)", fontsize=9)
-    ax.legend(fontsize=7, loc="upper right")
+    ax.legend(fontsize=6, loc="lower left", ncol=2)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.stem + ".tmp.png")

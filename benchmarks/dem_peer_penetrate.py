@@ -57,6 +57,10 @@ SPEED = 0.1  # m/s
 DEPTH = 0.070  # m below the surface
 GAP = 0.005  # m above the surface at the start
 SAMPLE = 10  # steps between force samples (LIGGGHTS: fix print 10)
+#: stability watch (largest overlap / radius) for this scene: the soft soil (E = 4 MPa) under the cone tip reaches
+#: 30 % overlaps at ~50 mm depth with ~1.7 N per contact (Hertz: delta = (3F/4E*sqrt(R*))^(2/3)); that is the soil
+#: deforming, not an instability, and LIGGGHTS has no such stop, so the watch sits higher here than in the bench
+WATCH_OVERLAP = 0.6
 #: SJKR energy densities [J/m^3] whose largest attraction equals the EDEM-JKR pull-off 3 pi gamma R* at the mean
 #: radius (REPORT.md section 3, c = 3), so the cohesive pair has the same pull-off in both codes
 K_SS, K_SW = 220719.0, 206060.0
@@ -188,6 +192,7 @@ def run_liggghts(work: Path, restart: Path, zs: float, pair: str, dt: float) -> 
 
 
 def run_dem(work: Path, dump: Path, zs: float, pair: str, dt: float, threads: int = 1) -> dict:
+    """dem-run's half of a pair: the bed from the LIGGGHTS dump, the cone as a mesh, the same stroke and dt."""
     import trimesh
 
     from dem_run import bench
@@ -200,7 +205,12 @@ def run_dem(work: Path, dump: Path, zs: float, pair: str, dt: float, threads: in
     z0 = zs + GAP
     verts = verts - tip0 + np.array([BOX[0] / 2, BOX[1] / 2, z0])
     mesh = (verts, np.asarray(m.faces, np.int64), 1, [0.0], [[0.0, 0.0, -SPEED]])
-    eng = bench.make_engine(scene, bed, threads=threads, meshes=[mesh])
+    watch, dt0 = bench.WATCH_OVERLAP, bench.DT
+    bench.WATCH_OVERLAP, bench.DT = WATCH_OVERLAP, dt  # make_engine reads the module's values
+    try:
+        eng = bench.make_engine(scene, bed, threads=threads, meshes=[mesh])
+    finally:
+        bench.WATCH_OVERLAP, bench.DT = watch, dt0
     steps = n_down(dt)
     depth, force = [], []
     c = {}
@@ -212,7 +222,7 @@ def run_dem(work: Path, dump: Path, zs: float, pair: str, dt: float, threads: in
     depth, force = np.asarray(depth), np.asarray(force)
     res = summary(depth, force)
     res.update(code="dem-run", pair=pair, model=f"{scene.contact} + CDT rolling (Table 3)", steps=steps,
-               n_spheres=int(eng.n_spheres), **c)
+               n_spheres=int(eng.n_spheres), watch_overlap=WATCH_OVERLAP, **c)
     np.savetxt(work / f"curve_demrun_{pair}.txt", np.column_stack([depth, force]), header="depth_m Fz_N")
     return res
 
@@ -254,6 +264,7 @@ def main(argv=None):
     ap.add_argument("--codes", default="liggghts,dem-run")
     ap.add_argument("--out", type=Path, default=OUT_JSON)
     ap.add_argument("--png", type=Path, default=OUT_PNG)
+    ap.add_argument("--dt-scale", type=float, default=1.0, help="run both codes at this multiple of the peers' dt")
     a = ap.parse_args(argv)
     os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
     if not bench.liggghts_available():
@@ -268,8 +279,10 @@ def main(argv=None):
             old = {(r["code"], r["pair"]): r for r in json.loads(a.out.read_text())["results"]}
     for pair in a.pairs.split(","):
         for code in a.codes.split(","):
-            r = run_liggghts(a.work, restart, zs, pair, bench.DT) if code == "liggghts" else \
-                run_dem(a.work, dump, zs, pair, bench.DT)
+            dt = bench.DT * a.dt_scale
+            r = run_liggghts(a.work, restart, zs, pair, dt) if code == "liggghts" else \
+                run_dem(a.work, dump, zs, pair, dt)
+            r["dt_s"] = dt
             old[(code, pair)] = r
             print(json.dumps(r), flush=True)
             results = list(old.values())

@@ -122,7 +122,7 @@ def test_analysis_reference_errors_noise_order_and_front():
 
 
 def test_adhered_error_of_a_near_zero_reference_is_absolute():
-    assert fid.rel_err(0.5, 0.0, fid.ADHERED_FLOOR_G) == pytest.approx(0.5)
+    assert fid.rel_err(4.0, 0.0, fid.ADHERED_FLOOR_G) == pytest.approx(4.0 / fid.ADHERED_FLOOR_G)
     assert fid.rel_err(12.0, 10.0) == pytest.approx(0.2)
 
 

@@ -168,10 +168,10 @@ def summary(depth_m: np.ndarray, force: np.ndarray) -> dict:
                 max_abs_force_before_contact_N=float(np.max(np.abs(pre))) if len(pre) else float("nan"))
 
 
-def run_liggghts(work: Path, restart: Path, zs: float, pair: str, dt: float) -> dict:
+def run_liggghts(work: Path, restart: Path, zs: float, pair: str, dt: float, tag: str = "") -> dict:
     from dem_run import bench
 
-    out = work / f"lig_{pair}"
+    out = work / f"lig_{pair}{tag}"
     out.mkdir(exist_ok=True)
     deck = work / "penetrate_down.in"
     deck.write_text(DOWN_DECK)
@@ -187,11 +187,11 @@ def run_liggghts(work: Path, restart: Path, zs: float, pair: str, dt: float) -> 
     res = summary(f[:, 2], f[:, 5])
     res.update(code="liggghts", pair=pair, model=f"hertz + history + cdt, cohesion {coh}", steps=n_down(dt),
                loop_s=sum(x[0] for x in loops), **c)
-    np.savetxt(work / f"curve_liggghts_{pair}.txt", f[:, [2, 5]], header="depth_m Fz_N")
+    np.savetxt(work / f"curve_liggghts_{pair}{tag}.txt", f[:, [2, 5]], header="depth_m Fz_N")
     return res
 
 
-def run_dem(work: Path, dump: Path, zs: float, pair: str, dt: float, threads: int = 1) -> dict:
+def run_dem(work: Path, dump: Path, zs: float, pair: str, dt: float, threads: int = 1, tag: str = "") -> dict:
     """dem-run's half of a pair: the bed from the LIGGGHTS dump, the cone as a mesh, the same stroke and dt."""
     import trimesh
 
@@ -223,7 +223,7 @@ def run_dem(work: Path, dump: Path, zs: float, pair: str, dt: float, threads: in
     res = summary(depth, force)
     res.update(code="dem-run", pair=pair, model=f"{scene.contact} + CDT rolling (Table 3)", steps=steps,
                n_spheres=int(eng.n_spheres), watch_overlap=WATCH_OVERLAP, **c)
-    np.savetxt(work / f"curve_demrun_{pair}.txt", np.column_stack([depth, force]), header="depth_m Fz_N")
+    np.savetxt(work / f"curve_demrun_{pair}{tag}.txt", np.column_stack([depth, force]), header="depth_m Fz_N")
     return res
 
 
@@ -238,10 +238,12 @@ def chart(work: Path, results: list[dict], path: Path) -> None:
              ("dem-run", "cohesive"): ("C0", "--"), ("liggghts", "cohesive"): ("C1", "--")}
     for r in results:
         name = "demrun" if r["code"] == "dem-run" else "liggghts"
-        f = np.loadtxt(work / f"curve_{name}_{r['pair']}.txt", ndmin=2)
+        f = np.loadtxt(work / f"curve_{name}_{r['pair']}{r.get('tag', '')}.txt", ndmin=2)
         col, ls = style[(r["code"], r["pair"])]
-        ax.plot(f[:, 0] * 1e3, f[:, 1], ls, color=col, lw=0.8,
-                label=f"{r['code']} {r['pair']}: peak {r['peak_N']:.1f} N at {r['depth_at_peak_mm']:.0f} mm")
+        half = r.get("dt_scale", 1.0) != 1.0
+        ax.plot(f[:, 0] * 1e3, f[:, 1], ls, color=col, lw=1.4 if half else 0.8, alpha=1.0 if half else 0.6,
+                label=f"{r['code']} {r['pair']}, dt x {r.get('dt_scale', 1.0):g}: peak {r['peak_N']:.1f} N at "
+                      f"{r['depth_at_peak_mm']:.0f} mm")
     ax.axhline(0, color="k", lw=0.4)
     ax.set_xlabel("cone tip depth below the surface [mm]")
     ax.set_ylabel("F_z on the cone [N]")
@@ -276,14 +278,15 @@ def main(argv=None):
     old = {}
     if a.out.exists():
         with contextlib.suppress(ValueError, KeyError):
-            old = {(r["code"], r["pair"]): r for r in json.loads(a.out.read_text())["results"]}
+            old = {(r["code"], r["pair"], r.get("dt_scale", 1.0)): r for r in json.loads(a.out.read_text())["results"]}
     for pair in a.pairs.split(","):
         for code in a.codes.split(","):
             dt = bench.DT * a.dt_scale
-            r = run_liggghts(a.work, restart, zs, pair, dt) if code == "liggghts" else \
-                run_dem(a.work, dump, zs, pair, dt)
-            r["dt_s"] = dt
-            old[(code, pair)] = r
+            tag = "" if a.dt_scale == 1.0 else f"_dt{a.dt_scale:g}"
+            r = run_liggghts(a.work, restart, zs, pair, dt, tag) if code == "liggghts" else \
+                run_dem(a.work, dump, zs, pair, dt, tag=tag)
+            r.update(dt_s=dt, dt_scale=a.dt_scale, tag=tag)
+            old[(code, pair, a.dt_scale)] = r
             print(json.dumps(r), flush=True)
             results = list(old.values())
             doc = dict(schema=SCHEMA, bed=dict(name="pen20k", spheres=N_SPHERES, box_m=BOX, surface_m=zs,

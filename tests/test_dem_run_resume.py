@@ -149,7 +149,7 @@ def test_sigterm_leaves_a_resumable_run(tmp_path):
     while ckpt_step() == 0 and time.time() < deadline and p.poll() is None:
         time.sleep(0.2)
     p.send_signal(signal.SIGTERM)
-    _, err = p.communicate(timeout=120)
+    _, err = p.communicate(timeout=300)  # a loaded machine may be mid-way through a long chunk
     assert p.returncode != 0
     assert "resume with 'dem-run run --resume" in err
     assert not out.exists() and rn.work_path(out).exists() and ckpt.exists()

@@ -39,10 +39,8 @@ OK, NAN, OVERLAP, ESCAPE, ENERGY, OVERFLOW_PAIRS, OVERFLOW_MESH = 0, 1, 2, 3, 4,
 
 
 @njit(cache=True)
-def rotate(q, b, v0, v1, v2):
-    """R(q_b) v."""
-    w, x, y, z = q[b, 0], q[b, 1], q[b, 2], q[b, 3]
-    # v + 2 w (u x v) + 2 u x (u x v), u = (x, y, z)
+def _quat_rotate(w, x, y, z, v0, v1, v2):
+    """v + 2 w (u x v) + 2 u x (u x v) with u = (x, y, z): the rotation of v by the unit quaternion (w, u)."""
     c0 = y * v2 - z * v1
     c1 = z * v0 - x * v2
     c2 = x * v1 - y * v0
@@ -52,15 +50,15 @@ def rotate(q, b, v0, v1, v2):
 
 
 @njit(cache=True)
+def rotate(q, b, v0, v1, v2):
+    """R(q_b) v."""
+    return _quat_rotate(q[b, 0], q[b, 1], q[b, 2], q[b, 3], v0, v1, v2)
+
+
+@njit(cache=True)
 def rotate_inv(q, b, v0, v1, v2):
-    """R(q_b)^T v."""
-    w, x, y, z = q[b, 0], -q[b, 1], -q[b, 2], -q[b, 3]
-    c0 = y * v2 - z * v1
-    c1 = z * v0 - x * v2
-    c2 = x * v1 - y * v0
-    return (v0 + 2.0 * (w * c0 + y * c2 - z * c1),
-            v1 + 2.0 * (w * c1 + z * c0 - x * c2),
-            v2 + 2.0 * (w * c2 + x * c1 - y * c0))
+    """R(q_b)^T v (the conjugate quaternion)."""
+    return _quat_rotate(q[b, 0], -q[b, 1], -q[b, 2], -q[b, 3], v0, v1, v2)
 
 
 @njit(cache=True)

@@ -20,6 +20,7 @@ import json
 import logging
 import math
 import os
+import threading
 import time as _time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -387,6 +388,8 @@ def drive(eng, protocol: Protocol, setup: Setup, rf: h5md.RunFile, *, progress: 
             eta = (protocol.total_steps - eng.step) / rate if protocol.total_steps and rate > 0 else None
             progress(Progress(eng.step, protocol.total_steps, eng.time, wall_before + now - t0, eta,
                               rate * eng.n_bodies, protocol.state.get("phase", protocol.kind)))
+        if _TERMINATE_REQUESTED.is_set():
+            raise Terminated()
     # the last state is always a frame
     steps = rf.h5["particles/soil/position/step"]
     if steps.shape[0] == 0 or int(steps[-1]) != eng.step:
@@ -465,23 +468,32 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM during a run: handled like Ctrl-C, so the HDF5 file is closed cleanly and stays resumable."""
 
 
+_TERMINATE_REQUESTED = threading.Event()
+
+
 @contextlib.contextmanager
 def _term_as_interrupt():
     import signal
-    import threading
 
     if threading.current_thread() is not threading.main_thread():
         yield
         return
 
+    # Raising from the handler can land inside a weakref callback or an h5py write, where the exception is
+    # swallowed or leaves the file torn; so the first SIGTERM only asks, and drive() stops at the next chunk
+    # boundary. A second SIGTERM raises at once.
     def handler(signum, frame):
-        raise Terminated()
+        if _TERMINATE_REQUESTED.is_set():
+            raise Terminated()
+        _TERMINATE_REQUESTED.set()
 
+    _TERMINATE_REQUESTED.clear()
     old = signal.signal(signal.SIGTERM, handler)
     try:
         yield
     finally:
         signal.signal(signal.SIGTERM, old)
+        _TERMINATE_REQUESTED.clear()
 
 
 def resume_info(out: str | os.PathLike) -> tuple[Path, dict]:

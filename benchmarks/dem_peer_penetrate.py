@@ -168,7 +168,8 @@ def summary(depth_m: np.ndarray, force: np.ndarray) -> dict:
                 max_abs_force_before_contact_N=float(np.max(np.abs(pre))) if len(pre) else float("nan"))
 
 
-def run_liggghts(work: Path, restart: Path, zs: float, pair: str, dt: float, tag: str = "") -> dict:
+def run_liggghts(work: Path, restart: Path, zs: float, pair: str, dt: float, tag: str = "",
+                 rolling: bool = True) -> dict:
     from dem_run import bench
 
     out = work / f"lig_{pair}{tag}"
@@ -178,26 +179,29 @@ def run_liggghts(work: Path, restart: Path, zs: float, pair: str, dt: float, tag
     coh = "off" if pair == "plain" else "sjkr"
     var = dict(restart=restart, Lx=BOX[0], Ly=BOX[1], stl=CONE,
                xc=BOX[0] / 2, yc=BOX[1] / 2, zsurf=f"{zs:.6f}", depth=DEPTH, vel=SPEED,
-               gap=GAP, kss=K_SS, ksw=K_SW, coh=coh, rf="cdt", dt=dt, outdir=out)
+               gap=GAP, kss=K_SS, ksw=K_SW, coh=coh, rf="cdt" if rolling else "off", dt=dt, outdir=out)
     c = {}
     with cost(c, children=True):
         text, _, _ = bench.run_liggghts(str(deck), var, 1, out / "log.lammps")
     loops = bench.parse_loop_times(text)
     f = np.loadtxt(out / "force.txt", comments="#", ndmin=2)
     res = summary(f[:, 2], f[:, 5])
-    res.update(code="liggghts", pair=pair, model=f"hertz + history + cdt, cohesion {coh}", steps=n_down(dt),
+    rmodel = "cdt" if rolling else "no rolling"
+    res.update(code="liggghts", pair=pair, model=f"hertz + history + {rmodel}, cohesion {coh}", steps=n_down(dt),
                loop_s=sum(x[0] for x in loops), **c)
     np.savetxt(work / f"curve_liggghts_{pair}{tag}.txt", f[:, [2, 5]], header="depth_m Fz_N")
     return res
 
 
-def run_dem(work: Path, dump: Path, zs: float, pair: str, dt: float, threads: int = 1, tag: str = "") -> dict:
+def run_dem(work: Path, dump: Path, zs: float, pair: str, dt: float, threads: int = 1, tag: str = "",
+            rolling: bool = True) -> dict:
     """dem-run's half of a pair: the bed from the LIGGGHTS dump, the cone as a mesh, the same stroke and dt."""
     import trimesh
 
     from dem_run import bench
 
-    scene = dataclasses.replace(bench_scene(), contact="hertz-mindlin" if pair == "plain" else "edem-jkr")
+    scene = dataclasses.replace(bench_scene(), contact="hertz-mindlin" if pair == "plain" else "edem-jkr",
+                                rolling=rolling)
     bed = bench.bed_from_dump(dump, scene)
     m = trimesh.load(CONE, file_type="stl", force="mesh", process=True)
     verts = np.asarray(m.vertices, float)
@@ -221,7 +225,8 @@ def run_dem(work: Path, dump: Path, zs: float, pair: str, dt: float, threads: in
             force.append(eng.mesh_force(0)[2])
     depth, force = np.asarray(depth), np.asarray(force)
     res = summary(depth, force)
-    res.update(code="dem-run", pair=pair, model=f"{scene.contact} + CDT rolling (Table 3)", steps=steps,
+    rmodel = "CDT rolling" if rolling else "no rolling"
+    res.update(code="dem-run", pair=pair, model=f"{scene.contact} + {rmodel} (Table 3)", steps=steps,
                n_spheres=int(eng.n_spheres), watch_overlap=WATCH_OVERLAP, **c)
     np.savetxt(work / f"curve_demrun_{pair}{tag}.txt", np.column_stack([depth, force]), header="depth_m Fz_N")
     return res
@@ -240,9 +245,11 @@ def chart(work: Path, results: list[dict], path: Path) -> None:
         name = "demrun" if r["code"] == "dem-run" else "liggghts"
         f = np.loadtxt(work / f"curve_{name}_{r['pair']}{r.get('tag', '')}.txt", ndmin=2)
         col, ls = style[(r["code"], r["pair"])]
+        ls = ":" if not r.get("rolling", True) else ls
+        norf = "" if r.get("rolling", True) else " no rolling"
         half = r.get("dt_scale", 1.0) != 1.0
         ax.plot(f[:, 0] * 1e3, f[:, 1], ls, color=col, lw=1.4 if half else 0.8, alpha=1.0 if half else 0.6,
-                label=f"{r['code']} {r['pair']}, dt x {r.get('dt_scale', 1.0):g}: peak {r['peak_N']:.1f} N at "
+                label=f"{r['code']} {r['pair']}{norf}, dt x {r.get('dt_scale', 1.0):g}: peak {r['peak_N']:.1f} N at "
                       f"{r['depth_at_peak_mm']:.0f} mm")
     ax.axhline(0, color="k", lw=0.4)
     ax.set_xlabel("cone tip depth below the surface [mm]")
@@ -267,6 +274,7 @@ def main(argv=None):
     ap.add_argument("--out", type=Path, default=OUT_JSON)
     ap.add_argument("--png", type=Path, default=OUT_PNG)
     ap.add_argument("--dt-scale", type=float, default=1.0, help="run both codes at this multiple of the peers' dt")
+    ap.add_argument("--no-rolling", action="store_true", help="both codes without rolling friction")
     a = ap.parse_args(argv)
     os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
     if not bench.liggghts_available():
@@ -278,15 +286,17 @@ def main(argv=None):
     old = {}
     if a.out.exists():
         with contextlib.suppress(ValueError, KeyError):
-            old = {(r["code"], r["pair"], r.get("dt_scale", 1.0)): r for r in json.loads(a.out.read_text())["results"]}
+            old = {(r["code"], r["pair"], r.get("dt_scale", 1.0), r.get("rolling", True)): r
+                   for r in json.loads(a.out.read_text())["results"]}
     for pair in a.pairs.split(","):
         for code in a.codes.split(","):
             dt = bench.DT * a.dt_scale
-            tag = "" if a.dt_scale == 1.0 else f"_dt{a.dt_scale:g}"
-            r = run_liggghts(a.work, restart, zs, pair, dt, tag) if code == "liggghts" else \
-                run_dem(a.work, dump, zs, pair, dt, tag=tag)
-            r.update(dt_s=dt, dt_scale=a.dt_scale, tag=tag)
-            old[(code, pair, a.dt_scale)] = r
+            tag = ("" if a.dt_scale == 1.0 else f"_dt{a.dt_scale:g}") + ("_norolling" if a.no_rolling else "")
+            rolling = not a.no_rolling
+            r = run_liggghts(a.work, restart, zs, pair, dt, tag, rolling=rolling) if code == "liggghts" else \
+                run_dem(a.work, dump, zs, pair, dt, tag=tag, rolling=rolling)
+            r.update(dt_s=dt, dt_scale=a.dt_scale, tag=tag, rolling=rolling)
+            old[(code, pair, a.dt_scale, rolling)] = r
             print(json.dumps(r), flush=True)
             results = list(old.values())
             doc = dict(schema=SCHEMA, bed=dict(name="pen20k", spheres=N_SPHERES, box_m=BOX, surface_m=zs,
@@ -299,7 +309,8 @@ def main(argv=None):
                 json.dump(doc, fh, indent=1)
             chart(a.work, results, a.png)
     for r in old.values():
-        print(f"{r['code']:8s} {r['pair']:8s} peak {r['peak_N']:6.2f} N at {r['depth_at_peak_mm']:5.1f} mm  "
+        print(f"{r['code']:8s} {r['pair']:8s} {r.get('tag', ''):12s} peak {r['peak_N']:6.2f} N at "
+              f"{r['depth_at_peak_mm']:5.1f} mm  "
               f"wall {r['wall_s']:6.0f} s  CPU {r['cpu_s']:6.0f} s")
     return 0 if all(math.isfinite(r["peak_N"]) for r in old.values()) else 1
 

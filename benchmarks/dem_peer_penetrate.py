@@ -194,14 +194,14 @@ def run_liggghts(work: Path, restart: Path, zs: float, pair: str, dt: float, tag
 
 
 def run_dem(work: Path, dump: Path, zs: float, pair: str, dt: float, threads: int = 1, tag: str = "",
-            rolling: bool = True) -> dict:
+            rolling: bool = True, rolling_model: str = "edem") -> dict:
     """dem-run's half of a pair: the bed from the LIGGGHTS dump, the cone as a mesh, the same stroke and dt."""
     import trimesh
 
     from dem_run import bench
 
     scene = dataclasses.replace(bench_scene(), contact="hertz-mindlin" if pair == "plain" else "edem-jkr",
-                                rolling=rolling)
+                                rolling=rolling, rolling_model=rolling_model)
     bed = bench.bed_from_dump(dump, scene)
     m = trimesh.load(CONE, file_type="stl", force="mesh", process=True)
     verts = np.asarray(m.vertices, float)
@@ -225,7 +225,7 @@ def run_dem(work: Path, dump: Path, zs: float, pair: str, dt: float, threads: in
             force.append(eng.mesh_force(0)[2])
     depth, force = np.asarray(depth), np.asarray(force)
     res = summary(depth, force)
-    rmodel = "CDT rolling" if rolling else "no rolling"
+    rmodel = f"{rolling_model} rolling" if rolling else "no rolling"
     res.update(code="dem-run", pair=pair, model=f"{scene.contact} + {rmodel} (Table 3)", steps=steps,
                n_spheres=int(eng.n_spheres), watch_overlap=WATCH_OVERLAP, **c)
     np.savetxt(work / f"curve_demrun_{pair}{tag}.txt", np.column_stack([depth, force]), header="depth_m Fz_N")
@@ -245,8 +245,9 @@ def chart(work: Path, results: list[dict], path: Path) -> None:
         name = "demrun" if r["code"] == "dem-run" else "liggghts"
         f = np.loadtxt(work / f"curve_{name}_{r['pair']}{r.get('tag', '')}.txt", ndmin=2)
         col, ls = style[(r["code"], r["pair"])]
-        ls = ":" if not r.get("rolling", True) else ls
+        ls = ":" if not r.get("rolling", True) else ("-." if "relative" in r.get("tag", "") else ls)
         norf = "" if r.get("rolling", True) else " no rolling"
+        norf += " (relative rolling)" if "relative" in r.get("tag", "") else ""
         half = r.get("dt_scale", 1.0) != 1.0
         ax.plot(f[:, 0] * 1e3, f[:, 1], ls, color=col, lw=1.4 if half else 0.8, alpha=1.0 if half else 0.6,
                 label=f"{r['code']} {r['pair']}{norf}, dt x {r.get('dt_scale', 1.0):g}: peak {r['peak_N']:.1f} N at "
@@ -275,6 +276,8 @@ def main(argv=None):
     ap.add_argument("--png", type=Path, default=OUT_PNG)
     ap.add_argument("--dt-scale", type=float, default=1.0, help="run both codes at this multiple of the peers' dt")
     ap.add_argument("--no-rolling", action="store_true", help="both codes without rolling friction")
+    ap.add_argument("--demrun-rolling", choices=("edem", "relative"), default="edem",
+                    help="dem-run's rolling model (LIGGGHTS always runs cdt, which 'relative' reproduces)")
     a = ap.parse_args(argv)
     os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
     if not bench.liggghts_available():
@@ -286,17 +289,19 @@ def main(argv=None):
     old = {}
     if a.out.exists():
         with contextlib.suppress(ValueError, KeyError):
-            old = {(r["code"], r["pair"], r.get("dt_scale", 1.0), r.get("rolling", True)): r
+            old = {(r["code"], r["pair"], r.get("dt_scale", 1.0), r.get("tag", "")): r
                    for r in json.loads(a.out.read_text())["results"]}
     for pair in a.pairs.split(","):
         for code in a.codes.split(","):
             dt = bench.DT * a.dt_scale
-            tag = ("" if a.dt_scale == 1.0 else f"_dt{a.dt_scale:g}") + ("_norolling" if a.no_rolling else "")
             rolling = not a.no_rolling
+            rmodel = a.demrun_rolling if code == "dem-run" and rolling else "edem"
+            tag = ("" if a.dt_scale == 1.0 else f"_dt{a.dt_scale:g}") + ("_norolling" if a.no_rolling else "") \
+                + ("_relative" if rmodel == "relative" else "")
             r = run_liggghts(a.work, restart, zs, pair, dt, tag, rolling=rolling) if code == "liggghts" else \
-                run_dem(a.work, dump, zs, pair, dt, tag=tag, rolling=rolling)
+                run_dem(a.work, dump, zs, pair, dt, tag=tag, rolling=rolling, rolling_model=rmodel)
             r.update(dt_s=dt, dt_scale=a.dt_scale, tag=tag, rolling=rolling)
-            old[(code, pair, a.dt_scale, rolling)] = r
+            old[(code, pair, a.dt_scale, tag)] = r
             print(json.dumps(r), flush=True)
             results = list(old.values())
             doc = dict(schema=SCHEMA, bed=dict(name="pen20k", spheres=N_SPHERES, box_m=BOX, surface_m=zs,

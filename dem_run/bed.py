@@ -40,6 +40,8 @@ def bed_key(scene: sc.Scene, seed: int) -> str:
     s = scene.solver
     solver = dict(dt_fraction=s.dt_fraction, integrator=s.integrator, contact=s.contact,
                   friction_limit=s.friction_limit, skin=s.skin)
+    if s.rolling != "edem":  # keys of beds made before the switch existed stay valid
+        solver["rolling"] = s.rolling
     return scene.digest(BED_SECTIONS, seed=int(seed), solver=solver, version=__version__)
 
 

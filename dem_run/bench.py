@@ -72,6 +72,7 @@ class Scene:
     steps: int
     contact: str = "edem-jkr"
     rolling: bool = True
+    rolling_model: str = "edem"  # EngineConfig.rolling
     bed: str | None = None  # the bed (scene name) it loads; None: its own
     peer: str | None = "liggghts"
     settle_steps: int = 12000  # LIGGGHTS: 4000 + 8000 as in shared/peers/run.sh; also the dem-run fallback
@@ -439,6 +440,7 @@ def make_engine(scene: Scene, bed: Bed, threads: int | None = None, order: str =
         extra["sort_interval"] = sort_interval()
     cfg = EngineConfig(dt=DT, domain_lo=(-0.02, -0.02, -0.02), domain_hi=(lx + 0.02, ly + 0.02, lz + 0.5),
                        integrator="euler", contact=scene.contact, friction_limit="edem", skin=SKIN, threads=threads,
+                       rolling=scene.rolling_model,
                        watch_overlap=WATCH_OVERLAP, **extra)
     steel = 1
     planes = [((0, 0, 0), (0, 0, 1), steel), ((0, 0, 0), (1, 0, 0), steel), ((lx, 0, 0), (-1, 0, 0), steel),

@@ -51,6 +51,7 @@ log = logging.getLogger(__name__)
 
 CONTACT_MODELS = {"edem-jkr": 0, "hertz-mindlin": 1, "jkr-hysteretic": 2}
 FRICTION_LIMITS = {"edem": 0, "thornton": 1, "hertz": 2}
+ROLLING_MODELS = {"edem": 0, "relative": 1}
 INTEGRATORS = {"euler": 0, "verlet": 1, "explicit-euler": 2}
 
 # status codes returned by the step kernel (kernels.integrate.run_steps)
@@ -152,7 +153,9 @@ class EngineConfig:
     ``dt`` [s]; ``integrator`` "euler" (semi-implicit, default) | "verlet" | "explicit-euler";
     ``contact`` "edem-jkr" (default) | "hertz-mindlin" (gamma ignored) | "jkr-hysteretic";
     ``friction_limit`` "edem" (mu x repulsive part 4E*a^3/(3R*), default) | "thornton" (mu |F + 6 pi gamma R*|)
-    | "hertz" (mu max(F, 0)); the same normal force scales the rolling torque.
+    | "hertz" (mu max(F, 0)); the same normal force scales the rolling torque. ``rolling`` "edem" (EDEM standard:
+    mu_r F_N |arm| against each body's own angular velocity, limited so it never reverses it; default) |
+    "relative" (LIGGGHTS cdt: mu_r F_N R* against the pair's relative angular velocity, no limit).
     ``skin`` [m] Verlet skin (default: 0.3 x the smallest sphere radius); the lists are rebuilt when any sphere has
     moved (plus the fastest mesh's travel) more than skin/2. ``domain_lo``/``domain_hi`` [m]: the box of the cell
     grid; a particle leaving it stops the run (escape). ``threads``: numba threads (None: numba's default).
@@ -173,6 +176,7 @@ class EngineConfig:
     integrator: str = "euler"
     contact: str = "edem-jkr"
     friction_limit: str = "edem"
+    rolling: str = "edem"
     gravity: tuple = (0.0, 0.0, -9.81)
     skin: float | None = None
     threads: int | None = None
@@ -185,7 +189,7 @@ class EngineConfig:
         if not (self.dt > 0 and math.isfinite(self.dt)):
             raise InputError(f"solver: dt = {self.dt} s; it must be a positive number")
         for name, table in (("integrator", INTEGRATORS), ("contact", CONTACT_MODELS),
-                            ("friction_limit", FRICTION_LIMITS)):
+                            ("friction_limit", FRICTION_LIMITS), ("rolling", ROLLING_MODELS)):
             if getattr(self, name) not in table:
                 raise InputError(f"solver: {name} = {getattr(self, name)!r}; use one of {', '.join(table)}")
         lo, hi = np.asarray(self.domain_lo, float), np.asarray(self.domain_hi, float)
@@ -435,7 +439,8 @@ class Engine:
         self.h_flag = np.zeros(cap_pairs, np.int64)
         self.rev_ptr = np.zeros(ns + 1, np.int64)
         self.rev_pair = np.zeros(cap_pairs, np.int64)
-        self.p_out = np.zeros((cap_pairs, 7))
+        # columns: force on i (3), contact point (3), mu_r F_N; "relative" rolling adds the pair torque (3)
+        self.p_out = np.zeros((cap_pairs, 7 if self.cfg.rolling == "edem" else 10))
         self.mc_ptr = np.zeros(ns + 1, np.int64)
         self.mc_tri = np.zeros(cap_mesh, np.int64)
         self.mc_xi = np.zeros((cap_mesh, 3))
@@ -657,6 +662,7 @@ class Engine:
         ipar[integrate.I_BUILD] = 1 if self._need_build else 0
         ipar[integrate.I_FVALID] = 1 if self._forces_valid else 0
         ipar[integrate.I_NMESH] = self.n_meshes
+        ipar[integrate.I_ROLL] = ROLLING_MODELS[cfg.rolling]
         p = self.pairs
         gam = self._mat_gamma
         self._clock = np.array([self.time])

@@ -239,7 +239,7 @@ def make_engine(setup: Setup, bodies: dict, threads: int | None = None):
                                      pair_e=pa.pair_e, pair_mu=pa.pair_mu, pair_mu_r=pa.pair_mu_r)
     cfg = EngineConfig(dt=setup.rayleigh.dt_s, domain_lo=tuple(setup.box_lo), domain_hi=tuple(setup.box_hi),
                        integrator=s.solver.integrator, contact=s.solver.contact,
-                       friction_limit=s.solver.friction_limit,
+                       friction_limit=s.solver.friction_limit, rolling=s.solver.rolling,
                        skin=s.solver.skin * s.particles.radius_range_m[0],
                        threads=threads if threads else (s.solver.threads or None),
                        watch_overlap=s.solver.watch_overlap,

@@ -14,9 +14,14 @@ Integrators (``ipar[I_INTEG]``):
 omega = R I^-1 R^T L (world angular momentum L, principal inertia I); the quaternion update is the exact
 exponential of the rotation vector omega dt, renormalised.
 
-Rolling friction (EDEM standard): each contact adds mu_r F_N |arm| to the body's rolling magnitude M; the torque
--M u acts along the unit angular velocity u the body would have after this step's other torques, and is limited so
-that it never reverses the angular velocity along u within the step (it brings it to rest at most).
+Rolling friction (``ipar[I_ROLL]``):
+* 0 ``edem`` (EDEM standard, default): each contact adds mu_r F_N |arm| to the body's rolling magnitude M; the
+  torque -M u acts along the unit angular velocity u the body would have after this step's other torques, and is
+  limited so that it never reverses the angular velocity along u within the step (it brings it to rest at most).
+* 1 ``relative`` (LIGGGHTS ``rolling_friction cdt``): a sphere pair exchanges the torque mu_r F_N R* w/|w| with
+  w = omega_i - omega_j, its component along the normal removed (-tau on i, +tau on j); a wall or mesh contact
+  gives mu_r F_N |arm| omega/|omega|, normal part removed. No limit: the torque chatters at rest, as LIGGGHTS'.
+  The pair torque needs p_out columns 7-9 (the engine allocates them in this mode only).
 """
 
 from __future__ import annotations
@@ -33,7 +38,7 @@ from dem_run.kernels.mesh import closest_point, contact_kept
 N_FPAR = 16
 F_DT, F_GX, F_SKIN, F_MARGIN, F_LO, F_HI, F_WATCH, F_EFAC, F_TIME = 0, 1, 4, 5, 6, 9, 12, 13, 14
 N_IPAR = 12
-I_CONTACT, I_FLIMIT, I_INTEG, I_NSTEPS, I_CHECK, I_BUILD, I_FVALID, I_NMESH = 0, 1, 2, 3, 4, 5, 6, 7
+I_CONTACT, I_FLIMIT, I_INTEG, I_NSTEPS, I_CHECK, I_BUILD, I_FVALID, I_NMESH, I_ROLL = 0, 1, 2, 3, 4, 5, 6, 7, 8
 
 OK, NAN, OVERLAP, ESCAPE, ENERGY, OVERFLOW_PAIRS, OVERFLOW_MESH = 0, 1, 2, 3, 4, 5, 6
 
@@ -214,6 +219,18 @@ def _rebuild(fpar, s_x, s_rad, s_body, nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_pt
     return OK
 
 
+@njit(cache=True)
+def relative_rolling_torque(w0, w1, w2, n0, n1, n2, magnitude):
+    """``magnitude`` w/|w| with its component along the unit normal n removed (zero if w = 0)."""
+    wn = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+    if wn == 0.0:
+        return 0.0, 0.0, 0.0
+    c = magnitude / wn
+    t0, t1, t2 = c * w0, c * w1, c * w2
+    tn = t0 * n0 + t1 * n1 + t2 * n2
+    return t0 - tn * n0, t1 - tn * n1, t2 - tn * n2
+
+
 @njit(cache=True, parallel=True)
 def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mroll, mass,
                    body_first, s_body, s_rad, s_mat, s_x, s_ext,
@@ -226,6 +243,7 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mrol
     margin = fpar[F_MARGIN]
     model = ipar[I_CONTACT]
     flim = ipar[I_FLIMIT]
+    roll = ipar[I_ROLL]
     ns = s_x.shape[0]
     nb = x.shape[0]
     npl = pl_p.shape[0]
@@ -271,7 +289,15 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mrol
             p_out[k, 3] = c0
             p_out[k, 4] = c1
             p_out[k, 5] = c2
-            p_out[k, 6] = mur[mi, mj] * fN
+            if roll == 0:
+                p_out[k, 6] = mur[mi, mj] * fN
+            else:
+                p_out[k, 6] = 0.0
+                tr0, tr1, tr2 = relative_rolling_torque(omg[bi, 0] - omg[bj, 0], omg[bi, 1] - omg[bj, 1],
+                                                        omg[bi, 2] - omg[bj, 2], n0, n1, n2, mur[mi, mj] * fN * R)
+                p_out[k, 7] = tr0
+                p_out[k, 8] = tr1
+                p_out[k, 9] = tr2
     # --- planes and meshes, per sphere (each sphere owns its rows)
     for i in prange(ns):
         for c in range(7):
@@ -308,7 +334,15 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mrol
                 s_ext[i, 3] += a1 * fz - a2 * fy
                 s_ext[i, 4] += a2 * fx - a0 * fz
                 s_ext[i, 5] += a0 * fy - a1 * fx
-                s_ext[i, 6] += mur[mi, mp] * fN * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+                if roll == 0:
+                    s_ext[i, 6] += mur[mi, mp] * fN * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+                else:
+                    arm = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+                    tr0, tr1, tr2 = relative_rolling_torque(omg[b, 0], omg[b, 1], omg[b, 2], n0, n1, n2,
+                                                            mur[mi, mp] * fN * arm)
+                    s_ext[i, 3] -= tr0
+                    s_ext[i, 4] -= tr1
+                    s_ext[i, 5] -= tr2
         tol2 = (1e-8 * r) ** 2
         k_lo = mc_ptr[i]
         k_hi = mc_ptr[i + 1]
@@ -397,7 +431,13 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mrol
             s_ext[i, 3] += a1 * fz - a2 * fy
             s_ext[i, 4] += a2 * fx - a0 * fz
             s_ext[i, 5] += a0 * fy - a1 * fx
-            s_ext[i, 6] += mc_out[k, 7]
+            if roll == 0:
+                s_ext[i, 6] += mc_out[k, 7]
+            else:
+                tr0, tr1, tr2 = relative_rolling_torque(omg[b, 0], omg[b, 1], omg[b, 2], n0, n1, n2, mc_out[k, 7])
+                s_ext[i, 3] -= tr0
+                s_ext[i, 4] -= tr1
+                s_ext[i, 5] -= tr2
     # --- gather per body (sequential order inside a body: results independent of the thread count)
     g0, g1, g2 = fpar[F_GX], fpar[F_GX + 1], fpar[F_GX + 2]
     for b in prange(nb):
@@ -422,6 +462,10 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mrol
                 t1 += a2 * fx - a0 * fz
                 t2 += a0 * fy - a1 * fx
                 mr += p_out[k, 6] * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+                if roll != 0:
+                    t0 -= p_out[k, 7]
+                    t1 -= p_out[k, 8]
+                    t2 -= p_out[k, 9]
             for kk in range(rev_ptr[s], rev_ptr[s + 1]):
                 k = rev_pair[kk]
                 if h_flag[k] == 0:
@@ -435,6 +479,10 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mrol
                 t1 += a2 * fx - a0 * fz
                 t2 += a0 * fy - a1 * fx
                 mr += p_out[k, 6] * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+                if roll != 0:
+                    t0 += p_out[k, 7]
+                    t1 += p_out[k, 8]
+                    t2 += p_out[k, 9]
             f0 += s_ext[s, 0]
             f1 += s_ext[s, 1]
             f2 += s_ext[s, 2]

@@ -105,6 +105,8 @@ CONFIGS = [
            pen=("solver.friction_limit='thornton'",)),
     Config("friction_hertz", "model", "Coulomb limit mu max(F_n, 0)", pen=("solver.friction_limit='hertz'",)),
     Config("hertz_mindlin", "model", "no cohesion (gamma = 0)", pen=("solver.contact='hertz-mindlin'",)),
+    Config("rolling_relative", "model", "LIGGGHTS's cdt rolling rule (mu_r F_N R* against omega_i - omega_j)",
+           pen=("solver.rolling='relative'",)),
     Config("half_model", "bin", "x >= 0 half with a frictionless symmetry wall", half_model=True),
     Config("bin_220", "bin", "220 mm bin", bin_mm=220.0),
     Config("bin_120", "bin", "120 mm bin", bin_mm=120.0),

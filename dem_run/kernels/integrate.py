@@ -450,10 +450,21 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mrol
         mr = 0.0
         xb0, xb1, xb2 = x[b, 0], x[b, 1], x[b, 2]
         for s in range(body_first[b], body_first[b + 1]):
-            for k in range(nbr_ptr[s], nbr_ptr[s + 1]):
+            # the pairs where s is i (force as stored), then those where it is j (force and pair torque reversed):
+            # one loop, same summation order as two
+            k_lo = nbr_ptr[s]
+            n_own = nbr_ptr[s + 1] - k_lo
+            r_lo = rev_ptr[s]
+            for q in range(n_own + rev_ptr[s + 1] - r_lo):
+                if q < n_own:
+                    k = k_lo + q
+                    sg = 1.0
+                else:
+                    k = rev_pair[r_lo + q - n_own]
+                    sg = -1.0
                 if h_flag[k] == 0:
                     continue
-                fx, fy, fz = p_out[k, 0], p_out[k, 1], p_out[k, 2]
+                fx, fy, fz = sg * p_out[k, 0], sg * p_out[k, 1], sg * p_out[k, 2]
                 a0, a1, a2 = p_out[k, 3] - xb0, p_out[k, 4] - xb1, p_out[k, 5] - xb2
                 f0 += fx
                 f1 += fy
@@ -463,26 +474,9 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mrol
                 t2 += a0 * fy - a1 * fx
                 mr += p_out[k, 6] * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
                 if roll != 0:
-                    t0 -= p_out[k, 7]
-                    t1 -= p_out[k, 8]
-                    t2 -= p_out[k, 9]
-            for kk in range(rev_ptr[s], rev_ptr[s + 1]):
-                k = rev_pair[kk]
-                if h_flag[k] == 0:
-                    continue
-                fx, fy, fz = -p_out[k, 0], -p_out[k, 1], -p_out[k, 2]
-                a0, a1, a2 = p_out[k, 3] - xb0, p_out[k, 4] - xb1, p_out[k, 5] - xb2
-                f0 += fx
-                f1 += fy
-                f2 += fz
-                t0 += a1 * fz - a2 * fy
-                t1 += a2 * fx - a0 * fz
-                t2 += a0 * fy - a1 * fx
-                mr += p_out[k, 6] * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-                if roll != 0:
-                    t0 += p_out[k, 7]
-                    t1 += p_out[k, 8]
-                    t2 += p_out[k, 9]
+                    t0 -= sg * p_out[k, 7]
+                    t1 -= sg * p_out[k, 8]
+                    t2 -= sg * p_out[k, 9]
             f0 += s_ext[s, 0]
             f1 += s_ext[s, 1]
             f2 += s_ext[s, 2]

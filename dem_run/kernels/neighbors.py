@@ -19,6 +19,18 @@ from dem_run.kernels.mesh import closest_point
 
 
 @njit(cache=True)
+def sort_run(out, base, n):
+    """Insertion sort of out[base:base + n]: lists are short, and sorted lists make the history merge linear."""
+    for a in range(base + 1, base + n):
+        v = out[a]
+        b = a - 1
+        while b >= base and out[b] > v:
+            out[b + 1] = out[b]
+            b -= 1
+        out[b + 1] = v
+
+
+@njit(cache=True)
 def grid_for(s_x, cs_min, ns_target):
     """Cell grid over the spheres' bounding box: ``(lo (3,), cs, nc (3,))`` with cell size >= cs_min and at most
     ~4 cells per sphere (larger cells where the spheres are sparse)."""
@@ -105,14 +117,7 @@ def _scan_pairs(i, s_x, s_rad, s_body, cell_of, cell_start, cell_items, nc, extr
                             out[base + n] = j
                         n += 1
     if write:
-        # insertion sort: lists are short, and sorted lists make the history merge a linear pass
-        for a in range(base + 1, base + n):
-            v = out[a]
-            b = a - 1
-            while b >= base and out[b] > v:
-                out[b + 1] = out[b]
-                b -= 1
-            out[b + 1] = v
+        sort_run(out, base, n)
     return n
 
 
@@ -236,13 +241,7 @@ def _scan_tris(i, s_x, s_rad, cell_of, tcell_start, tcell_items, tri, tri_mesh, 
                 out[base + n] = t
             n += 1
     if write:
-        for a in range(base + 1, base + n):
-            v = out[a]
-            b = a - 1
-            while b >= base and out[b] > v:
-                out[b + 1] = out[b]
-                b -= 1
-            out[b + 1] = v
+        sort_run(out, base, n)
     return n
 
 

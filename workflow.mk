@@ -13,6 +13,8 @@ B ?= build/$(PRESET)-s$(SEED)
 MODEL_Y1 ?= quadratic
 MODEL_Y2 ?= linear
 MESH_FLAGS ?=
+# a penetration the stability watch stops is run again at half the step this many times (dem-run --retry-unstable)
+RETRY_UNSTABLE ?= 1
 DEM := $(LAUNCH) $(BIN)/dem-run
 
 USER_PHOTOS := $(wildcard data/beaks/*.png)
@@ -132,7 +134,8 @@ $(B)/bed.h5: | $(B)/.warm
 	$(DEM) bed $(PRESET) --seed $(SEED) --threads $(THREADS) -o $@
 
 %/run.h5: %/planter.stl $(B)/bed.h5 | $(B)/.warm
-	$(DEM) penetrate $(B)/bed.h5 $< --run-id $(notdir $*) --seed $(SEED) --threads $(THREADS) -o $@
+	$(DEM) penetrate $(B)/bed.h5 $< --run-id $(notdir $*) --seed $(SEED) --threads $(THREADS) \
+	  --retry-unstable $(RETRY_UNSTABLE) -o $@
 
 %/metrics.json %/force_depth.csv: %/run.h5
 	$(BIN)/dem-run metrics $< -o $*/metrics.json --csv $*/force_depth.csv

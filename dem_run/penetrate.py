@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from beakplanter.errors import InputError
+from beakplanter.errors import InputError, SimulationError
 from beakplanter.provenance import sha256_file
 from dem_run import bed as bd
 from dem_run import h5md
@@ -245,12 +245,35 @@ def _build(bed_path, planter_path, seed: int, offset_seed: bool, threads, run_id
 
 
 def penetrate(bed_path: str, planter_path: str, out: str, *, seed: int = 0, offset_seed: bool | None = None,
-              run_id: str | None = None, threads: int | None = None, overrides=(), provenance: dict, progress=None):
+              run_id: str | None = None, threads: int | None = None, overrides=(), provenance: dict, progress=None,
+              retry_unstable: int = 0):
     """Run the stroke. The planter is offset (replicate noise) when ``offset_seed`` is true, or when it is None
-    (the default) and a ``run_id`` is given; ``offset_seed=False`` keeps it centred."""
+    (the default) and a ``run_id`` is given; ``offset_seed=False`` keeps it centred.
+
+    ``retry_unstable``: when the stability watch stops the run, start it again from the bed at half the
+    ``solver.dt_fraction``, at most this many times (the halved step is one more override, so it is in the
+    file's parameters and a resume keeps it). 0: the stop is the result.
+    """
     if offset_seed is None:
         offset_seed = run_id is not None
     overrides = list(overrides)
+    for attempt in range(int(retry_unstable) + 1):
+        try:
+            return _penetrate_once(bed_path, planter_path, out, seed, offset_seed, run_id, threads, overrides,
+                                   provenance, progress)
+        except SimulationError as err:
+            if attempt == int(retry_unstable):
+                raise
+            half = stroke_scene(bd.read_bed(bed_path)[0], overrides).solver.dt_fraction / 2.0
+            log.warning("%s; running again from the bed at solver.dt_fraction = %g (retry %d of %d)",
+                        str(err).removeprefix("dem-run: "), half, attempt + 1, int(retry_unstable))
+            overrides = [o for o in overrides if not o.replace(" ", "").startswith("solver.dt_fraction=")]
+            overrides.append(f"solver.dt_fraction={half!r}")
+    raise AssertionError("unreachable")
+
+
+def _penetrate_once(bed_path, planter_path, out, seed, offset_seed, run_id, threads, overrides, provenance,
+                    progress):
     setup, eng, proto, params, verts, tris, place = _build(bed_path, planter_path, seed, offset_seed, threads,
                                                            run_id, overrides)
     params["run_id"] = run_id

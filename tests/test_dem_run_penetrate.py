@@ -207,3 +207,38 @@ def test_test_preset_experiment(tmp_path):
 def test_default_preset_experiment(tmp_path):
     m = _preset_experiment(tmp_path, "default")
     assert m.depth_at_peak_mm > 40.0  # the resistance grows with depth in this bed
+
+
+def test_retry_unstable_halves_the_step_then_gives_up(tiny_run):
+    d, bed, stl, _ = tiny_run
+    out = d / "jam.h5"
+    # a watch no run can pass: every attempt stops, the last stop is the error (one line, exit 1, no file)
+    code, _, err = invoke(cli, "dem-run", ["penetrate", str(bed), str(stl), "-o", str(out), "--set",
+                                           "solver.watch_overlap=1e-9", "--retry-unstable", "1"])
+    assert code == 1
+    assert "running again from the bed at solver.dt_fraction = 0.1 (retry 1 of 1)" in err
+    assert "unstable" in err.strip().splitlines()[-1] and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_retry_unstable_records_the_halved_step(tiny_run, monkeypatch):
+    from beakplanter.errors import SimulationError
+
+    d, bed, stl, _ = tiny_run
+    seen = []
+    real = pn._penetrate_once
+
+    def flaky(bed_path, planter_path, out, seed, offset_seed, run_id, threads, overrides, provenance, progress):
+        seen.append(list(overrides))
+        if len(seen) == 1:
+            raise SimulationError("dem-run: unstable at step 7: an overlap reached 0.5 of the particle radius")
+        return real(bed_path, planter_path, out, seed, offset_seed, run_id, threads, overrides, provenance,
+                    progress)
+
+    monkeypatch.setattr(pn, "_penetrate_once", flaky)
+    out = d / "retried.h5"
+    pn.penetrate(str(bed), str(stl), str(out), overrides=["solver.dt_fraction=0.3"], provenance={},
+                 retry_unstable=2)
+    assert seen == [["solver.dt_fraction=0.3"], ["solver.dt_fraction=0.15"]]
+    run = h5md.open_run(out)
+    assert run.parameters["dt_fraction"] == 0.15 and run.parameters["overrides"] == ["solver.dt_fraction=0.15"]

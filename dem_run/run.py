@@ -493,7 +493,10 @@ def _term_as_interrupt():
         yield
     finally:
         signal.signal(signal.SIGTERM, old)
+        asked = _TERMINATE_REQUESTED.is_set()
         _TERMINATE_REQUESTED.clear()
+    if asked:  # a SIGTERM that came after the last chunk boundary is still honoured
+        raise Terminated()
 
 
 def resume_info(out: str | os.PathLike) -> tuple[Path, dict]:

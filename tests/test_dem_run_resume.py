@@ -159,3 +159,15 @@ def test_sigterm_leaves_a_resumable_run(tmp_path):
     finally:
         step.close()
     assert s > 0
+
+
+def test_kernels_prefer_a_threading_layer_that_exits_after_an_interrupt():
+    import os
+
+    from numba.core import config
+
+    import dem_run.kernels  # noqa: F401
+
+    if "NUMBA_THREADING_LAYER" in os.environ or "NUMBA_THREADING_LAYER_PRIORITY" in os.environ:
+        pytest.skip("the user chose a threading layer")
+    assert config.THREADING_LAYER_PRIORITY[-1] == "tbb" and config.THREADING_LAYER_PRIORITY[0] == "omp"

@@ -9,6 +9,13 @@ machine code. Where a cache directory is configured (``NUMBA_CACHE_DIR``, as the
 therefore cache into a subdirectory named after a digest of all four kernel sources: any edit starts a fresh
 cache, and equal sources share one. The setting is restored once the kernels are compiled-or-loaded-lazily
 (numba fixes a function's cache location when it is decorated), so other packages' caches are unaffected.
+
+Threading layer: numba prefers TBB when a libtbb is on the system (Debian's LIGGGHTS package pulls one in).
+With oneTBB 2021–2022, a process whose run was interrupted (Ctrl-C, SIGTERM) then hangs for ever in
+``tbb::finalize`` at interpreter exit (numba issue 10556; reproduced here: `dem-run bed default --threads 2`,
+SIGTERM, the process printed its error and spun), which would leave a batch job or a killed ``make`` hanging.
+So, unless the user chose a layer (``NUMBA_THREADING_LAYER`` / ``NUMBA_THREADING_LAYER_PRIORITY``), the kernels
+ask for OpenMP first, then numba's own workqueue, and TBB last; the same interrupted run then exits in ~3 s.
 """
 
 import hashlib
@@ -27,6 +34,15 @@ def sources_digest() -> str:
     return h.hexdigest()[:16]
 
 
+def _prefer_non_tbb_threading():
+    from numba.core import config
+
+    if "NUMBA_THREADING_LAYER" in os.environ or "NUMBA_THREADING_LAYER_PRIORITY" in os.environ:
+        return
+    if config.THREADING_LAYER == "default":
+        config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
+
+
 def _import_with_versioned_cache():
     from numba.core import config
 
@@ -39,4 +55,5 @@ def _import_with_versioned_cache():
         config.CACHE_DIR = base
 
 
+_prefer_non_tbb_threading()
 _import_with_versioned_cache()

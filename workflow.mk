@@ -151,4 +151,13 @@ $(B)/report.md: $(REPORT_INPUTS)
 warm: | $(STAMP)
 	$(BIN)/dem-run warm
 
-.PHONY: warm
+# -- optional: is the optimum better than the conventional planter beyond the replicate noise? ---------------------
+# (not part of 'all': REPLICATES more planter offsets of each comparison planter, one run at a time)
+REPLICATES ?= 4
+comma := ,
+empty :=
+space := $(empty) $(empty)
+replicates: $(B)/report.md
+	$(BIN)/python benchmarks/workflow_replicates.py $(B) --seeds $(REPLICATES) --base-seed $(SEED) --cases $(subst $(space),$(comma),$(CASES))
+
+.PHONY: warm replicates

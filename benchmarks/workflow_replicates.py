@@ -1,10 +1,11 @@
 """Is the workflow's optimum better than the conventional planter beyond the replicate noise?
 
-The workflow (``make``) runs each comparison planter once (seed 0). This script re-runs them on the same bed
-with replicate seeds 1..N (``dem-run penetrate --seed``: with the preset's ``replicate = "offset"`` each seed
-shifts the planter sideways by up to one mean particle diameter, the noise floor of ``docs/dem_fidelity.md``),
-then reports mean ± sd of the peak resistance and adhered mass per planter and the paired difference
-conventional − optimum (same seed, same offset) with a paired t-test.
+The workflow (``make``) runs each comparison planter once (its SEED). This script re-runs them on the same bed
+with N more replicate seeds (``dem-run penetrate --seed``: with the preset's ``replicate = "offset"`` each
+seed shifts the planter sideways by up to one mean particle diameter, the noise floor of
+``docs/dem_fidelity.md``), then reports mean ± sd of the peak resistance and adhered mass per planter and the
+paired difference conventional − optimum (same seed, same offset) with a paired t-test. ``make replicates``
+runs it on the workflow's build folder.
 
     python benchmarks/workflow_replicates.py build/default-s0 [--seeds 4] [--cases conventional,optimum,S1,S2,S3,S4]
 
@@ -28,8 +29,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def run_case(build: Path, case: str, seed: int, bindir: Path) -> dict:
-    if seed == 0:
+def run_case(build: Path, case: str, seed: int, bindir: Path, base_seed: int = 0) -> dict:
+    if seed == base_seed:
         path = build / "compare" / case / "metrics.json"
     else:
         out = build / "replicates" / f"{case}-s{seed}"
@@ -45,7 +46,7 @@ def run_case(build: Path, case: str, seed: int, bindir: Path) -> dict:
                                   "-o", str(out / "run.h5")], stderr=subprocess.PIPE, text=True)
             if run.returncode != 0:  # e.g. the stability watch: recorded, not averaged in
                 failed.write_text(run.stderr.strip().splitlines()[-1] if run.stderr.strip() else "failed")
-                return run_case(build, case, seed, bindir)
+                return run_case(build, case, seed, bindir, base_seed)
             subprocess.run([str(bindir / "dem-run"), "-q", "metrics", str(out / "run.h5"), "-o", str(path)],
                            check=True)
     m = json.loads(path.read_text())
@@ -77,7 +78,8 @@ def paired(a: list[float], b: list[float]) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("build", type=Path, help="the workflow's build folder (holds bed.h5 and compare/)")
-    ap.add_argument("--seeds", type=int, default=4, help="replicate seeds 1..N beside the workflow's seed 0")
+    ap.add_argument("--seeds", type=int, default=4, help="N replicate seeds after the workflow's own")
+    ap.add_argument("--base-seed", type=int, default=0, help="the workflow's SEED (its runs are in compare/)")
     ap.add_argument("--cases", default="conventional,optimum,S1,S2,S3,S4")
     a = ap.parse_args(argv)
     bindir = Path(sys.executable).parent
@@ -86,14 +88,15 @@ def main(argv=None) -> int:
         print(f"workflow_replicates: {a.build}/bed.h5 is missing; run make first", file=sys.stderr)
         return 1
     cases = a.cases.split(",")
-    res = {c: [run_case(a.build, c, s, bindir) for s in range(a.seeds + 1)] for c in cases}
-    doc = {"seeds": list(range(a.seeds + 1)), "cases": {}}
+    seeds = list(range(a.base_seed, a.base_seed + a.seeds + 1))
+    res = {c: [run_case(a.build, c, s, bindir, a.base_seed) for s in seeds] for c in cases}
+    doc = {"seeds": seeds, "cases": {}}
     print(f"{'planter':14s} {'peak [N] mean ± sd':>22s} {'adhered [g] mean ± sd':>24s}  peaks")
     for c in cases:
         pk = summary([r["peak_N"] for r in res[c]])
         ad = summary([r["adhered_g"] for r in res[c]])
         doc["cases"][c] = dict(peak_N=pk, adhered_g=ad)
-        fails = [f"seed {s}: {r['failed']}" for s, r in enumerate(res[c]) if "failed" in r]
+        fails = [f"seed {s}: {r['failed']}" for s, r in zip(seeds, res[c], strict=True) if "failed" in r]
         doc["cases"][c]["failed"] = fails
         print(f"{c:14s} {pk['mean']:10.2f} ± {pk['sd']:5.2f} {ad['mean']:14.2f} ± {ad['sd']:5.2f}   "
               + " ".join(f"{v:.1f}" for v in pk["values"]) + (f"   ({len(fails)} stopped)" if fails else ""))

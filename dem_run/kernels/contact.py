@@ -42,7 +42,11 @@ def jkr_delta_min(R, E, g):
 
 @njit(cache=True)
 def jkr_radius(delta, R, E, g, a_warm):
-    """Contact radius on the stable branch for overlap delta (>= delta_min), Newton from a_warm (<= 0: cold)."""
+    """Contact radius on the stable branch for overlap delta (>= delta_min), Newton from a_warm (<= 0: cold).
+
+    Newton runs on s = sqrt(a): delta = s^4/R - k s has no square root per iteration, is convex in s > 0, and
+    its turning point s^3 = kR/4 is the same as a's (16 a^3 = k^2 R^2).
+    """
     k = math.sqrt(4.0 * PI * g / E)
     a = a_warm
     # a warm start is usable where delta'(a) > 0 (right of the turning point); else start right of the root:
@@ -50,20 +54,22 @@ def jkr_radius(delta, R, E, g, a_warm):
     if not (a > 0.0 and 16.0 * a * a * a > k * k * R * R):  # delta'(a) > 0, without a sqrt
         c = np.cbrt(k * R)
         a = math.sqrt(R * max(delta, 0.0)) + 2.0 * c * c
+    inv_r = 1.0 / R
+    sq = math.sqrt(a)
     for _ in range(60):
-        sa = math.sqrt(a)
-        f = a * a / R - k * sa - delta
-        fp = 2.0 * a / R - 0.5 * k / sa
+        s2 = sq * sq
+        f = s2 * s2 * inv_r - k * sq - delta
+        fp = 4.0 * s2 * sq * inv_r - k
         if fp <= 0.0:
             # below the turning point (only through round-off): restart from the right
             c = np.cbrt(k * R)
-            a = math.sqrt(R * max(delta, 0.0)) + 2.0 * c * c
+            sq = math.sqrt(math.sqrt(R * max(delta, 0.0)) + 2.0 * c * c)
             continue
         step = f / fp
-        a -= step
-        if abs(step) <= 1e-14 * a:
+        sq -= step
+        if abs(step) <= 5e-15 * sq:
             break
-    return a
+    return sq * sq
 
 
 @njit(cache=True)

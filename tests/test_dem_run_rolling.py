@@ -85,8 +85,9 @@ def test_relative_torque_drops_the_normal_component():
     np.testing.assert_allclose(tq[1], -tq[0], rtol=1e-12)
 
 
+@pytest.mark.parametrize("surface", ["plane", "mesh"])
 @pytest.mark.parametrize("mu_r, theta, a_ref", [(0.148, 20.0, 1.4221), (0.015, 10.0, 1.1133)])
-def test_relative_rolling_on_incline_matches_the_wall_formula(mu_r, theta, a_ref):
+def test_relative_rolling_on_incline_matches_the_wall_formula(mu_r, theta, a_ref, surface):
     # on a wall both models give mu_r F_N |arm| against omega: the rolling deceleration is the same analytic value
     th = math.radians(theta)
     r = 1e-3
@@ -96,7 +97,16 @@ def test_relative_rolling_on_incline_matches_the_wall_formula(mu_r, theta, a_ref
     g = 9.81
     cfg = EngineConfig(dt=2e-6, gravity=(g * math.sin(th), 0, -g * math.cos(th)), domain_lo=(-10, -10, -10),
                        domain_hi=(10, 10, 10), rolling="relative")
-    eng = Engine(cfg, pairs, body_pos=[[0, 0, r - 1e-7]], body_scale=[r], planes=[((0, 0, 0), (0, 0, 1), 1)])
+    if surface == "plane":
+        eng = Engine(cfg, pairs, body_pos=[[0, 0, r - 1e-7]], body_scale=[r], planes=[((0, 0, 0), (0, 0, 1), 1)])
+    else:  # a finely split flat mesh: the rolling torque of a mesh contact follows the same rule
+        g_ = np.linspace(-0.05, 0.05, 11)
+        X, Y = np.meshgrid(g_, g_, indexing="ij")
+        verts = np.column_stack([X.ravel(), Y.ravel(), np.zeros(X.size)])
+        tris = [[i * 11 + j, (i + 1) * 11 + j, (i + 1) * 11 + j + 1] for i in range(10) for j in range(10)]
+        tris += [[i * 11 + j, (i + 1) * 11 + j + 1, i * 11 + j + 1] for i in range(10) for j in range(10)]
+        mesh = (verts, np.array(tris), 1, [0.0], [[0.0, 0.0, 0.0]])
+        eng = Engine(cfg, pairs, body_pos=[[0, 0, r - 1e-7]], body_scale=[r], meshes=[mesh])
     n1 = int(0.025 / cfg.dt)
     eng.run(n1)
     v1 = eng.bodies()["vel"][0, 0]

@@ -5,9 +5,12 @@
 2. Settle under gravity until the kinetic energy per particle is below ½·m̄·v² (``bed.settle_rms_velocity_m_s``)
    and the bed height changed by less than ``bed.settle_height_tol_mm`` since the previous check, at two
    consecutive checks (the paper's "low and nearly constant kinetic energy and no obvious change in bed height").
-3. Compact: a flat plate (frictionless and non-cohesive, so that it does not lift soil when it retracts) comes down
-   at ``bed.compact_speed_m_s`` until the pressure on it reaches ``bed.compact_pressure_kPa``, stays there for
-   ``bed.compact_hold_s``, then lifts clear of the bed.
+3. Compact: a flat plate (frictionless and non-cohesive, so that it does not lift soil when it retracts) starts
+   above the highest particle, comes down at ``bed.compact_approach_speed_m_s`` to one radius above the bulk top
+   of the bed (the 99.9th percentile of the particle tops: clumps stuck on the steel walls by adhesion can stand
+   far above it, 130 mm in the 100,000-clump bed, and a plate at ``compact_speed_m_s`` from there never reached
+   the soil within ``compact_max_s``), then at ``bed.compact_speed_m_s`` until the pressure on it reaches
+   ``bed.compact_pressure_kPa``, stays there for ``bed.compact_hold_s``, then lifts clear of the bed.
 4. Relax for ``bed.relax_s``.
 
 The bed file (schema ``dem_run.bed/1``) records the scene, the seed, every phase's timing and the final state
@@ -110,7 +113,8 @@ class BedProtocol(rn.Protocol):
         self.z_bed_estimate = float(np.sum(setup.solid_volume) / (0.4 * self.area))
         self.state = dict(phase="settle", clamp=True, next_check=self.check_steps, last_height=None, stable=0,
                           settled=False, settle_time_s=None, phase_until=None, pressure_max_Pa=0.0,
-                          compact_start_s=None, compact_reached_s=None, lift_done_s=None)
+                          compact_start_s=None, compact_reached_s=None, lift_done_s=None, approach_start_s=None,
+                          approach_to_z=None)
 
     def observables(self, setup):
         return super().observables(setup) + [h5md.Observable("plate_pressure", (), "Pa")]
@@ -130,6 +134,10 @@ class BedProtocol(rn.Protocol):
     def top(self, eng) -> float:
         sp = eng.spheres()
         return float(np.max(sp["pos"][:, 2] + sp["radius"]))
+
+    def bulk_top(self, eng) -> float:
+        sp = eng.spheres()
+        return float(np.percentile(sp["pos"][:, 2] + sp["radius"], 99.9))
 
     def next_steps(self, eng, chunk):
         st = self.state
@@ -169,11 +177,25 @@ class BedProtocol(rn.Protocol):
                     log.warning("bed not settled after %.3g s (KE/particle %.3g J, limit %.3g J); continuing",
                                 t, ke, self.ke_limit)
                 if sp.compact_pressure_kPa > 0:
-                    st["phase"] = "compact"
-                    st["compact_start_s"] = t
-                    self._set_plate(eng, self.top(eng) + 0.25 * self.r_max, -sp.compact_speed_m_s)
+                    start = self.top(eng) + 0.25 * self.r_max
+                    target = self.bulk_top(eng) + self.r_max
+                    if start > target and sp.compact_approach_speed_m_s > sp.compact_speed_m_s:
+                        st["phase"] = "approach"
+                        st["approach_start_s"] = t
+                        st["approach_to_z"] = target
+                        self._set_plate(eng, start, -sp.compact_approach_speed_m_s)
+                    else:
+                        st["phase"] = "compact"
+                        st["compact_start_s"] = t
+                        self._set_plate(eng, start, -sp.compact_speed_m_s)
                 else:
                     self._start_relax(eng)
+        elif ph == "approach":
+            z = _plane_point(eng, self.plate)[2]
+            if z <= st["approach_to_z"] or self.pressure(eng) >= 0.5 * sp.compact_pressure_kPa * 1e3:
+                st["phase"] = "compact"
+                st["compact_start_s"] = t
+                self._set_plate(eng, z, -sp.compact_speed_m_s)
         elif ph == "compact":
             p = self.pressure(eng)
             st["pressure_max_Pa"] = max(st["pressure_max_Pa"], p)

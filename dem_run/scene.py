@@ -95,6 +95,10 @@ class BedSpec:
     settle_max_s: float = _opt(3.0, lo=0, lo_open=True, doc="give up settling after this [s]")
     compact_pressure_kPa: float = _opt(2.0, lo=0, doc="plate pressure to reach (0 = no compaction) [kPa]")
     compact_speed_m_s: float = _opt(0.05, lo=0, lo_open=True, doc="plate speed [m/s]")
+    compact_approach_speed_m_s: float = _opt(0.5, lo=0, lo_open=True,
+                                             doc="plate speed down to the bulk top of the bed (99.9th percentile "
+                                                 "of the particle tops; particles stuck on the walls stand above "
+                                                 "it) before compacting at compact_speed_m_s [m/s]")
     compact_hold_s: float = _opt(0.05, lo=0, doc="time at the target pressure [s]")
     compact_max_s: float = _opt(2.0, lo=0, lo_open=True, doc="give up compacting after this [s]")
     relax_s: float = _opt(0.1, lo=0, doc="relaxation after the plate is lifted [s]")

@@ -257,19 +257,18 @@ def penetrate(bed_path: str, planter_path: str, out: str, *, seed: int = 0, offs
     if offset_seed is None:
         offset_seed = run_id is not None
     overrides = list(overrides)
-    for attempt in range(int(retry_unstable) + 1):
+    for retry in range(1, int(retry_unstable) + 1):
         try:
             return _penetrate_once(bed_path, planter_path, out, seed, offset_seed, run_id, threads, overrides,
                                    provenance, progress)
         except SimulationError as err:
-            if attempt == int(retry_unstable):
-                raise
             half = stroke_scene(bd.read_bed(bed_path)[0], overrides).solver.dt_fraction / 2.0
             log.warning("%s; running again from the bed at solver.dt_fraction = %g (retry %d of %d)",
-                        str(err).removeprefix("dem-run: "), half, attempt + 1, int(retry_unstable))
+                        str(err).removeprefix("dem-run: "), half, retry, int(retry_unstable))
             overrides = [o for o in overrides if not o.replace(" ", "").startswith("solver.dt_fraction=")]
             overrides.append(f"solver.dt_fraction={half!r}")
-    raise AssertionError("unreachable")
+    return _penetrate_once(bed_path, planter_path, out, seed, offset_seed, run_id, threads, overrides, provenance,
+                           progress)
 
 
 def _penetrate_once(bed_path, planter_path, out, seed, offset_seed, run_id, threads, overrides, provenance,

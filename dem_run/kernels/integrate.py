@@ -231,6 +231,19 @@ def relative_rolling_torque(w0, w1, w2, n0, n1, n2, magnitude):
     return t0 - tn * n0, t1 - tn * n1, t2 - tn * n2
 
 
+@njit(cache=True)
+def add_wall_rolling(s_ext, i, roll, omg, b, n0, n1, n2, magnitude):
+    """A wall or mesh contact's rolling term for sphere i of body b: EDEM adds ``magnitude`` (mu_r F_N |arm|) to
+    the body's rolling magnitude; "relative" applies it at once against omega, normal part removed."""
+    if roll == 0:
+        s_ext[i, 6] += magnitude
+    else:
+        tr0, tr1, tr2 = relative_rolling_torque(omg[b, 0], omg[b, 1], omg[b, 2], n0, n1, n2, magnitude)
+        s_ext[i, 3] -= tr0
+        s_ext[i, 4] -= tr1
+        s_ext[i, 5] -= tr2
+
+
 @njit(cache=True, parallel=True)
 def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mroll, mass,
                    body_first, s_body, s_rad, s_mat, s_x, s_ext,
@@ -334,15 +347,8 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mrol
                 s_ext[i, 3] += a1 * fz - a2 * fy
                 s_ext[i, 4] += a2 * fx - a0 * fz
                 s_ext[i, 5] += a0 * fy - a1 * fx
-                if roll == 0:
-                    s_ext[i, 6] += mur[mi, mp] * fN * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-                else:
-                    arm = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-                    tr0, tr1, tr2 = relative_rolling_torque(omg[b, 0], omg[b, 1], omg[b, 2], n0, n1, n2,
-                                                            mur[mi, mp] * fN * arm)
-                    s_ext[i, 3] -= tr0
-                    s_ext[i, 4] -= tr1
-                    s_ext[i, 5] -= tr2
+                add_wall_rolling(s_ext, i, roll, omg, b, n0, n1, n2,
+                                 mur[mi, mp] * fN * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2))
         tol2 = (1e-8 * r) ** 2
         k_lo = mc_ptr[i]
         k_hi = mc_ptr[i + 1]
@@ -431,13 +437,7 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mrol
             s_ext[i, 3] += a1 * fz - a2 * fy
             s_ext[i, 4] += a2 * fx - a0 * fz
             s_ext[i, 5] += a0 * fy - a1 * fx
-            if roll == 0:
-                s_ext[i, 6] += mc_out[k, 7]
-            else:
-                tr0, tr1, tr2 = relative_rolling_torque(omg[b, 0], omg[b, 1], omg[b, 2], n0, n1, n2, mc_out[k, 7])
-                s_ext[i, 3] -= tr0
-                s_ext[i, 4] -= tr1
-                s_ext[i, 5] -= tr2
+            add_wall_rolling(s_ext, i, roll, omg, b, n0, n1, n2, mc_out[k, 7])
     # --- gather per body (sequential order inside a body: results independent of the thread count)
     g0, g1, g2 = fpar[F_GX], fpar[F_GX + 1], fpar[F_GX + 2]
     for b in prange(nb):

@@ -129,3 +129,25 @@ def test_kernel_cache_is_keyed_by_all_kernel_sources():
         pytest.skip("NUMBA_CACHE_DIR not set: numba's default in-tree cache is used")
     assert f"dem_kernels_{k.sources_digest()}" in integrate.run_steps._cache._cache_path
     assert "dem_kernels_" not in config.CACHE_DIR  # restored for everybody else
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-9, 1e-4, 0.0999, 0.1001, 0.5, 3.0])
+def test_quaternion_exponential_matches_sin_cos(angle):
+    """quat_advance's series branch (half angle < 0.05) and its sin/cos branch equal exp(omega h) q to round-off."""
+    from dem_run.kernels.integrate import quat_advance
+
+    rng = np.random.default_rng(7)
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    q0 = rng.normal(size=4)
+    q0 /= np.linalg.norm(q0)
+    h = 6.5e-5
+    w = axis * angle / h
+    out = np.empty((1, 4))
+    quat_advance(q0[None, :], 0, w[0], w[1], w[2], h, out, 0)
+    half = 0.5 * angle
+    d = np.array([math.cos(half), *(axis * math.sin(half))])
+    dw, dv = d[0], d[1:]
+    qw, qv = q0[0], q0[1:]
+    want = np.array([dw * qw - dv @ qv, *(dw * qv + qw * dv + np.cross(dv, qv))])
+    assert np.abs(out[0] - want).max() < 4e-16

@@ -42,12 +42,19 @@ def jkr_delta_min(R, E, g):
 
 @njit(cache=True)
 def jkr_radius(delta, R, E, g, a_warm):
-    """Contact radius on the stable branch for overlap delta (>= delta_min), Newton from a_warm (<= 0: cold).
+    """Contact radius on the stable branch for overlap delta (>= delta_min), Newton from a_warm (<= 0: cold)."""
+    sq = jkr_sqrt_radius(delta, R, math.sqrt(4.0 * PI * g / E), a_warm)
+    return sq * sq
+
+
+@njit(cache=True)
+def jkr_sqrt_radius(delta, R, k, a_warm):
+    """sqrt(a) of the stable-branch contact radius, k = sqrt(4 pi gamma / E*).
 
     Newton runs on s = sqrt(a): delta = s^4/R - k s has no square root per iteration, is convex in s > 0, and
-    its turning point s^3 = kR/4 is the same as a's (16 a^3 = k^2 R^2).
+    its turning point s^3 = kR/4 is the same as a's (16 a^3 = k^2 R^2). Returning s saves the caller the
+    square root of a^3 in the adhesive force.
     """
-    k = math.sqrt(4.0 * PI * g / E)
     a = a_warm
     # a warm start is usable where delta'(a) > 0 (right of the turning point); else start right of the root:
     # f(sqrt(R d+) + 2 (kR)^(2/3)) >= 0 by construction
@@ -69,7 +76,7 @@ def jkr_radius(delta, R, E, g, a_warm):
         sq -= step
         if abs(step) <= 5e-15 * sq:
             break
-    return sq * sq
+    return sq
 
 
 @njit(cache=True)
@@ -94,10 +101,12 @@ def normal_law(model, delta, R, E, g, a_warm, touched):
     else:
         if delta < 0.0 and delta < jkr_delta_c(R, E, g):
             return False, 0.0, 0.0, 0.0, 0
-    a = jkr_radius(delta, R, E, g, a_warm)
-    a3 = a * a * a
-    frep = 4.0 * E * a3 / (3.0 * R)
-    return True, a, frep - 4.0 * math.sqrt(PI * g * E * a3), frep, 1
+    k = math.sqrt(4.0 * PI * g / E)
+    sq = jkr_sqrt_radius(delta, R, k, a_warm)
+    a = sq * sq
+    frep = 4.0 * E * a * a * a / (3.0 * R)
+    # 4 sqrt(pi g E a^3) = 2 k E s^3 with s = sqrt(a)
+    return True, a, frep - 2.0 * k * E * a * sq, frep, 1
 
 
 @njit(cache=True)

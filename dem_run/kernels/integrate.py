@@ -94,12 +94,20 @@ def omega_into(q, L, inertia, out):
 @njit(cache=True)
 def quat_advance(q, b, w0, w1, w2, h, out, ob):
     """out[ob] = exp(omega h) q[b] (world-frame rotation applied on the left), renormalised."""
-    wn = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+    w2n = w0 * w0 + w1 * w1 + w2 * w2
     qw, qx, qy, qz = q[b, 0], q[b, 1], q[b, 2], q[b, 3]
-    if wn * h > 0.0:
-        half = 0.5 * wn * h
-        s = math.sin(half) / wn
-        dw, dx, dy, dz = math.cos(half), w0 * s, w1 * s, w2 * s
+    x2 = 0.25 * w2n * h * h  # (half angle)^2
+    if x2 > 0.0:
+        if x2 < 2.5e-3:
+            # half angle < 0.05: Taylor series of cos x and sin(x)/x to x^8 (next terms < 3e-21): no sqrt, sin, cos
+            cw = 1.0 - x2 * (1.0 / 2.0 - x2 * (1.0 / 24.0 - x2 * (1.0 / 720.0 - x2 * (1.0 / 40320.0))))
+            s = 0.5 * h * (1.0 - x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0 - x2 * (1.0 / 5040.0 - x2 * (1.0 / 362880.0)))))
+        else:
+            wn = math.sqrt(w2n)
+            half = 0.5 * wn * h
+            cw = math.cos(half)
+            s = math.sin(half) / wn
+        dw, dx, dy, dz = cw, w0 * s, w1 * s, w2 * s
         nw = dw * qw - dx * qx - dy * qy - dz * qz
         nx = dw * qx + dx * qw + dy * qz - dz * qy
         ny = dw * qy - dx * qz + dy * qw + dz * qx
@@ -562,7 +570,8 @@ def drift(x, q, v, L, inertia, dt, midpoint, qtmp):
         x[b, 1] += v[b, 1] * dt
         x[b, 2] += v[b, 2] * dt
         w0, w1, w2 = omega_of(q, L, inertia, b)
-        if midpoint:
+        # an isotropic body's omega does not depend on q: its midpoint omega is the same (exact, not a shortcut)
+        if midpoint and not (inertia[b, 0] == inertia[b, 1] and inertia[b, 0] == inertia[b, 2]):
             quat_advance(q, b, w0, w1, w2, 0.5 * dt, qtmp, b)
             w0, w1, w2 = omega_of(qtmp, L, inertia, b)
         quat_advance(q, b, w0, w1, w2, dt, q, b)

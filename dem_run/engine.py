@@ -530,7 +530,7 @@ class Engine:
     def _reorder(self, bperm):
         """Permute every per-body and per-sphere array (and the contact lists) to the body order ``bperm``
         (new index -> current index). Pair springs whose two spheres swap roles change sign."""
-        from dem_run.kernels import neighbors
+        from dem_run.kernels import integrate, neighbors
 
         bperm = np.asarray(bperm, np.int64)
         nb, ns = self.n_bodies, self.n_spheres
@@ -576,7 +576,7 @@ class Engine:
         self.h_xi[:n] = xi[order]
         self.h_a[:n] = self.h_a[:n][order]
         self.h_flag[:n] = self.h_flag[:n][order]
-        neighbors.build_reverse(self.nbr_ptr, self.nbr_j, ns, self.rev_ptr, self.rev_pair)
+        neighbors.build_reverse(self.nbr_ptr, self.nbr_j, ns, self.rev_ptr, self.rev_pair, integrate.PAIR_BLOCK)
         self._inv_body = np.argsort(self._body_id)
         self._inv_sphere = np.argsort(self._sphere_id)
 
@@ -614,11 +614,12 @@ class Engine:
             getattr(self, k)[:m] = d[k]
         self.x_ref[:] = d["x_ref"]
         self.mesh_off_ref[:] = d["mesh_off_ref"]
-        from dem_run.kernels import neighbors
+        from dem_run.kernels import integrate, neighbors
 
         # the reverse (j -> pairs) index is derived from the list; rebuild it so a restored engine sums forces in
         # exactly the same order as the original
-        neighbors.build_reverse(self.nbr_ptr, self.nbr_j, self.n_spheres, self.rev_ptr, self.rev_pair)
+        neighbors.build_reverse(self.nbr_ptr, self.nbr_j, self.n_spheres, self.rev_ptr, self.rev_pair,
+                                integrate.PAIR_BLOCK)
 
     def _raise(self, status, info):
         cfg = self.cfg

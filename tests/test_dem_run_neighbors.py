@@ -48,6 +48,59 @@ def test_contact_set_and_forces_match_brute_force(seed, model, flimit):
     assert np.abs(eng.F.sum(axis=0)).max() < 1e-12 * np.abs(eng.F).sum()
 
 
+def test_forces_and_torques_across_pair_blocks():
+    """More spheres than the pair pass's block (kernels.integrate.PAIR_BLOCK), in random order, so that pairs
+    both inside a block (summed in place) and across blocks (summed by the gather) occur: net force and torque on
+    every sphere equal a pair-by-pair reference."""
+    from scipy.spatial import cKDTree
+
+    from dem_run.kernels.integrate import PAIR_BLOCK
+
+    rng = np.random.default_rng(11)
+    n = 3 * PAIR_BLOCK + 17
+    r = rng.uniform(0.5e-3, 1.0e-3, n)
+    x = rng.uniform(0, 0.03, (n, 3))
+    v = rng.normal(0, 0.05, (n, 3))
+    w = rng.normal(0, 20.0, (n, 3))
+    mat = rng.integers(0, 2, n)
+    pairs = soil_steel()
+    dt = 1e-7
+    cfg = EngineConfig(dt=dt, gravity=(0, 0, 0), contact="hertz-mindlin", domain_lo=(-1, -1, -1),
+                       domain_hi=(1, 1, 1), watch_overlap=10.0)
+    eng = Engine(cfg, pairs, body_pos=x, body_vel=v, body_scale=r, body_material=mat, body_omega=w)
+    eng.run(1)
+    f_ref = np.zeros((n, 3))
+    t_ref = np.zeros((n, 3))
+    cross = inside = 0
+    for i, j in sorted(cKDTree(x).query_pairs(2.0e-3)):
+        d = x[i] - x[j]
+        dist = np.linalg.norm(d)
+        delta = r[i] + r[j] - dist
+        if delta <= 0:
+            continue
+        nv = d / dist
+        c = x[i] - nv * (r[i] - 0.5 * delta)
+        vr = (v[i] + np.cross(w[i], c - x[i])) - (v[j] + np.cross(w[j], c - x[j]))
+        R = r[i] * r[j] / (r[i] + r[j])
+        m = eng.mass[i] * eng.mass[j] / (eng.mass[i] + eng.mass[j])
+        mi, mj = mat[i], mat[j]
+        f, _, act, _, _ = ref.contact_ref(1, 0, dt, nv, delta, vr, R, m, pairs.E_star[mi, mj],
+                                          pairs.G_star[mi, mj], 0.0, pairs.beta[mi, mj], pairs.mu[mi, mj],
+                                          np.zeros(3))
+        assert act
+        f_ref[i] += f
+        f_ref[j] -= f
+        t_ref[i] += np.cross(c - x[i], f)
+        t_ref[j] -= np.cross(c - x[j], f)
+        if i // PAIR_BLOCK == j // PAIR_BLOCK:
+            inside += 1
+        else:
+            cross += 1
+    assert inside > 100 and cross > 100
+    np.testing.assert_allclose(eng.F, f_ref, rtol=0, atol=1e-9 * np.abs(f_ref).max())
+    np.testing.assert_allclose(eng.T, t_ref, rtol=0, atol=1e-9 * np.abs(t_ref).max())
+
+
 def settle_run(skin, steps=1500):
     rng = np.random.default_rng(3)
     n = 60

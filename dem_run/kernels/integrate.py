@@ -42,6 +42,10 @@ I_CONTACT, I_FLIMIT, I_INTEG, I_NSTEPS, I_CHECK, I_BUILD, I_FVALID, I_NMESH, I_R
 
 OK, NAN, OVERLAP, ESCAPE, ENERGY, OVERFLOW_PAIRS, OVERFLOW_MESH = 0, 1, 2, 3, 4, 5, 6
 
+# spheres per task of the pair pass: pairs inside a block accumulate in place; in Morton order most pairs do
+# (bed20k: see docs/dem_performance.md), and 1024 still gives ~100 tasks for 100,000 spheres
+PAIR_BLOCK = 1024
+
 
 @njit(cache=True)
 def _quat_rotate(w, x, y, z, v0, v1, v2):
@@ -221,7 +225,7 @@ def _rebuild(fpar, s_x, s_rad, s_body, nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_pt
     h_xi[:n] = new_xi
     h_a[:n] = new_a
     h_flag[:n] = new_f
-    neighbors.build_reverse(nbr_ptr, nbr_j, ns, rev_ptr, rev_pair)
+    neighbors.build_reverse(nbr_ptr, nbr_j, ns, rev_ptr, rev_pair, PAIR_BLOCK)
     x_ref[:] = s_x
     mesh_off_ref[:] = mesh_off
     return OK
@@ -268,58 +272,7 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mrol
     ns = s_x.shape[0]
     nb = x.shape[0]
     npl = pl_p.shape[0]
-    # --- sphere-sphere: one pass per pair, results stored per pair, gathered per body below (no races)
-    for i in prange(ns):
-        bi = s_body[i]
-        ri = s_rad[i]
-        mi = s_mat[i]
-        for k in range(nbr_ptr[i], nbr_ptr[i + 1]):
-            j = nbr_j[k]
-            d0 = s_x[i, 0] - s_x[j, 0]
-            d1 = s_x[i, 1] - s_x[j, 1]
-            d2 = s_x[i, 2] - s_x[j, 2]
-            dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-            rj = s_rad[j]
-            delta = ri + rj - dist
-            if delta < -margin and h_flag[k] == 0:
-                continue  # out of range: the gather skips pairs whose flag is 0
-            bj = s_body[j]
-            mj = s_mat[j]
-            inv = 1.0 / dist
-            n0 = d0 * inv
-            n1 = d1 * inv
-            n2 = d2 * inv
-            lever = ri - 0.5 * delta
-            c0 = s_x[i, 0] - n0 * lever
-            c1 = s_x[i, 1] - n1 * lever
-            c2 = s_x[i, 2] - n2 * lever
-            ai0, ai1, ai2 = c0 - x[bi, 0], c1 - x[bi, 1], c2 - x[bi, 2]
-            aj0, aj1, aj2 = c0 - x[bj, 0], c1 - x[bj, 1], c2 - x[bj, 2]
-            vr0 = (v[bi, 0] + omg[bi, 1] * ai2 - omg[bi, 2] * ai1) - (v[bj, 0] + omg[bj, 1] * aj2 - omg[bj, 2] * aj1)
-            vr1 = (v[bi, 1] + omg[bi, 2] * ai0 - omg[bi, 0] * ai2) - (v[bj, 1] + omg[bj, 2] * aj0 - omg[bj, 0] * aj2)
-            vr2 = (v[bi, 2] + omg[bi, 0] * ai1 - omg[bi, 1] * ai0) - (v[bj, 2] + omg[bj, 0] * aj1 - omg[bj, 1] * aj0)
-            R = ri * rj / (ri + rj)
-            ms = mass[bi] * mass[bj] / (mass[bi] + mass[bj])
-            fx, fy, fz, fN, act = contact_force(model, flim, dt, n0, n1, n2, delta, vr0, vr1, vr2, R, ms,
-                                                Es[mi, mj], Gs[mi, mj], gam[mi, mj], beta[mi, mj], mu[mi, mj],
-                                                h_xi, k, h_a, h_flag)
-            # force on i, contact point and mu_r F_N: the gather forms the torques about each body's COM
-            p_out[k, 0] = fx
-            p_out[k, 1] = fy
-            p_out[k, 2] = fz
-            p_out[k, 3] = c0
-            p_out[k, 4] = c1
-            p_out[k, 5] = c2
-            if roll == 0:
-                p_out[k, 6] = mur[mi, mj] * fN
-            else:
-                p_out[k, 6] = 0.0
-                tr0, tr1, tr2 = relative_rolling_torque(omg[bi, 0] - omg[bj, 0], omg[bi, 1] - omg[bj, 1],
-                                                        omg[bi, 2] - omg[bj, 2], n0, n1, n2, mur[mi, mj] * fN * R)
-                p_out[k, 7] = tr0
-                p_out[k, 8] = tr1
-                p_out[k, 9] = tr2
-    # --- planes and meshes, per sphere (each sphere owns its rows)
+    # --- planes and meshes, per sphere (each sphere owns its row of s_ext, zeroed here)
     for i in prange(ns):
         for c in range(7):
             s_ext[i, c] = 0.0
@@ -446,6 +399,88 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mrol
             s_ext[i, 4] += a2 * fx - a0 * fz
             s_ext[i, 5] += a0 * fy - a1 * fx
             add_wall_rolling(s_ext, i, roll, omg, b, n0, n1, n2, mc_out[k, 7])
+    # --- sphere-sphere: one pass per pair over fixed blocks of PAIR_BLOCK spheres (one block per task).
+    # A pair whose both spheres lie in the block adds its force, torque about each body's COM and rolling
+    # magnitude straight to both rows of s_ext; a pair that crosses blocks adds i's share and leaves j's in its
+    # p_out row for the gather (the cross reverse list). Blocks do not depend on the thread count, so neither do
+    # the sums.
+    nblk = (ns + PAIR_BLOCK - 1) // PAIR_BLOCK
+    for blk in prange(nblk):
+        lo = blk * PAIR_BLOCK
+        hi = min(ns, lo + PAIR_BLOCK)
+        for i in range(lo, hi):
+            bi = s_body[i]
+            ri = s_rad[i]
+            mi = s_mat[i]
+            for k in range(nbr_ptr[i], nbr_ptr[i + 1]):
+                j = nbr_j[k]
+                d0 = s_x[i, 0] - s_x[j, 0]
+                d1 = s_x[i, 1] - s_x[j, 1]
+                d2 = s_x[i, 2] - s_x[j, 2]
+                dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+                rj = s_rad[j]
+                delta = ri + rj - dist
+                if delta < -margin and h_flag[k] == 0:
+                    continue  # out of range (flag 0: the gather skips the row)
+                bj = s_body[j]
+                mj = s_mat[j]
+                inv = 1.0 / dist
+                n0 = d0 * inv
+                n1 = d1 * inv
+                n2 = d2 * inv
+                lever = ri - 0.5 * delta
+                c0 = s_x[i, 0] - n0 * lever
+                c1 = s_x[i, 1] - n1 * lever
+                c2 = s_x[i, 2] - n2 * lever
+                ai0, ai1, ai2 = c0 - x[bi, 0], c1 - x[bi, 1], c2 - x[bi, 2]
+                aj0, aj1, aj2 = c0 - x[bj, 0], c1 - x[bj, 1], c2 - x[bj, 2]
+                vr0 = ((v[bi, 0] + omg[bi, 1] * ai2 - omg[bi, 2] * ai1)
+                       - (v[bj, 0] + omg[bj, 1] * aj2 - omg[bj, 2] * aj1))
+                vr1 = ((v[bi, 1] + omg[bi, 2] * ai0 - omg[bi, 0] * ai2)
+                       - (v[bj, 1] + omg[bj, 2] * aj0 - omg[bj, 0] * aj2))
+                vr2 = ((v[bi, 2] + omg[bi, 0] * ai1 - omg[bi, 1] * ai0)
+                       - (v[bj, 2] + omg[bj, 0] * aj1 - omg[bj, 1] * aj0))
+                R = ri * rj / (ri + rj)
+                ms = mass[bi] * mass[bj] / (mass[bi] + mass[bj])
+                fx, fy, fz, fN, act = contact_force(model, flim, dt, n0, n1, n2, delta, vr0, vr1, vr2, R, ms,
+                                                    Es[mi, mj], Gs[mi, mj], gam[mi, mj], beta[mi, mj], mu[mi, mj],
+                                                    h_xi, k, h_a, h_flag)
+                if not act:
+                    continue
+                mr = mur[mi, mj] * fN if roll == 0 else 0.0
+                tr0 = tr1 = tr2 = 0.0
+                if roll != 0:
+                    tr0, tr1, tr2 = relative_rolling_torque(omg[bi, 0] - omg[bj, 0], omg[bi, 1] - omg[bj, 1],
+                                                            omg[bi, 2] - omg[bj, 2], n0, n1, n2,
+                                                            mur[mi, mj] * fN * R)
+                s_ext[i, 0] += fx
+                s_ext[i, 1] += fy
+                s_ext[i, 2] += fz
+                s_ext[i, 3] += ai1 * fz - ai2 * fy - tr0
+                s_ext[i, 4] += ai2 * fx - ai0 * fz - tr1
+                s_ext[i, 5] += ai0 * fy - ai1 * fx - tr2
+                s_ext[i, 6] += mr * math.sqrt(ai0 * ai0 + ai1 * ai1 + ai2 * ai2)
+                if j < hi:
+                    s_ext[j, 0] -= fx
+                    s_ext[j, 1] -= fy
+                    s_ext[j, 2] -= fz
+                    s_ext[j, 3] -= aj1 * fz - aj2 * fy - tr0
+                    s_ext[j, 4] -= aj2 * fx - aj0 * fz - tr1
+                    s_ext[j, 5] -= aj0 * fy - aj1 * fx - tr2
+                    s_ext[j, 6] += mr * math.sqrt(aj0 * aj0 + aj1 * aj1 + aj2 * aj2)
+                else:
+                    # force on i, contact point, mu_r F_N (and the relative rolling torque on i) for j's gather
+                    p_out[k, 0] = fx
+                    p_out[k, 1] = fy
+                    p_out[k, 2] = fz
+                    p_out[k, 3] = c0
+                    p_out[k, 4] = c1
+                    p_out[k, 5] = c2
+                    p_out[k, 6] = mr
+                    if roll != 0:
+                        p_out[k, 7] = tr0
+                        p_out[k, 8] = tr1
+                        p_out[k, 9] = tr2
     # --- gather per body (sequential order inside a body: results independent of the thread count)
     g0, g1, g2 = fpar[F_GX], fpar[F_GX + 1], fpar[F_GX + 2]
     for b in prange(nb):
@@ -458,21 +493,19 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mrol
         mr = 0.0
         xb0, xb1, xb2 = x[b, 0], x[b, 1], x[b, 2]
         for s in range(body_first[b], body_first[b + 1]):
-            # the pairs where s is i (force as stored), then those where it is j (force and pair torque reversed):
-            # one loop, same summation order as two
-            k_lo = nbr_ptr[s]
-            n_own = nbr_ptr[s + 1] - k_lo
-            r_lo = rev_ptr[s]
-            for q in range(n_own + rev_ptr[s + 1] - r_lo):
-                if q < n_own:
-                    k = k_lo + q
-                    sg = 1.0
-                else:
-                    k = rev_pair[r_lo + q - n_own]
-                    sg = -1.0
+            f0 += s_ext[s, 0]
+            f1 += s_ext[s, 1]
+            f2 += s_ext[s, 2]
+            t0 += s_ext[s, 3]
+            t1 += s_ext[s, 4]
+            t2 += s_ext[s, 5]
+            mr += s_ext[s, 6]
+            # the pairs from another block where s is j: force and pair torque reversed
+            for q in range(rev_ptr[s], rev_ptr[s + 1]):
+                k = rev_pair[q]
                 if h_flag[k] == 0:
                     continue
-                fx, fy, fz = sg * p_out[k, 0], sg * p_out[k, 1], sg * p_out[k, 2]
+                fx, fy, fz = -p_out[k, 0], -p_out[k, 1], -p_out[k, 2]
                 a0, a1, a2 = p_out[k, 3] - xb0, p_out[k, 4] - xb1, p_out[k, 5] - xb2
                 f0 += fx
                 f1 += fy
@@ -482,16 +515,9 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mrol
                 t2 += a0 * fy - a1 * fx
                 mr += p_out[k, 6] * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
                 if roll != 0:
-                    t0 -= sg * p_out[k, 7]
-                    t1 -= sg * p_out[k, 8]
-                    t2 -= sg * p_out[k, 9]
-            f0 += s_ext[s, 0]
-            f1 += s_ext[s, 1]
-            f2 += s_ext[s, 2]
-            t0 += s_ext[s, 3]
-            t1 += s_ext[s, 4]
-            t2 += s_ext[s, 5]
-            mr += s_ext[s, 6]
+                    t0 += p_out[k, 7]
+                    t1 += p_out[k, 8]
+                    t2 += p_out[k, 9]
         F[b, 0] = f0
         F[b, 1] = f1
         F[b, 2] = f2

@@ -699,7 +699,7 @@ def profile_engine(eng, steps: int) -> dict:
     dt = float(fpar[ki.F_DT])
     ns.update(omg=ki.omega_all(ns["q"], ns["L"], ns["inertia"]), s_ext=np.empty((nsph, 7)),
               pl_out=np.empty((nsph * npl, 3)), qtmp=np.empty((nb, 4)), info=np.zeros(8), t=float(ns["clock"][0]),
-              dt=dt, skin=float(fpar[ki.F_SKIN]), nmesh=int(ipar[ki.I_NMESH]), predict=False, midpoint=False,
+              dt=dt, skin=float(fpar[ki.F_SKIN]), nmesh=int(ipar[ki.I_NMESH]), predict=False, midpoint=True,
               h=dt, ke_ref=-1.0, w_in=0.0)
     check = int(ipar[ki.I_CHECK])
     phases = ("neighbour check", "neighbour rebuild", "contact forces", "integration (kick+drift)",

@@ -190,3 +190,27 @@ def test_registered_as_dem_run_bench(tmp_path, no_peer):
     code, out, err = invoke(cli, "dem-run", ["bench", "tiny", "--steps", "2", "--json", "--work", str(tmp_path)])
     assert code == 0, err
     assert json.loads(out)["scene"] == "tiny"
+
+
+def test_profile_mirrors_the_step_kernel():
+    """bench.profile_engine runs the step kernel's pieces from Python: the state it leaves equals run_steps'."""
+    from dem_run.engine import Engine, EngineConfig, PairTable
+
+    def make():
+        rng = np.random.default_rng(2)
+        n = 150
+        x = np.column_stack([rng.uniform(1e-3, 19e-3, n), rng.uniform(1e-3, 19e-3, n), rng.uniform(1e-3, 40e-3, n)])
+        pairs = PairTable.from_materials(density=[2760, 7800], G=[1.5e6, 70e9], nu=[0.35, 0.3],
+                                         pair_gamma=[[4.982, 2.027], [2.027, 0.0]],
+                                         pair_e=[[0.411, 0.599], [0.599, 0.5]], pair_mu=[[0.78, 0.5], [0.5, 0.5]],
+                                         pair_mu_r=[[0.148, 0.015], [0.015, 0.0]])
+        cfg = EngineConfig(dt=2e-6, domain_lo=(-0.1, -0.1, -0.1), domain_hi=(0.1, 0.1, 0.1), watch_overlap=10.0)
+        return Engine(cfg, pairs, body_pos=x, body_vel=rng.normal(0, 0.3, (n, 3)),
+                      body_scale=rng.uniform(0.8e-3, 1.2e-3, n), planes=[((0, 0, 0), (0, 0, 1), 1)])
+
+    a, b = make(), make()
+    res = B.profile_engine(a, 40)
+    b.run(42)  # one step to build the lists, one untimed, 40 timed
+    assert res["steps"] == 40 and a.step == b.step == 42
+    np.testing.assert_array_equal(a.bodies()["pos"], b.bodies()["pos"])
+    np.testing.assert_array_equal(a.bodies()["vel"], b.bodies()["vel"])

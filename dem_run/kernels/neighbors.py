@@ -167,13 +167,13 @@ def merge_history(old_ptr, old_key, old_xi, old_a, old_f, new_ptr, new_key, new_
 @njit(cache=True)
 def build_reverse(ptr, key, nrow, rev_ptr, rev_pair, block):
     """For each j, the pair ids (ascending) where j is the second sphere and the first lies in another block of
-    ``block`` rows (i // block != j // block; block <= 0: every pair)."""
+    ``block`` rows (i // block != j // block): the pairs compute_forces leaves to the gather."""
     for j in range(nrow + 1):
         rev_ptr[j] = 0
     for i in range(nrow):
         for k in range(ptr[i], ptr[i + 1]):
             j = key[k]
-            if block <= 0 or i // block != j // block:
+            if i // block != j // block:
                 rev_ptr[j + 1] += 1
     for j in range(nrow):
         rev_ptr[j + 1] += rev_ptr[j]
@@ -181,7 +181,7 @@ def build_reverse(ptr, key, nrow, rev_ptr, rev_pair, block):
     for i in range(nrow):
         for k in range(ptr[i], ptr[i + 1]):
             j = key[k]
-            if block <= 0 or i // block != j // block:
+            if i // block != j // block:
                 rev_pair[fill[j]] = k
                 fill[j] += 1
 

@@ -48,10 +48,11 @@ def test_contact_set_and_forces_match_brute_force(seed, model, flimit):
     assert np.abs(eng.F.sum(axis=0)).max() < 1e-12 * np.abs(eng.F).sum()
 
 
-def test_forces_and_torques_across_pair_blocks():
+@pytest.mark.parametrize("rolling", ["edem", "relative"])
+def test_forces_and_torques_across_pair_blocks(rolling):
     """More spheres than the pair pass's block (kernels.integrate.PAIR_BLOCK), in random order, so that pairs
-    both inside a block (summed in place) and across blocks (summed by the gather) occur: net force and torque on
-    every sphere equal a pair-by-pair reference."""
+    both inside a block (summed in place) and across blocks (summed by the gather) occur: net force, torque and
+    rolling-torque magnitude on every sphere equal a pair-by-pair reference, for both rolling rules."""
     from scipy.spatial import cKDTree
 
     from dem_run.kernels.integrate import PAIR_BLOCK
@@ -66,11 +67,12 @@ def test_forces_and_torques_across_pair_blocks():
     pairs = soil_steel()
     dt = 1e-7
     cfg = EngineConfig(dt=dt, gravity=(0, 0, 0), contact="hertz-mindlin", domain_lo=(-1, -1, -1),
-                       domain_hi=(1, 1, 1), watch_overlap=10.0)
+                       domain_hi=(1, 1, 1), watch_overlap=10.0, rolling=rolling)
     eng = Engine(cfg, pairs, body_pos=x, body_vel=v, body_scale=r, body_material=mat, body_omega=w)
     eng.run(1)
     f_ref = np.zeros((n, 3))
     t_ref = np.zeros((n, 3))
+    m_ref = np.zeros(n)
     cross = inside = 0
     for i, j in sorted(cKDTree(x).query_pairs(2.0e-3)):
         d = x[i] - x[j]
@@ -84,14 +86,23 @@ def test_forces_and_torques_across_pair_blocks():
         R = r[i] * r[j] / (r[i] + r[j])
         m = eng.mass[i] * eng.mass[j] / (eng.mass[i] + eng.mass[j])
         mi, mj = mat[i], mat[j]
-        f, _, act, _, _ = ref.contact_ref(1, 0, dt, nv, delta, vr, R, m, pairs.E_star[mi, mj],
-                                          pairs.G_star[mi, mj], 0.0, pairs.beta[mi, mj], pairs.mu[mi, mj],
-                                          np.zeros(3))
+        f, fN, act, _, _ = ref.contact_ref(1, 0, dt, nv, delta, vr, R, m, pairs.E_star[mi, mj],
+                                           pairs.G_star[mi, mj], 0.0, pairs.beta[mi, mj], pairs.mu[mi, mj],
+                                           np.zeros(3))
         assert act
         f_ref[i] += f
         f_ref[j] -= f
         t_ref[i] += np.cross(c - x[i], f)
         t_ref[j] -= np.cross(c - x[j], f)
+        if rolling == "edem":  # mu_r F_N |arm| against each sphere's own spin (limited later, in the kick)
+            m_ref[i] += pairs.mu_r[mi, mj] * fN * np.linalg.norm(c - x[i])
+            m_ref[j] += pairs.mu_r[mi, mj] * fN * np.linalg.norm(c - x[j])
+        else:  # mu_r F_N R* against the relative spin, its normal part removed
+            wr = w[i] - w[j]
+            tr = pairs.mu_r[mi, mj] * fN * R * wr / np.linalg.norm(wr)
+            tr -= (tr @ nv) * nv
+            t_ref[i] -= tr
+            t_ref[j] += tr
         if i // PAIR_BLOCK == j // PAIR_BLOCK:
             inside += 1
         else:
@@ -99,6 +110,7 @@ def test_forces_and_torques_across_pair_blocks():
     assert inside > 100 and cross > 100
     np.testing.assert_allclose(eng.F, f_ref, rtol=0, atol=1e-9 * np.abs(f_ref).max())
     np.testing.assert_allclose(eng.T, t_ref, rtol=0, atol=1e-9 * np.abs(t_ref).max())
+    np.testing.assert_allclose(eng.Mroll, m_ref, rtol=0, atol=1e-9 * max(np.abs(m_ref).max(), 1e-30))
 
 
 def settle_run(skin, steps=1500):

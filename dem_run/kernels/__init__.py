@@ -10,6 +10,12 @@ therefore cache into a subdirectory named after a digest of all four kernel sour
 cache, and equal sources share one. The setting is restored once the kernels are compiled-or-loaded-lazily
 (numba fixes a function's cache location when it is decorated), so other packages' caches are unaffected.
 
+Inlining: the scalar helpers on the hot paths (the contact law and its pieces, the quaternion rotations, omega_of,
+quat_advance, the rolling torques) are ``inline="always"``. LLVM declined to inline ``contact_force`` (large, three
+call sites), so every contact paid a call with ~40 arguments and an atomic incref/decref of the history arrays it
+takes; inlining at numba's IR level removes both (bed20k, 1 thread: 9.7 -> 8.6 ms per step, bit-identical
+trajectory; docs/dem_performance.md).
+
 Threading layer: numba prefers TBB when a libtbb is on the system (Debian's LIGGGHTS package pulls one in).
 With oneTBB 2021–2022, a process whose run was interrupted (Ctrl-C, SIGTERM) then hangs for ever in
 ``tbb::finalize`` at interpreter exit (numba issue 10556; reproduced here: `dem-run bed default --threads 2`,

@@ -47,7 +47,7 @@ def jkr_radius(delta, R, E, g, a_warm):
     return sq * sq
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def jkr_sqrt_radius(delta, R, k, a_warm):
     """sqrt(a) of the stable-branch contact radius, k = sqrt(4 pi gamma / E*).
 
@@ -79,7 +79,7 @@ def jkr_sqrt_radius(delta, R, k, a_warm):
     return sq
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def normal_law(model, delta, R, E, g, a_warm, touched):
     """Normal contact state: ``(active, a, F_elastic, F_repulsive, touched)``.
 
@@ -109,7 +109,7 @@ def normal_law(model, delta, R, E, g, a_warm, touched):
     return True, a, frep - 2.0 * k * E * a * sq, frep, 1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def coulomb_normal(flimit, f_el, f_rep, R, g):
     """The normal force that sets the Coulomb limit and the rolling torque (>= 0)."""
     if flimit == 0:
@@ -119,7 +119,7 @@ def coulomb_normal(flimit, f_el, f_rep, R, g):
     return max(f_el, 0.0)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def contact_force(model, flimit, dt, n0, n1, n2, delta, vr0, vr1, vr2, R, m, E, G, g, beta, mu,
                   xi, k, ha, hf):
     """Force on body i of one contact; updates the history row k of (xi, ha, hf) in place.

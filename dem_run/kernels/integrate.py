@@ -47,7 +47,7 @@ OK, NAN, OVERLAP, ESCAPE, ENERGY, OVERFLOW_PAIRS, OVERFLOW_MESH = 0, 1, 2, 3, 4,
 PAIR_BLOCK = 1024
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _quat_rotate(w, x, y, z, v0, v1, v2):
     """v + 2 w (u x v) + 2 u x (u x v) with u = (x, y, z): the rotation of v by the unit quaternion (w, u)."""
     c0 = y * v2 - z * v1
@@ -58,19 +58,19 @@ def _quat_rotate(w, x, y, z, v0, v1, v2):
             v2 + 2.0 * (w * c2 + x * c1 - y * c0))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def rotate(q, b, v0, v1, v2):
     """R(q_b) v."""
     return _quat_rotate(q[b, 0], q[b, 1], q[b, 2], q[b, 3], v0, v1, v2)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def rotate_inv(q, b, v0, v1, v2):
     """R(q_b)^T v (the conjugate quaternion)."""
     return _quat_rotate(q[b, 0], -q[b, 1], -q[b, 2], -q[b, 3], v0, v1, v2)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def omega_of(q, L, inertia, b):
     """World angular velocity of body b: R I^-1 R^T L (L / I for an isotropic body: spheres, most of a bed)."""
     i0 = inertia[b, 0]
@@ -95,7 +95,7 @@ def omega_into(q, L, inertia, out):
         out[b, 0], out[b, 1], out[b, 2] = omega_of(q, L, inertia, b)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def quat_advance(q, b, w0, w1, w2, h, out, ob):
     """out[ob] = exp(omega h) q[b] (world-frame rotation applied on the left), renormalised."""
     w2n = w0 * w0 + w1 * w1 + w2 * w2
@@ -231,7 +231,7 @@ def _rebuild(fpar, s_x, s_rad, s_body, nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_pt
     return OK
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def relative_rolling_torque(w0, w1, w2, n0, n1, n2, magnitude):
     """``magnitude`` w/|w| with its component along the unit normal n removed (zero if w = 0)."""
     wn = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
@@ -243,7 +243,7 @@ def relative_rolling_torque(w0, w1, w2, n0, n1, n2, magnitude):
     return t0 - tn * n0, t1 - tn * n1, t2 - tn * n2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def add_wall_rolling(s_ext, i, roll, omg, b, n0, n1, n2, magnitude):
     """A wall or mesh contact's rolling term for sphere i of body b: EDEM adds ``magnitude`` (mu_r F_N |arm|) to
     the body's rolling magnitude; "relative" applies it at once against omega, normal part removed."""

@@ -701,6 +701,9 @@ def profile_engine(eng, steps: int) -> dict:
               pl_out=np.empty((nsph * npl, 3)), qtmp=np.empty((nb, 4)), info=np.zeros(8), t=float(ns["clock"][0]),
               dt=dt, skin=float(fpar[ki.F_SKIN]), nmesh=int(ipar[ki.I_NMESH]), predict=False, midpoint=True,
               h=dt, ke_ref=-1.0, w_in=0.0)
+    from dem_run.kernels.contact import material_constants
+
+    ns["kj"], ns["rt"] = material_constants(ns["Es"], ns["Gs"], ns["gam"])
     check = int(ipar[ki.I_CHECK])
     phases = ("neighbour check", "neighbour rebuild", "contact forces", "integration (kick+drift)",
               "sphere positions + omega", "stability watch", "mesh motion")

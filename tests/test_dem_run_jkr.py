@@ -114,3 +114,20 @@ def test_reference_agrees_on_landmarks():
         assert a * 1e6 == pytest.approx(a_um, abs=0.006)
         assert f * 1e3 == pytest.approx(f_mn, abs=0.0006)
     assert np.isfinite(ref.jkr_constants(**P1)[0])
+
+
+@settings(max_examples=200, deadline=None)
+@given(d_u=st.floats(-1.18642, 500.0), warm=st.floats(0.0, 3.0), logR=st.floats(-5, -1), logg=st.floats(-2, 1))
+def test_newton_stopping_rule_leaves_only_round_off(d_u, warm, logR, logg):
+    # the loop stops on Newton's predicted error, without the extra iteration that would see a round-off step:
+    # one more Newton step from the returned root must not move it beyond round-off
+    R, g, E = 10**logR, 10**logg, 2.3e6
+    u, _ = units(R, E, g)
+    delta = d_u * u
+    k = math.sqrt(4.0 * math.pi * g / E)
+    a_ref = ref.jkr_radius_bisect(delta, R, E, g)
+    s = kc.jkr_sqrt_radius(delta, R, k, warm * a_ref)
+    f = s**4 / R - k * s - delta
+    fp = 4.0 * s**3 / R - k
+    assert fp > 0.0
+    assert abs(f / fp) <= 1e-13 * s

@@ -49,11 +49,21 @@ def jkr_radius(delta, R, E, g, a_warm):
 
 @njit(cache=True, inline="always")
 def jkr_sqrt_radius(delta, R, k, a_warm):
-    """sqrt(a) of the stable-branch contact radius, k = sqrt(4 pi gamma / E*).
+    """sqrt(a) of the stable-branch contact radius, k = sqrt(4 pi gamma / E*) (see jkr_sqrt_radius_inv)."""
+    return jkr_sqrt_radius_inv(delta, R, 1.0 / R, k, a_warm)
+
+
+@njit(cache=True, inline="always")
+def jkr_sqrt_radius_inv(delta, R, inv_r, k, a_warm):
+    """sqrt(a) of the stable-branch contact radius, k = sqrt(4 pi gamma / E*), inv_r = 1/R.
 
     Newton runs on s = sqrt(a): delta = s^4/R - k s has no square root per iteration, is convex in s > 0, and
     its turning point s^3 = kR/4 is the same as a's (16 a^3 = k^2 R^2). Returning s saves the caller the
     square root of a^3 in the adhesive force.
+
+    Stopping rule: Newton's error after a step h is e = f''/(2 f') h^2 (f'' = 12 s^2/R), so the loop stops as soon
+    as that predicted relative error is below 1e-16 (checked without a division), i.e. it does not spend a
+    further iteration (a division) only to see a step of round-off size.
     """
     a = a_warm
     # a warm start is usable where delta'(a) > 0 (right of the turning point); else start right of the root:
@@ -61,7 +71,6 @@ def jkr_sqrt_radius(delta, R, k, a_warm):
     if not (a > 0.0 and 16.0 * a * a * a > k * k * R * R):  # delta'(a) > 0, without a sqrt
         c = np.cbrt(k * R)
         a = math.sqrt(R * max(delta, 0.0)) + 2.0 * c * c
-    inv_r = 1.0 / R
     sq = math.sqrt(a)
     for _ in range(60):
         s2 = sq * sq
@@ -74,7 +83,9 @@ def jkr_sqrt_radius(delta, R, k, a_warm):
             continue
         step = f / fp
         sq -= step
-        if abs(step) <= 5e-15 * sq:
+        # |e_next| / s = 6 s^2 h^2 / (R f' s) <= 1e-16, written without dividing (s is the pre-step value, to first
+        # order the same)
+        if 6.0 * s2 * step * step * inv_r <= 1e-16 * fp * sq:
             break
     return sq
 
@@ -86,6 +97,12 @@ def normal_law(model, delta, R, E, g, a_warm, touched):
     F_elastic = 4E a^3/(3R) - 4 sqrt(pi g E a^3) (positive = repulsive); F_repulsive is its first term.
     ``touched`` (0/1) is the hysteretic model's memory of a first touch; other models return 1 while active.
     """
+    return normal_law_k(model, delta, R, E, g, math.sqrt(4.0 * PI * g / E), a_warm, touched)
+
+
+@njit(cache=True, inline="always")
+def normal_law_k(model, delta, R, E, g, k, a_warm, touched):
+    """normal_law with the material pair's k = sqrt(4 pi g / E*) given (a per-pair constant)."""
     if model == 1 or g <= 0.0:
         if delta <= 0.0:
             return False, 0.0, 0.0, 0.0, 0
@@ -101,10 +118,10 @@ def normal_law(model, delta, R, E, g, a_warm, touched):
     else:
         if delta < 0.0 and delta < jkr_delta_c(R, E, g):
             return False, 0.0, 0.0, 0.0, 0
-    k = math.sqrt(4.0 * PI * g / E)
-    sq = jkr_sqrt_radius(delta, R, k, a_warm)
+    inv_r = 1.0 / R
+    sq = jkr_sqrt_radius_inv(delta, R, inv_r, k, a_warm)
     a = sq * sq
-    frep = 4.0 * E * a * a * a / (3.0 * R)
+    frep = (4.0 / 3.0) * E * a * a * a * inv_r
     # 4 sqrt(pi g E a^3) = 2 k E s^3 with s = sqrt(a)
     return True, a, frep - 2.0 * k * E * a * sq, frep, 1
 
@@ -122,7 +139,18 @@ def coulomb_normal(flimit, f_el, f_rep, R, g):
 @njit(cache=True, inline="always")
 def contact_force(model, flimit, dt, n0, n1, n2, delta, vr0, vr1, vr2, R, m, E, G, g, beta, mu,
                   xi, k, ha, hf):
+    """Force on body i of one contact; updates the history row k of (xi, ha, hf) in place (contact_force_k)."""
+    return contact_force_k(model, flimit, dt, n0, n1, n2, delta, vr0, vr1, vr2, R, m, E, G, g, beta, mu,
+                           math.sqrt(4.0 * PI * g / E), math.sqrt(4.0 * G / E), xi, k, ha, hf)
+
+
+@njit(cache=True, inline="always")
+def contact_force_k(model, flimit, dt, n0, n1, n2, delta, vr0, vr1, vr2, R, m, E, G, g, beta, mu, kj, rt,
+                    xi, k, ha, hf):
     """Force on body i of one contact; updates the history row k of (xi, ha, hf) in place.
+
+    kj = sqrt(4 pi g / E*) and rt = sqrt(4 G*/E*) are constants of the material pair (``material_constants``):
+    passing them saves two square roots and a division per contact.
 
     n: unit normal pointing from the other surface to i; delta: overlap; vr: velocity of i's contact point minus
     the other's; R, m: effective radius and mass; E, G: E*, G*; g: surface energy; beta from e; mu: sliding
@@ -131,7 +159,7 @@ def contact_force(model, flimit, dt, n0, n1, n2, delta, vr0, vr1, vr2, R, m, E, 
     Tangential: incremental spring kept in the current tangent plane (rotated, magnitude kept), capped at
     mu F_N with the spring recomputed from the capped force.
     """
-    active, a, f_el, f_rep, touched = normal_law(model, delta, R, E, g, ha[k], hf[k])
+    active, a, f_el, f_rep, touched = normal_law_k(model, delta, R, E, g, kj, ha[k], hf[k])
     if not active:
         xi[k, 0] = 0.0
         xi[k, 1] = 0.0
@@ -145,7 +173,7 @@ def contact_force(model, flimit, dt, n0, n1, n2, delta, vr0, vr1, vr2, R, m, E, 
     sn = 2.0 * E * a
     st = 8.0 * G * a
     eta_n = -DAMP * beta * math.sqrt(sn * m)
-    eta_t = -DAMP * beta * math.sqrt(st * m)
+    eta_t = eta_n * rt  # sqrt(8 G a m) = sqrt(2 E a m) sqrt(4 G/E)
     fn = f_el - eta_n * vn
     vt0 = vr0 - vn * n0
     vt1 = vr1 - vn * n1
@@ -189,3 +217,15 @@ def contact_force(model, flimit, dt, n0, n1, n2, delta, vr0, vr1, vr2, R, m, E, 
     xi[k, 1] = x1
     xi[k, 2] = x2
     return fn * n0 + ft0, fn * n1 + ft1, fn * n2 + ft2, fN, True
+
+
+@njit(cache=True)
+def material_constants(Es, Gs, gam):
+    """Per material pair: kj = sqrt(4 pi gamma / E*) (JKR) and rt = sqrt(4 G*/E*) (tangential/normal damping)."""
+    kj = np.empty_like(Es)
+    rt = np.empty_like(Es)
+    for a in range(Es.shape[0]):
+        for b in range(Es.shape[1]):
+            kj[a, b] = math.sqrt(4.0 * PI * gam[a, b] / Es[a, b])
+            rt[a, b] = math.sqrt(4.0 * Gs[a, b] / Es[a, b])
+    return kj, rt

@@ -32,7 +32,7 @@ import numpy as np
 from numba import njit, prange
 
 from dem_run.kernels import neighbors
-from dem_run.kernels.contact import contact_force, jkr_delta_c
+from dem_run.kernels.contact import contact_force_k, jkr_delta_c, material_constants
 from dem_run.kernels.mesh import closest_point, contact_kept
 
 N_FPAR = 16
@@ -257,7 +257,7 @@ def add_wall_rolling(s_ext, i, roll, omg, b, n0, n1, n2, magnitude):
 
 
 @njit(cache=True, parallel=True)
-def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mroll, mass,
+def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, x, v, omg, F, T, Mroll, mass,
                    body_first, s_body, s_rad, s_mat, s_x, s_ext,
                    nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
                    pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_out, pl_force,
@@ -295,8 +295,9 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mrol
             vr1 = v[b, 1] + omg[b, 2] * a0 - omg[b, 0] * a2 - pl_v[p, 1]
             vr2 = v[b, 2] + omg[b, 0] * a1 - omg[b, 1] * a0 - pl_v[p, 2]
             mp = pl_mat[p]
-            fx, fy, fz, fN, act = contact_force(model, flim, dt, n0, n1, n2, delta, vr0, vr1, vr2, r, mass[b],
+            fx, fy, fz, fN, act = contact_force_k(model, flim, dt, n0, n1, n2, delta, vr0, vr1, vr2, r, mass[b],
                                                 Es[mi, mp], Gs[mi, mp], gam[mi, mp], beta[mi, mp], mu[mi, mp],
+                                                kj[mi, mp], rt[mi, mp],
                                                 pl_xi, kk, pl_a, pl_flag)
             if act:
                 pl_out[kk, 0] = fx
@@ -382,8 +383,9 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mrol
             vr1 = v[b, 1] + omg[b, 2] * a0 - omg[b, 0] * a2 - mesh_vel[m, 1]
             vr2 = v[b, 2] + omg[b, 0] * a1 - omg[b, 1] * a0 - mesh_vel[m, 2]
             mm = mesh_mat[m]
-            fx, fy, fz, fN, act = contact_force(model, flim, dt, n0, n1, n2, delta, vr0, vr1, vr2, r, mass[b],
+            fx, fy, fz, fN, act = contact_force_k(model, flim, dt, n0, n1, n2, delta, vr0, vr1, vr2, r, mass[b],
                                                 Es[mi, mm], Gs[mi, mm], gam[mi, mm], beta[mi, mm], mu[mi, mm],
+                                                kj[mi, mm], rt[mi, mm],
                                                 mc_xi, k, mc_a, mc_flag)
             if not act:
                 continue
@@ -442,8 +444,9 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mrol
                        - (v[bj, 2] + omg[bj, 0] * aj1 - omg[bj, 1] * aj0))
                 R = ri * rj / (ri + rj)
                 ms = mass[bi] * mass[bj] / (mass[bi] + mass[bj])
-                fx, fy, fz, fN, act = contact_force(model, flim, dt, n0, n1, n2, delta, vr0, vr1, vr2, R, ms,
+                fx, fy, fz, fN, act = contact_force_k(model, flim, dt, n0, n1, n2, delta, vr0, vr1, vr2, R, ms,
                                                     Es[mi, mj], Gs[mi, mj], gam[mi, mj], beta[mi, mj], mu[mi, mj],
+                                                    kj[mi, mj], rt[mi, mj],
                                                     h_xi, k, h_a, h_flag)
                 if not act:
                     continue
@@ -773,6 +776,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
     s_ext = np.empty((ns, 7))
     pl_out = np.empty((ns * npl, 3))
     qtmp = np.empty((nb, 4))
+    kj, rt = material_constants(Es, Gs, gam)
     sphere_positions(x, q, s_body, s_off, s_x)
     for b in range(nb):
         omg[b, 0], omg[b, 1], omg[b, 2] = omega_of(q, L, inertia, b)
@@ -783,7 +787,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
         if st != OK:
             return st, 0, info
     if integ == 1 and ipar[I_FVALID] == 0:
-        compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mroll, mass,
+        compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, x, v, omg, F, T, Mroll, mass,
                        body_first, s_body, s_rad, s_mat, s_x, s_ext,
                        nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
                        pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_out, pl_force,
@@ -813,7 +817,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
             _set_mesh_vel(prof_ptr, prof_t, prof_v, mesh_vel, nmesh, t)
             sphere_positions(x, q, s_body, s_off, s_x)
             omega_into(q, L, inertia, omg)
-            compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mroll, mass,
+            compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, x, v, omg, F, T, Mroll, mass,
                            body_first, s_body, s_rad, s_mat, s_x, s_ext,
                            nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
                            pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_out, pl_force,
@@ -821,7 +825,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
                            mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque)
             kick(x, q, v, L, F, T, Mroll, mass, inertia, 0.5 * dt)
         else:
-            compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, x, v, omg, F, T, Mroll, mass,
+            compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, x, v, omg, F, T, Mroll, mass,
                            body_first, s_body, s_rad, s_mat, s_x, s_ext,
                            nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
                            pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_out, pl_force,

@@ -704,6 +704,7 @@ def profile_engine(eng, steps: int) -> dict:
     from dem_run.kernels.contact import material_constants
 
     ns["kj"], ns["rt"] = material_constants(ns["Es"], ns["Gs"], ns["gam"])
+    ns["inv_mass"], ns["inv_inertia"] = 1.0 / ns["mass"], 1.0 / ns["inertia"]
     check = int(ipar[ki.I_CHECK])
     phases = ("neighbour check", "neighbour rebuild", "contact forces", "integration (kick+drift)",
               "sphere positions + omega", "stability watch", "mesh motion")
@@ -749,7 +750,7 @@ def profile_engine(eng, steps: int) -> dict:
         c5 = now()
         add("mesh motion", c4, c5)
         _kernel_call(ki.sphere_positions, ns)
-        ns["omg"][:] = ki.omega_all(ns["q"], ns["L"], ns["inertia"])
+        ki.omega_into(ns["q"], ns["L"], ns["inv_inertia"], ns["omg"])
         c6 = now()
         add("sphere positions + omega", c5, c6)
         if (step + 1) % check == 0:

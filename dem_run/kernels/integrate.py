@@ -80,6 +80,16 @@ def omega_of(q, L, inertia, b):
     return rotate(q, b, l0 / inertia[b, 0], l1 / inertia[b, 1], l2 / inertia[b, 2])
 
 
+@njit(cache=True, inline="always")
+def omega_inv(q, L, inv_inertia, b):
+    """omega_of from the inverse principal moments (multiplications where omega_of divides; the step loop's form)."""
+    j0 = inv_inertia[b, 0]
+    if j0 == inv_inertia[b, 1] and j0 == inv_inertia[b, 2]:
+        return L[b, 0] * j0, L[b, 1] * j0, L[b, 2] * j0
+    l0, l1, l2 = rotate_inv(q, b, L[b, 0], L[b, 1], L[b, 2])
+    return rotate(q, b, l0 * j0, l1 * inv_inertia[b, 1], l2 * inv_inertia[b, 2])
+
+
 @njit(cache=True)
 def omega_all(q, L, inertia):
     nb = q.shape[0]
@@ -90,9 +100,9 @@ def omega_all(q, L, inertia):
 
 
 @njit(cache=True, parallel=True)
-def omega_into(q, L, inertia, out):
+def omega_into(q, L, inv_inertia, out):
     for b in prange(q.shape[0]):
-        out[b, 0], out[b, 1], out[b, 2] = omega_of(q, L, inertia, b)
+        out[b, 0], out[b, 1], out[b, 2] = omega_inv(q, L, inv_inertia, b)
 
 
 @njit(cache=True, inline="always")
@@ -410,12 +420,16 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, x, v, omg, F,
     for blk in prange(nblk):
         lo = blk * PAIR_BLOCK
         hi = min(ns, lo + PAIR_BLOCK)
-        for i in range(lo, hi):
-            bi = s_body[i]
+        for i_s in range(lo, hi):
+            # unsigned indices: numba adds no negative-index wrap-around to their array accesses (~20 per contact)
+            i = np.uint64(i_s)
+            bi = np.uint64(s_body[i])
             ri = s_rad[i]
-            mi = s_mat[i]
-            for k in range(nbr_ptr[i], nbr_ptr[i + 1]):
-                j = nbr_j[k]
+            mi = np.uint64(s_mat[i])
+            for k_s in range(nbr_ptr[i], nbr_ptr[i_s + 1]):
+                k = np.uint64(k_s)
+                j_s = nbr_j[k]
+                j = np.uint64(j_s)
                 d0 = s_x[i, 0] - s_x[j, 0]
                 d1 = s_x[i, 1] - s_x[j, 1]
                 d2 = s_x[i, 2] - s_x[j, 2]
@@ -424,8 +438,8 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, x, v, omg, F,
                 delta = ri + rj - dist
                 if delta < -margin and h_flag[k] == 0:
                     continue  # out of range (flag 0: the gather skips the row)
-                bj = s_body[j]
-                mj = s_mat[j]
+                bj = np.uint64(s_body[j])
+                mj = np.uint64(s_mat[j])
                 inv = 1.0 / dist
                 n0 = d0 * inv
                 n1 = d1 * inv
@@ -463,7 +477,7 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, x, v, omg, F,
                 s_ext[i, 4] += ai2 * fx - ai0 * fz - tr1
                 s_ext[i, 5] += ai0 * fy - ai1 * fx - tr2
                 s_ext[i, 6] += mr * math.sqrt(ai0 * ai0 + ai1 * ai1 + ai2 * ai2)
-                if j < hi:
+                if j_s < hi:
                     s_ext[j, 0] -= fx
                     s_ext[j, 1] -= fy
                     s_ext[j, 2] -= fz
@@ -561,10 +575,10 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, x, v, omg, F,
 
 
 @njit(cache=True, parallel=True)
-def kick(x, q, v, L, F, T, Mroll, mass, inertia, h):
-    """v += F h/m; L += T h, then the limited rolling torque (see the module docstring)."""
+def kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, h):
+    """v += F h/m; L += T h, then the limited rolling torque (see the module docstring); inverse mass and moments."""
     for b in prange(x.shape[0]):
-        im = h / mass[b]
+        im = h * inv_mass[b]
         v[b, 0] += F[b, 0] * im
         v[b, 1] += F[b, 1] * im
         v[b, 2] += F[b, 2] * im
@@ -573,16 +587,17 @@ def kick(x, q, v, L, F, T, Mroll, mass, inertia, h):
         L[b, 2] += T[b, 2] * h
         M = Mroll[b]
         if M > 0.0:
-            w0, w1, w2 = omega_of(q, L, inertia, b)
+            w0, w1, w2 = omega_inv(q, L, inv_inertia, b)
             wn = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
             if wn > 0.0:
-                u0, u1, u2 = w0 / wn, w1 / wn, w2 / wn
-                i0 = inertia[b, 0]
-                if i0 == inertia[b, 1] and i0 == inertia[b, 2]:
-                    c = 1.0 / i0  # u^T I^-1 u of a unit u
+                iw = 1.0 / wn
+                u0, u1, u2 = w0 * iw, w1 * iw, w2 * iw
+                j0 = inv_inertia[b, 0]
+                if j0 == inv_inertia[b, 1] and j0 == inv_inertia[b, 2]:
+                    c = j0  # u^T I^-1 u of a unit u
                 else:
                     b0, b1, b2 = rotate_inv(q, b, u0, u1, u2)
-                    c = b0 * b0 / inertia[b, 0] + b1 * b1 / inertia[b, 1] + b2 * b2 / inertia[b, 2]
+                    c = b0 * b0 * j0 + b1 * b1 * inv_inertia[b, 1] + b2 * b2 * inv_inertia[b, 2]
                 mmax = wn / (h * c)
                 if M > mmax:
                     M = mmax
@@ -592,17 +607,17 @@ def kick(x, q, v, L, F, T, Mroll, mass, inertia, h):
 
 
 @njit(cache=True, parallel=True)
-def drift(x, q, v, L, inertia, dt, midpoint, qtmp):
-    """x += v dt; q advanced by the exact exponential (midpoint omega for ``midpoint``)."""
+def drift(x, q, v, L, inv_inertia, dt, midpoint, qtmp):
+    """x += v dt; q advanced by the exact exponential (midpoint omega for ``midpoint``); inverse moments."""
     for b in prange(x.shape[0]):
         x[b, 0] += v[b, 0] * dt
         x[b, 1] += v[b, 1] * dt
         x[b, 2] += v[b, 2] * dt
-        w0, w1, w2 = omega_of(q, L, inertia, b)
+        w0, w1, w2 = omega_inv(q, L, inv_inertia, b)
         # an isotropic body's omega does not depend on q: its midpoint omega is the same (exact, not a shortcut)
-        if midpoint and not (inertia[b, 0] == inertia[b, 1] and inertia[b, 0] == inertia[b, 2]):
+        if midpoint and not (inv_inertia[b, 0] == inv_inertia[b, 1] and inv_inertia[b, 0] == inv_inertia[b, 2]):
             quat_advance(q, b, w0, w1, w2, 0.5 * dt, qtmp, b)
-            w0, w1, w2 = omega_of(qtmp, L, inertia, b)
+            w0, w1, w2 = omega_inv(qtmp, L, inv_inertia, b)
         quat_advance(q, b, w0, w1, w2, dt, q, b)
 
 
@@ -777,6 +792,9 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
     pl_out = np.empty((ns * npl, 3))
     qtmp = np.empty((nb, 4))
     kj, rt = material_constants(Es, Gs, gam)
+    # the integrator multiplies by these where it would divide by mass and moments (per body, once per call)
+    inv_mass = 1.0 / mass
+    inv_inertia = 1.0 / inertia
     sphere_positions(x, q, s_body, s_off, s_x)
     for b in range(nb):
         omg[b, 0], omg[b, 1], omg[b, 2] = omega_of(q, L, inertia, b)
@@ -807,8 +825,8 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
                 clock[0] = t
                 return st, done, info
         if integ == 1:
-            kick(x, q, v, L, F, T, Mroll, mass, inertia, 0.5 * dt)
-            drift(x, q, v, L, inertia, dt, True, qtmp)
+            kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, 0.5 * dt)
+            drift(x, q, v, L, inv_inertia, dt, True, qtmp)
             _advance_meshes(prof_ptr, prof_t, prof_v, mesh_off, mesh_vel, nmesh, t, dt)
             for p in range(npl):
                 for c in range(3):
@@ -816,14 +834,14 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
             t += dt
             _set_mesh_vel(prof_ptr, prof_t, prof_v, mesh_vel, nmesh, t)
             sphere_positions(x, q, s_body, s_off, s_x)
-            omega_into(q, L, inertia, omg)
+            omega_into(q, L, inv_inertia, omg)
             compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, x, v, omg, F, T, Mroll, mass,
                            body_first, s_body, s_rad, s_mat, s_x, s_ext,
                            nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
                            pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_out, pl_force,
                            tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat, mesh_off, mesh_vel,
                            mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque)
-            kick(x, q, v, L, F, T, Mroll, mass, inertia, 0.5 * dt)
+            kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, 0.5 * dt)
         else:
             compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, x, v, omg, F, T, Mroll, mass,
                            body_first, s_body, s_rad, s_mat, s_x, s_ext,
@@ -832,11 +850,11 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
                            tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat, mesh_off, mesh_vel,
                            mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque)
             if integ == 0:
-                kick(x, q, v, L, F, T, Mroll, mass, inertia, dt)
-                drift(x, q, v, L, inertia, dt, True, qtmp)
+                kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, dt)
+                drift(x, q, v, L, inv_inertia, dt, True, qtmp)
             else:
-                drift(x, q, v, L, inertia, dt, False, qtmp)
-                kick(x, q, v, L, F, T, Mroll, mass, inertia, dt)
+                drift(x, q, v, L, inv_inertia, dt, False, qtmp)
+                kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, dt)
             _advance_meshes(prof_ptr, prof_t, prof_v, mesh_off, mesh_vel, nmesh, t, dt)
             for p in range(npl):
                 for c in range(3):
@@ -844,7 +862,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
             t += dt
             _set_mesh_vel(prof_ptr, prof_t, prof_v, mesh_vel, nmesh, t)
             sphere_positions(x, q, s_body, s_off, s_x)
-            omega_into(q, L, inertia, omg)
+            omega_into(q, L, inv_inertia, omg)
         # work done on the particles by moving walls and meshes (the watch's energy budget)
         for p in range(npl):
             w_in -= (pl_force[p, 0] * pl_v[p, 0] + pl_force[p, 1] * pl_v[p, 1] + pl_force[p, 2] * pl_v[p, 2]) * dt

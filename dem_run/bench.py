@@ -705,6 +705,7 @@ def profile_engine(eng, steps: int) -> dict:
 
     ns["kj"], ns["rt"] = material_constants(ns["Es"], ns["Gs"], ns["gam"])
     ns["inv_mass"], ns["inv_inertia"] = 1.0 / ns["mass"], 1.0 / ns["inertia"]
+    ns["mt"] = ki.pair_table(ns["Es"], ns["Gs"], ns["gam"], ns["beta"], ns["mu"], ns["kj"], ns["rt"], ns["mur"])
     check = int(ipar[ki.I_CHECK])
     phases = ("neighbour check", "neighbour rebuild", "contact forces", "integration (kick+drift)",
               "sphere positions + omega", "stability watch", "mesh motion")

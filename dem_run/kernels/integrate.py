@@ -101,7 +101,8 @@ def omega_all(q, L, inertia):
 
 @njit(cache=True, parallel=True)
 def omega_into(q, L, inv_inertia, out):
-    for b in prange(q.shape[0]):
+    for b_s in prange(q.shape[0]):
+        b = np.uint64(b_s)
         out[b, 0], out[b, 1], out[b, 2] = omega_inv(q, L, inv_inertia, b)
 
 
@@ -137,8 +138,9 @@ def quat_advance(q, b, w0, w1, w2, h, out, ob):
 
 @njit(cache=True, parallel=True)
 def sphere_positions(x, q, s_body, s_off, s_x):
-    for s in prange(s_x.shape[0]):
-        b = s_body[s]
+    for s_s in prange(s_x.shape[0]):
+        s = np.uint64(s_s)
+        b = np.uint64(s_body[s])
         o0, o1, o2 = rotate(q, b, s_off[s, 0], s_off[s, 1], s_off[s, 2])
         s_x[s, 0] = x[b, 0] + o0
         s_x[s, 1] = x[b, 1] + o1
@@ -266,8 +268,29 @@ def add_wall_rolling(s_ext, i, roll, omg, b, n0, n1, n2, magnitude):
         s_ext[i, 5] -= tr2
 
 
+@njit(cache=True)
+def pair_table(Es, Gs, gam, beta, mu, kj, rt, mur):
+    """The pair pass's material constants in one (nmat, nmat, 8) table: one index computation per contact, not eight.
+
+    Columns: E*, G*, gamma, beta, mu, sqrt(4 pi gamma/E*), sqrt(4 G*/E*), mu_r.
+    """
+    nm = Es.shape[0]
+    mt = np.empty((nm, nm, 8))
+    for a in range(nm):
+        for b in range(nm):
+            mt[a, b, 0] = Es[a, b]
+            mt[a, b, 1] = Gs[a, b]
+            mt[a, b, 2] = gam[a, b]
+            mt[a, b, 3] = beta[a, b]
+            mt[a, b, 4] = mu[a, b]
+            mt[a, b, 5] = kj[a, b]
+            mt[a, b, 6] = rt[a, b]
+            mt[a, b, 7] = mur[a, b]
+    return mt
+
+
 @njit(cache=True, parallel=True)
-def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, x, v, omg, F, T, Mroll, mass,
+def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, mt, x, v, omg, F, T, Mroll, mass,
                    body_first, s_body, s_rad, s_mat, s_x, s_ext,
                    nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
                    pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_out, pl_force,
@@ -283,14 +306,16 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, x, v, omg, F,
     nb = x.shape[0]
     npl = pl_p.shape[0]
     # --- planes and meshes, per sphere (each sphere owns its row of s_ext, zeroed here)
-    for i in prange(ns):
+    for i_s in prange(ns):
+        i = np.uint64(i_s)
         for c in range(7):
             s_ext[i, c] = 0.0
-        b = s_body[i]
+        b = np.uint64(s_body[i])
         r = s_rad[i]
-        mi = s_mat[i]
-        for p in range(npl):
-            kk = i * npl + p
+        mi = np.uint64(s_mat[i])
+        for p_s in range(npl):
+            p = np.uint64(p_s)
+            kk = np.uint64(i_s * npl + p_s)
             dist = ((s_x[i, 0] - pl_p[p, 0]) * pl_n[p, 0] + (s_x[i, 1] - pl_p[p, 1]) * pl_n[p, 1]
                     + (s_x[i, 2] - pl_p[p, 2]) * pl_n[p, 2])
             delta = r - dist
@@ -304,7 +329,7 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, x, v, omg, F,
             vr0 = v[b, 0] + omg[b, 1] * a2 - omg[b, 2] * a1 - pl_v[p, 0]
             vr1 = v[b, 1] + omg[b, 2] * a0 - omg[b, 0] * a2 - pl_v[p, 1]
             vr2 = v[b, 2] + omg[b, 0] * a1 - omg[b, 1] * a0 - pl_v[p, 2]
-            mp = pl_mat[p]
+            mp = np.uint64(pl_mat[p])
             fx, fy, fz, fN, act = contact_force_k(model, flim, dt, n0, n1, n2, delta, vr0, vr1, vr2, r, mass[b],
                                                 Es[mi, mp], Gs[mi, mp], gam[mi, mp], beta[mi, mp], mu[mi, mp],
                                                 kj[mi, mp], rt[mi, mp],
@@ -323,7 +348,7 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, x, v, omg, F,
                                  mur[mi, mp] * fN * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2))
         tol2 = (1e-8 * r) ** 2
         k_lo = mc_ptr[i]
-        k_hi = mc_ptr[i + 1]
+        k_hi = mc_ptr[i_s + 1]
         # pass 1: closest points and the region/duplicate rule (mc_out[k, 6] = 2: kept)
         for k in range(k_lo, k_hi):
             for c in range(8):
@@ -459,17 +484,17 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, x, v, omg, F,
                 R = ri * rj / (ri + rj)
                 ms = mass[bi] * mass[bj] / (mass[bi] + mass[bj])
                 fx, fy, fz, fN, act = contact_force_k(model, flim, dt, n0, n1, n2, delta, vr0, vr1, vr2, R, ms,
-                                                    Es[mi, mj], Gs[mi, mj], gam[mi, mj], beta[mi, mj], mu[mi, mj],
-                                                    kj[mi, mj], rt[mi, mj],
+                                                    mt[mi, mj, 0], mt[mi, mj, 1], mt[mi, mj, 2], mt[mi, mj, 3],
+                                                    mt[mi, mj, 4], mt[mi, mj, 5], mt[mi, mj, 6],
                                                     h_xi, k, h_a, h_flag)
                 if not act:
                     continue
-                mr = mur[mi, mj] * fN if roll == 0 else 0.0
+                mr = mt[mi, mj, 7] * fN if roll == 0 else 0.0
                 tr0 = tr1 = tr2 = 0.0
                 if roll != 0:
                     tr0, tr1, tr2 = relative_rolling_torque(omg[bi, 0] - omg[bj, 0], omg[bi, 1] - omg[bj, 1],
                                                             omg[bi, 2] - omg[bj, 2], n0, n1, n2,
-                                                            mur[mi, mj] * fN * R)
+                                                            mt[mi, mj, 7] * fN * R)
                 s_ext[i, 0] += fx
                 s_ext[i, 1] += fy
                 s_ext[i, 2] += fz
@@ -500,7 +525,8 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, x, v, omg, F,
                         p_out[k, 9] = tr2
     # --- gather per body (sequential order inside a body: results independent of the thread count)
     g0, g1, g2 = fpar[F_GX], fpar[F_GX + 1], fpar[F_GX + 2]
-    for b in prange(nb):
+    for b_s in prange(nb):
+        b = np.uint64(b_s)
         f0 = mass[b] * g0
         f1 = mass[b] * g1
         f2 = mass[b] * g2
@@ -509,7 +535,8 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, x, v, omg, F,
         t2 = 0.0
         mr = 0.0
         xb0, xb1, xb2 = x[b, 0], x[b, 1], x[b, 2]
-        for s in range(body_first[b], body_first[b + 1]):
+        for s_s in range(body_first[b], body_first[b_s + 1]):
+            s = np.uint64(s_s)
             f0 += s_ext[s, 0]
             f1 += s_ext[s, 1]
             f2 += s_ext[s, 2]
@@ -518,8 +545,8 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, x, v, omg, F,
             t2 += s_ext[s, 5]
             mr += s_ext[s, 6]
             # the pairs from another block where s is j: force and pair torque reversed
-            for q in range(rev_ptr[s], rev_ptr[s + 1]):
-                k = rev_pair[q]
+            for q in range(rev_ptr[s], rev_ptr[s_s + 1]):
+                k = np.uint64(rev_pair[q])
                 if h_flag[k] == 0:
                     continue
                 fx, fy, fz = -p_out[k, 0], -p_out[k, 1], -p_out[k, 2]
@@ -577,7 +604,8 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, x, v, omg, F,
 @njit(cache=True, parallel=True)
 def kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, h):
     """v += F h/m; L += T h, then the limited rolling torque (see the module docstring); inverse mass and moments."""
-    for b in prange(x.shape[0]):
+    for b_s in prange(x.shape[0]):
+        b = np.uint64(b_s)
         im = h * inv_mass[b]
         v[b, 0] += F[b, 0] * im
         v[b, 1] += F[b, 1] * im
@@ -609,7 +637,8 @@ def kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, h):
 @njit(cache=True, parallel=True)
 def drift(x, q, v, L, inv_inertia, dt, midpoint, qtmp):
     """x += v dt; q advanced by the exact exponential (midpoint omega for ``midpoint``); inverse moments."""
-    for b in prange(x.shape[0]):
+    for b_s in prange(x.shape[0]):
+        b = np.uint64(b_s)
         x[b, 0] += v[b, 0] * dt
         x[b, 1] += v[b, 1] * dt
         x[b, 2] += v[b, 2] * dt
@@ -792,6 +821,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
     pl_out = np.empty((ns * npl, 3))
     qtmp = np.empty((nb, 4))
     kj, rt = material_constants(Es, Gs, gam)
+    mt = pair_table(Es, Gs, gam, beta, mu, kj, rt, mur)
     # the integrator multiplies by these where it would divide by mass and moments (per body, once per call)
     inv_mass = 1.0 / mass
     inv_inertia = 1.0 / inertia
@@ -805,7 +835,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
         if st != OK:
             return st, 0, info
     if integ == 1 and ipar[I_FVALID] == 0:
-        compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, x, v, omg, F, T, Mroll, mass,
+        compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, mt, x, v, omg, F, T, Mroll, mass,
                        body_first, s_body, s_rad, s_mat, s_x, s_ext,
                        nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
                        pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_out, pl_force,
@@ -835,7 +865,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
             _set_mesh_vel(prof_ptr, prof_t, prof_v, mesh_vel, nmesh, t)
             sphere_positions(x, q, s_body, s_off, s_x)
             omega_into(q, L, inv_inertia, omg)
-            compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, x, v, omg, F, T, Mroll, mass,
+            compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, mt, x, v, omg, F, T, Mroll, mass,
                            body_first, s_body, s_rad, s_mat, s_x, s_ext,
                            nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
                            pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_out, pl_force,
@@ -843,7 +873,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
                            mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque)
             kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, 0.5 * dt)
         else:
-            compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, x, v, omg, F, T, Mroll, mass,
+            compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, mt, x, v, omg, F, T, Mroll, mass,
                            body_first, s_body, s_rad, s_mat, s_x, s_ext,
                            nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
                            pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_out, pl_force,

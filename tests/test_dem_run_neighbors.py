@@ -180,3 +180,35 @@ def test_buffer_overflow_grows_and_continues():
         de.Engine._alloc_lists = orig
     assert len(eng.nbr_j) > 4
     assert np.array_equal(eng.bodies()["pos"], ref_eng.bodies()["pos"])
+
+
+def test_pair_build_matches_brute_force_also_past_the_scratch_row():
+    """build_pairs' one-scan build (scratch rows of PAIR_SCRATCH partners) against an O(N^2) list: sorted partners
+    j > i of other bodies within r_i + r_j + extra, including a sphere with more partners than a scratch row."""
+    from dem_run.kernels import neighbors as nb
+
+    rng = np.random.default_rng(5)
+    n = 1200
+    x = rng.uniform(0, 0.02, (n, 3))
+    r = rng.uniform(0.4e-3, 0.8e-3, n)
+    # sphere 0 is large: dozens of partners, all with j > 0
+    x[0] = (0.01, 0.01, 0.01)
+    r[0] = 4e-3
+    body = np.arange(n)
+    body[5] = body[6]  # two spheres of one body are never a pair
+    extra = 0.5e-3
+    lo, cs, nc = nb.grid_for(x, 2 * r.max() + extra, n)
+    cell_of, cell_start, cell_items = nb.bin_spheres(x, lo, cs, nc)
+    ptr = np.empty(n + 1, np.int64)
+    out = np.empty(40 * n, np.int64)
+    total = nb.build_pairs(x, r, body, cell_of, cell_start, cell_items, nc, extra, ptr, out)
+    d = np.linalg.norm(x[:, None] - x[None], axis=2)
+    near = (d < r[:, None] + r[None] + extra) & (body[:, None] != body[None])
+    expect = [np.flatnonzero(near[i, i + 1:]) + i + 1 for i in range(n)]
+    assert len(expect[0]) > nb.PAIR_SCRATCH
+    assert total == sum(len(e) for e in expect)
+    for i in range(n):
+        np.testing.assert_array_equal(out[ptr[i]:ptr[i + 1]], expect[i])
+    # a buffer too small is reported, not overrun
+    assert nb.build_pairs(x, r, body, cell_of, cell_start, cell_items, nc, extra, ptr, np.empty(total - 1,
+                                                                                               np.int64)) == -1

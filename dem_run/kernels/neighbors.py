@@ -17,6 +17,10 @@ from numba import njit, prange
 
 from dem_run.kernels.mesh import closest_point
 
+# scratch slots per sphere in the one-scan pair build (a settled bed of r 1.5-3 mm has ~4 partners j > i per
+# sphere at a 1.5 mm skin, at most ~15); more only costs that sphere a second scan
+PAIR_SCRATCH = 24
+
 
 @njit(cache=True)
 def sort_run(out, base, n):
@@ -90,8 +94,9 @@ def bin_spheres(s_x, lo, cs, nc):
 
 
 @njit(cache=True)
-def _scan_pairs(i, s_x, s_rad, s_body, cell_of, cell_start, cell_items, nc, extra, out, base, write):
-    """Count (write=False) or write into out[base:] the partners j > i of sphere i; returns the count."""
+def _scan_pairs(i, s_x, s_rad, s_body, cell_of, cell_start, cell_items, nc, extra, out, base, cap):
+    """Count the partners j > i of sphere i and write the first ``cap`` of them, sorted, into out[base:];
+    returns the count (all of them, also beyond ``cap``)."""
     c = cell_of[i]
     cz = c % nc[2]
     cy = (c // nc[2]) % nc[1]
@@ -113,29 +118,41 @@ def _scan_pairs(i, s_x, s_rad, s_body, cell_of, cell_start, cell_items, nc, extr
                     d2 = s_x[j, 2] - xi2
                     rc = ri + s_rad[j] + extra
                     if d0 * d0 + d1 * d1 + d2 * d2 < rc * rc:
-                        if write:
+                        if n < cap:
                             out[base + n] = j
                         n += 1
-    if write:
-        sort_run(out, base, n)
+    sort_run(out, base, min(n, cap))
     return n
 
 
 @njit(cache=True, parallel=True)
 def build_pairs(s_x, s_rad, s_body, cell_of, cell_start, cell_items, nc, extra, new_ptr, new_j):
-    """Fill the CSR half list (new_ptr, new_j); returns the number of pairs or -1 if new_j is too small."""
+    """Fill the CSR half list (new_ptr, new_j); returns the number of pairs or -1 if new_j is too small.
+
+    One scan per sphere writes its partners into a scratch row of PAIR_SCRATCH slots while counting them (a
+    separate counting scan would double the cost of the build, ~2/3 of which is the cell scan); the rows are then
+    packed into CSR. A sphere with more partners than that is scanned again, straight into its CSR row.
+    """
     ns = s_x.shape[0]
+    cap = PAIR_SCRATCH
     cnt = np.empty(ns, np.int64)
-    dummy = np.empty(1, np.int64)
+    scratch = np.empty(ns * cap, np.int64)
     for i in prange(ns):
-        cnt[i] = _scan_pairs(i, s_x, s_rad, s_body, cell_of, cell_start, cell_items, nc, extra, dummy, 0, False)
+        cnt[i] = _scan_pairs(i, s_x, s_rad, s_body, cell_of, cell_start, cell_items, nc, extra, scratch, i * cap,
+                             cap)
     new_ptr[0] = 0
     for i in range(ns):
         new_ptr[i + 1] = new_ptr[i] + cnt[i]
     if new_ptr[ns] > new_j.shape[0]:
         return -1
     for i in prange(ns):
-        _scan_pairs(i, s_x, s_rad, s_body, cell_of, cell_start, cell_items, nc, extra, new_j, new_ptr[i], True)
+        base = new_ptr[i]
+        n = cnt[i]
+        if n <= cap:
+            for a in range(n):
+                new_j[base + a] = scratch[i * cap + a]
+        else:
+            _scan_pairs(i, s_x, s_rad, s_body, cell_of, cell_start, cell_items, nc, extra, new_j, base, n)
     return new_ptr[ns]
 
 

@@ -1,11 +1,13 @@
 """Interleaved A/B of dem-run kernel variants on the settled 20k bed: CPU ms per step, one thread.
 
-    .venv/bin/python benchmarks/dem_kernel_ab.py TREE_A TREE_B [--rounds 3] [--steps 100] [--reps 6]
+    .venv/bin/python benchmarks/dem_kernel_ab.py TREE_A TREE_B [--rounds 3] [--steps 100] [--reps 6] [--threads N]
 
 Each TREE is a directory holding a ``dem_run/`` package (e.g. a copy of this checkout with other kernel files);
 every round runs each tree once in a fresh process (A, B, A, B, ...), each repeat timing ``eng.run(steps)`` by
 ``time.process_time()`` after 21 untimed steps. CPU time, not wall time: on a shared machine only interleaved runs
-compare. Prints the per-repeat figures and writes ``build/dem_bench/results/dem_kernel_ab.png`` (best per round).
+compare. With ``--threads N`` (N > 1) the figure is wall ms per step (CPU time would hide poor scaling), which
+needs a quiet machine. Prints the per-repeat figures and writes ``build/dem_bench/results/dem_kernel_ab.png``
+(best per round).
 Needs the LIGGGHTS-settled bed of dem_bench.py (``build/dem_bench/beds``) or falls back to bench's lattice bed.
 """
 
@@ -23,28 +25,30 @@ ROOT = Path(__file__).resolve().parents[1]
 CHILD = r"""
 import json, os, sys, time
 import numba
-numba.set_num_threads(1)
+threads = int(sys.argv[3])
+numba.set_num_threads(threads)
 from dem_run import bench
 from dem_run.kernels import sources_digest
 sc = bench.get_scene("bed20k")
-eng = bench.make_engine(sc, bench.load_bed(sc), 1)
+eng = bench.make_engine(sc, bench.load_bed(sc), threads)
 eng.run(21)
 steps, reps = int(sys.argv[1]), int(sys.argv[2])
+clock = time.process_time if threads == 1 else time.perf_counter
 ms = []
 for _ in range(reps):
-    c0 = time.process_time()
+    c0 = clock()
     eng.run(steps)
-    ms.append((time.process_time() - c0) / steps * 1e3)
+    ms.append((clock() - c0) / steps * 1e3)
 print(json.dumps(dict(digest=sources_digest(), ms=ms, spheres=eng.n_spheres)))
 """
 
 
-def run_tree(tree: Path, steps: int, reps: int) -> dict:
+def run_tree(tree: Path, steps: int, reps: int, threads: int = 1) -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree), DEM_BENCH_WORK=os.environ.get("DEM_BENCH_WORK",
                                                                           str(ROOT / "build" / "dem_bench")),
                DEM_BENCH_PEERS=os.environ.get("DEM_BENCH_PEERS", str(ROOT / "benchmarks" / "peers")))
     env.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
-    out = subprocess.run([sys.executable, "-c", CHILD, str(steps), str(reps)], cwd=tree, env=env,
+    out = subprocess.run([sys.executable, "-c", CHILD, str(steps), str(reps), str(threads)], cwd=tree, env=env,
                          capture_output=True, text=True, check=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
@@ -55,14 +59,17 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--reps", type=int, default=6)
+    ap.add_argument("--threads", type=int, default=1)
     a = ap.parse_args(argv)
     best = {str(t): [] for t in a.trees}
     for r in range(a.rounds):
         for t in a.trees:
-            res = run_tree(t.resolve(), a.steps, a.reps)
+            res = run_tree(t.resolve(), a.steps, a.reps, a.threads)
             best[str(t)].append(min(res["ms"]))
-            print(f"round {r + 1} {t} [{res['digest']}]: ms CPU/step " + " ".join(f"{m:.2f}" for m in res["ms"])
-                  + f"  best {min(res['ms']):.2f} = {res['spheres'] / min(res['ms']) * 1e3:.3g} particle-steps/CPU-s",
+            unit = "CPU" if a.threads == 1 else "wall"
+            print(f"round {r + 1} {t} [{res['digest']}]: ms {unit}/step " + " ".join(f"{m:.2f}" for m in res["ms"])
+                  + f"  best {min(res['ms']):.2f} = {res['spheres'] / min(res['ms']) * 1e3:.3g} "
+                  + f"particle-steps/{unit}-s",
                   flush=True)
     import matplotlib
 
@@ -73,8 +80,8 @@ def main(argv=None) -> int:
     for t, v in best.items():
         ax.plot(range(1, len(v) + 1), v, "o-", label=t)
     ax.set_xlabel("round")
-    ax.set_ylabel("CPU ms per step (best repeat)")
-    ax.set_title("bed20k, 1 thread, interleaved A/B")
+    ax.set_ylabel(("CPU" if a.threads == 1 else "wall") + " ms per step (best repeat)")
+    ax.set_title(f"bed20k, {a.threads} thread(s), interleaved A/B")
     ax.legend(fontsize=7)
     out = ROOT / "build" / "dem_bench" / "results" / "dem_kernel_ab.png"
     out.parent.mkdir(parents=True, exist_ok=True)

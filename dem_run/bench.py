@@ -421,6 +421,15 @@ def sort_interval() -> int:
     return int(os.environ.get("DEM_BENCH_SORT_INTERVAL", SORT_INTERVAL))
 
 
+def dem_skin() -> float:
+    """dem-run's Verlet skin [m]: the peer decks' 1.5 mm unless DEM_BENCH_SKIN sets another (LIGGGHTS keeps its
+    deck's); a skin is a numerical choice of each code, not physics (docs/dem_performance.md)."""
+    v = float(os.environ.get("DEM_BENCH_SKIN", SKIN))
+    if not v > 0:
+        raise InputError(f"DEM_BENCH_SKIN={v}: the skin must be > 0 m")
+    return v
+
+
 def make_engine(scene: Scene, bed: Bed, threads: int | None = None, order: str = "as-given", meshes=()):
     """An Engine for the scene: the bed's bodies, five steel walls (floor and sides; open top), dt, skin.
 
@@ -439,8 +448,8 @@ def make_engine(scene: Scene, bed: Bed, threads: int | None = None, order: str =
     if "sort_interval" in {f.name for f in dataclasses.fields(EngineConfig)}:
         extra["sort_interval"] = sort_interval()
     cfg = EngineConfig(dt=DT, domain_lo=(-0.02, -0.02, -0.02), domain_hi=(lx + 0.02, ly + 0.02, lz + 0.5),
-                       integrator="euler", contact=scene.contact, friction_limit="edem", skin=SKIN, threads=threads,
-                       rolling=scene.rolling_model,
+                       integrator="euler", contact=scene.contact, friction_limit="edem", skin=dem_skin(),
+                       threads=threads, rolling=scene.rolling_model,
                        watch_overlap=WATCH_OVERLAP, **extra)
     steel = 1
     planes = [((0, 0, 0), (0, 0, 1), steel), ((0, 0, 0), (1, 0, 0), steel), ((lx, 0, 0), (-1, 0, 0), steel),
@@ -588,7 +597,7 @@ def measure_dem(scene: Scene, threads: int | None, steps: int | None = None, bed
                      first_step_s=first, bed_source=bed.source, contact=scene.contact,
                      extra=dict(pairs_in_list=int(eng.nbr_ptr[-1]), kinetic_energy_J=eng.kinetic_energy(),
                                 order=order, since_start_s=ready, cpu_s=cpu, relax_steps=int(relax),
-                                sort_interval=int(getattr(eng.cfg, "sort_interval", 0)),
+                                sort_interval=int(getattr(eng.cfg, "sort_interval", 0)), skin_m=eng.skin,
                                 cpu_share=cpu / wall / max(nthreads, 1) if wall > 0 else None))
 
 

@@ -214,3 +214,12 @@ def test_profile_mirrors_the_step_kernel():
     assert res["steps"] == 40 and a.step == b.step == 42
     np.testing.assert_array_equal(a.bodies()["pos"], b.bodies()["pos"])
     np.testing.assert_array_equal(a.bodies()["vel"], b.bodies()["vel"])
+
+
+def test_dem_skin_follows_the_environment(monkeypatch):
+    assert B.dem_skin() == B.SKIN  # the peer decks' skin by default
+    monkeypatch.setenv("DEM_BENCH_SKIN", "0.00075")
+    assert B.dem_skin() == 0.00075
+    monkeypatch.setenv("DEM_BENCH_SKIN", "0")
+    with pytest.raises(B.InputError, match="DEM_BENCH_SKIN"):
+        B.dem_skin()

@@ -118,8 +118,8 @@ def test_reference_agrees_on_landmarks():
 
 @settings(max_examples=200, deadline=None)
 @given(d_u=st.floats(-1.18642, 500.0), warm=st.floats(0.0, 3.0), logR=st.floats(-5, -1), logg=st.floats(-2, 1))
-def test_newton_stopping_rule_leaves_only_round_off(d_u, warm, logR, logg):
-    # the loop stops on Newton's predicted error, without the extra iteration that would see a round-off step:
+def test_stopping_rule_leaves_only_round_off(d_u, warm, logR, logg):
+    # the loop (Halley, Newton far from the root) stops on its predicted error, without an extra iteration:
     # one more Newton step from the returned root must not move it beyond round-off
     R, g, E = 10**logR, 10**logg, 2.3e6
     u, _ = units(R, E, g)

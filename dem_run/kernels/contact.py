@@ -4,9 +4,10 @@ Scalar ``@njit`` functions only; model ids: 0 = "edem-jkr", 1 = "hertz-mindlin",
 friction limits: 0 = "edem", 1 = "thornton", 2 = "hertz" (the names live in ``dem_run.engine``).
 
 Normal law (PHYSICS.md): contact radius a on the stable (largest) branch of delta = a^2/R - sqrt(4 pi gamma a/E),
-F = 4 E a^3/(3 R) - 4 sqrt(pi gamma E a^3); gamma = 0 is Hertz (a = sqrt(R delta)). The root is found by Newton's
-method warm-started from the previous step's a: delta(a) is convex, so Newton from any point right of the root
-decreases monotonically to it, and one step from a point left of it (but on the stable branch) lands right of it.
+F = 4 E a^3/(3 R) - 4 sqrt(pi gamma E a^3); gamma = 0 is Hertz (a = sqrt(R delta)). The root is found by Halley's
+iteration (Newton's where Halley's would jump far) warm-started from the previous step's a: delta(a) is convex, so
+Newton from any point right of the root decreases monotonically to it, and one step from a point left of it (but on
+the stable branch) lands right of it; near the root Halley's cubic convergence needs one iteration fewer.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ def jkr_delta_min(R, E, g):
 
 @njit(cache=True)
 def jkr_radius(delta, R, E, g, a_warm):
-    """Contact radius on the stable branch for overlap delta (>= delta_min), Newton from a_warm (<= 0: cold)."""
+    """Contact radius on the stable branch for overlap delta (>= delta_min), iterated from a_warm (<= 0: cold)."""
     sq = jkr_sqrt_radius(delta, R, math.sqrt(4.0 * PI * g / E), a_warm)
     return sq * sq
 
@@ -57,13 +58,16 @@ def jkr_sqrt_radius(delta, R, k, a_warm):
 def jkr_sqrt_radius_inv(delta, R, inv_r, k, a_warm):
     """sqrt(a) of the stable-branch contact radius, k = sqrt(4 pi gamma / E*), inv_r = 1/R.
 
-    Newton runs on s = sqrt(a): delta = s^4/R - k s has no square root per iteration, is convex in s > 0, and
+    The iteration runs on s = sqrt(a): delta = s^4/R - k s has no square root per iteration, is convex in s > 0, and
     its turning point s^3 = kR/4 is the same as a's (16 a^3 = k^2 R^2). Returning s saves the caller the
     square root of a^3 in the adhesive force.
 
-    Stopping rule: Newton's error after a step h is e = f''/(2 f') h^2 (f'' = 12 s^2/R), so the loop stops as soon
-    as that predicted relative error is below 1e-16 (checked without a division), i.e. it does not spend a
-    further iteration (a division) only to see a step of round-off size.
+    Halley's iteration (one division per step, like Newton's, and cubic convergence): from the previous step's
+    root (relative change ~1e-3 per step in a relaxing bed) it needs 1-2 iterations where Newton needs 3. It is
+    used where it moves less than twice Newton's step (f f'' < f'^2); elsewhere (far right of the root, or a cold
+    start) the step is Newton's, which decreases monotonically to the root from the right. Each loop stops as soon
+    as the predicted relative error of the step just taken is below 1e-16 (written without a division): Halley's
+    e' = |f''^2/(4 f'^2) - f'''/(6 f')| h^3, Newton's e' = f''/(2 f') h^2.
     """
     a = a_warm
     # a warm start is usable where delta'(a) > 0 (right of the turning point); else start right of the root:
@@ -74,19 +78,28 @@ def jkr_sqrt_radius_inv(delta, R, inv_r, k, a_warm):
     sq = math.sqrt(a)
     for _ in range(60):
         s2 = sq * sq
-        f = s2 * s2 * inv_r - k * sq - delta
-        fp = 4.0 * s2 * sq * inv_r - k
+        s3r = s2 * sq * inv_r
+        f = s3r * sq - k * sq - delta
+        fp = 4.0 * s3r - k
         if fp <= 0.0:
             # below the turning point (only through round-off): restart from the right
             c = np.cbrt(k * R)
             sq = math.sqrt(math.sqrt(R * max(delta, 0.0)) + 2.0 * c * c)
             continue
-        step = f / fp
-        sq -= step
-        # |e_next| / s = 6 s^2 h^2 / (R f' s) <= 1e-16, written without dividing (s is the pre-step value, to first
-        # order the same)
-        if 6.0 * s2 * step * step * inv_r <= 1e-16 * fp * sq:
-            break
+        fpp = 12.0 * s2 * inv_r
+        if f * fpp < fp * fp:
+            step = 2.0 * f * fp / (2.0 * fp * fp - f * fpp)
+            # 12 f'^2 |K| = |3 f''^2 - 2 f''' f'| with f''' = 24 s/R
+            kk = abs(3.0 * fpp * fpp - 48.0 * sq * inv_r * fp)
+            sq -= step
+            if kk * abs(step * step * step) <= 1.2e-15 * fp * fp * sq:
+                break
+        else:
+            step = f / fp
+            sq -= step
+            # |e_next| / s = 6 s^2 h^2 / (R f' s) <= 1e-16, without dividing
+            if 6.0 * s2 * step * step * inv_r <= 1e-16 * fp * sq:
+                break
     return sq
 
 

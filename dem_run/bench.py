@@ -710,11 +710,9 @@ def profile_engine(eng, steps: int) -> dict:
               pl_out=np.empty((nsph * npl, 3)), qtmp=np.empty((nb, 4)), info=np.zeros(8), t=float(ns["clock"][0]),
               dt=dt, skin=float(fpar[ki.F_SKIN]), nmesh=int(ipar[ki.I_NMESH]), predict=False, midpoint=True,
               h=dt, ke_ref=-1.0, w_in=0.0)
-    from dem_run.kernels.contact import material_constants
-
-    ns["kj"], ns["rt"] = material_constants(ns["Es"], ns["Gs"], ns["gam"])
+    # what run_steps derives once per call
     ns["inv_mass"], ns["inv_inertia"] = 1.0 / ns["mass"], 1.0 / ns["inertia"]
-    ns["mt"] = ki.pair_table(ns["Es"], ns["Gs"], ns["gam"], ns["beta"], ns["mu"], ns["kj"], ns["rt"], ns["mur"])
+    ns["mt"] = ki.pair_table(ns["Es"], ns["Gs"], ns["gam"], ns["beta"], ns["mu"], ns["mur"])
     check = int(ipar[ki.I_CHECK])
     phases = ("neighbour check", "neighbour rebuild", "contact forces", "integration (kick+drift)",
               "sphere positions + omega", "stability watch", "mesh motion")

@@ -162,7 +162,7 @@ def contact_force_k(model, flimit, dt, n0, n1, n2, delta, vr0, vr1, vr2, R, m, E
                     xi, k, ha, hf):
     """Force on body i of one contact; updates the history row k of (xi, ha, hf) in place.
 
-    kj = sqrt(4 pi g / E*) and rt = sqrt(4 G*/E*) are constants of the material pair (``material_constants``):
+    kj = sqrt(4 pi g / E*) and rt = sqrt(4 G*/E*) are constants of the material pair (``pair_table``):
     passing them saves two square roots and a division per contact.
 
     n: unit normal pointing from the other surface to i; delta: overlap; vr: velocity of i's contact point minus
@@ -232,13 +232,25 @@ def contact_force_k(model, flimit, dt, n0, n1, n2, delta, vr0, vr1, vr2, R, m, E
     return fn * n0 + ft0, fn * n1 + ft1, fn * n2 + ft2, fN, True
 
 
+# columns of the per-material-pair table (pair_table)
+MT_E, MT_G, MT_GAMMA, MT_BETA, MT_MU, MT_KJ, MT_RT, MT_MUR = 0, 1, 2, 3, 4, 5, 6, 7
+
+
 @njit(cache=True)
-def material_constants(Es, Gs, gam):
-    """Per material pair: kj = sqrt(4 pi gamma / E*) (JKR) and rt = sqrt(4 G*/E*) (tangential/normal damping)."""
-    kj = np.empty_like(Es)
-    rt = np.empty_like(Es)
-    for a in range(Es.shape[0]):
-        for b in range(Es.shape[1]):
-            kj[a, b] = math.sqrt(4.0 * PI * gam[a, b] / Es[a, b])
-            rt[a, b] = math.sqrt(4.0 * Gs[a, b] / Es[a, b])
-    return kj, rt
+def pair_table(Es, Gs, gam, beta, mu, mur):
+    """The constants of each material pair in one (nmat, nmat, 8) table, so that a contact computes one index,
+    not eight: E*, G*, gamma, beta, mu, kj = sqrt(4 pi gamma/E*) (JKR), rt = sqrt(4 G*/E*) (tangential/normal
+    damping), mu_r (columns MT_*)."""
+    nm = Es.shape[0]
+    mt = np.empty((nm, nm, 8))
+    for a in range(nm):
+        for b in range(nm):
+            mt[a, b, MT_E] = Es[a, b]
+            mt[a, b, MT_G] = Gs[a, b]
+            mt[a, b, MT_GAMMA] = gam[a, b]
+            mt[a, b, MT_BETA] = beta[a, b]
+            mt[a, b, MT_MU] = mu[a, b]
+            mt[a, b, MT_KJ] = math.sqrt(4.0 * PI * gam[a, b] / Es[a, b])
+            mt[a, b, MT_RT] = math.sqrt(4.0 * Gs[a, b] / Es[a, b])
+            mt[a, b, MT_MUR] = mur[a, b]
+    return mt

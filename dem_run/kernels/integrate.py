@@ -32,7 +32,19 @@ import numpy as np
 from numba import njit, prange
 
 from dem_run.kernels import neighbors
-from dem_run.kernels.contact import contact_force_k, jkr_delta_c, material_constants
+from dem_run.kernels.contact import (
+    MT_BETA,
+    MT_E,
+    MT_G,
+    MT_GAMMA,
+    MT_KJ,
+    MT_MU,
+    MT_MUR,
+    MT_RT,
+    contact_force_k,
+    jkr_delta_c,
+    pair_table,
+)
 from dem_run.kernels.mesh import closest_point, contact_kept
 
 N_FPAR = 16
@@ -268,29 +280,8 @@ def add_wall_rolling(s_ext, i, roll, omg, b, n0, n1, n2, magnitude):
         s_ext[i, 5] -= tr2
 
 
-@njit(cache=True)
-def pair_table(Es, Gs, gam, beta, mu, kj, rt, mur):
-    """The pair pass's material constants in one (nmat, nmat, 8) table: one index computation per contact, not eight.
-
-    Columns: E*, G*, gamma, beta, mu, sqrt(4 pi gamma/E*), sqrt(4 G*/E*), mu_r.
-    """
-    nm = Es.shape[0]
-    mt = np.empty((nm, nm, 8))
-    for a in range(nm):
-        for b in range(nm):
-            mt[a, b, 0] = Es[a, b]
-            mt[a, b, 1] = Gs[a, b]
-            mt[a, b, 2] = gam[a, b]
-            mt[a, b, 3] = beta[a, b]
-            mt[a, b, 4] = mu[a, b]
-            mt[a, b, 5] = kj[a, b]
-            mt[a, b, 6] = rt[a, b]
-            mt[a, b, 7] = mur[a, b]
-    return mt
-
-
 @njit(cache=True, parallel=True)
-def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, mt, x, v, omg, F, T, Mroll, mass,
+def compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
                    body_first, s_body, s_rad, s_mat, s_x, s_ext,
                    nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
                    pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_out, pl_force,
@@ -331,8 +322,9 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, mt, x, v, omg
             vr2 = v[b, 2] + omg[b, 0] * a1 - omg[b, 1] * a0 - pl_v[p, 2]
             mp = np.uint64(pl_mat[p])
             fx, fy, fz, fN, act = contact_force_k(model, flim, dt, n0, n1, n2, delta, vr0, vr1, vr2, r, mass[b],
-                                                Es[mi, mp], Gs[mi, mp], gam[mi, mp], beta[mi, mp], mu[mi, mp],
-                                                kj[mi, mp], rt[mi, mp],
+                                                mt[mi, mp, MT_E], mt[mi, mp, MT_G], mt[mi, mp, MT_GAMMA],
+                                                mt[mi, mp, MT_BETA], mt[mi, mp, MT_MU], mt[mi, mp, MT_KJ],
+                                                mt[mi, mp, MT_RT],
                                                 pl_xi, kk, pl_a, pl_flag)
             if act:
                 pl_out[kk, 0] = fx
@@ -345,7 +337,7 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, mt, x, v, omg
                 s_ext[i, 4] += a2 * fx - a0 * fz
                 s_ext[i, 5] += a0 * fy - a1 * fx
                 add_wall_rolling(s_ext, i, roll, omg, b, n0, n1, n2,
-                                 mur[mi, mp] * fN * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2))
+                                 mt[mi, mp, MT_MUR] * fN * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2))
         tol2 = (1e-8 * r) ** 2
         k_lo = mc_ptr[i]
         k_hi = mc_ptr[i_s + 1]
@@ -419,8 +411,9 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, mt, x, v, omg
             vr2 = v[b, 2] + omg[b, 0] * a1 - omg[b, 1] * a0 - mesh_vel[m, 2]
             mm = mesh_mat[m]
             fx, fy, fz, fN, act = contact_force_k(model, flim, dt, n0, n1, n2, delta, vr0, vr1, vr2, r, mass[b],
-                                                Es[mi, mm], Gs[mi, mm], gam[mi, mm], beta[mi, mm], mu[mi, mm],
-                                                kj[mi, mm], rt[mi, mm],
+                                                mt[mi, mm, MT_E], mt[mi, mm, MT_G], mt[mi, mm, MT_GAMMA],
+                                                mt[mi, mm, MT_BETA], mt[mi, mm, MT_MU], mt[mi, mm, MT_KJ],
+                                                mt[mi, mm, MT_RT],
                                                 mc_xi, k, mc_a, mc_flag)
             if not act:
                 continue
@@ -428,7 +421,7 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, mt, x, v, omg
             mc_out[k, 1] = fy
             mc_out[k, 2] = fz
             mc_out[k, 6] = 1.0
-            mc_out[k, 7] = mur[mi, mm] * fN * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+            mc_out[k, 7] = mt[mi, mm, MT_MUR] * fN * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
             s_ext[i, 0] += fx
             s_ext[i, 1] += fy
             s_ext[i, 2] += fz
@@ -484,17 +477,18 @@ def compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, mt, x, v, omg
                 R = ri * rj / (ri + rj)
                 ms = mass[bi] * mass[bj] / (mass[bi] + mass[bj])
                 fx, fy, fz, fN, act = contact_force_k(model, flim, dt, n0, n1, n2, delta, vr0, vr1, vr2, R, ms,
-                                                    mt[mi, mj, 0], mt[mi, mj, 1], mt[mi, mj, 2], mt[mi, mj, 3],
-                                                    mt[mi, mj, 4], mt[mi, mj, 5], mt[mi, mj, 6],
+                                                    mt[mi, mj, MT_E], mt[mi, mj, MT_G], mt[mi, mj, MT_GAMMA],
+                                                    mt[mi, mj, MT_BETA], mt[mi, mj, MT_MU], mt[mi, mj, MT_KJ],
+                                                    mt[mi, mj, MT_RT],
                                                     h_xi, k, h_a, h_flag)
                 if not act:
                     continue
-                mr = mt[mi, mj, 7] * fN if roll == 0 else 0.0
+                mr = mt[mi, mj, MT_MUR] * fN if roll == 0 else 0.0
                 tr0 = tr1 = tr2 = 0.0
                 if roll != 0:
                     tr0, tr1, tr2 = relative_rolling_torque(omg[bi, 0] - omg[bj, 0], omg[bi, 1] - omg[bj, 1],
                                                             omg[bi, 2] - omg[bj, 2], n0, n1, n2,
-                                                            mt[mi, mj, 7] * fN * R)
+                                                            mt[mi, mj, MT_MUR] * fN * R)
                 s_ext[i, 0] += fx
                 s_ext[i, 1] += fy
                 s_ext[i, 2] += fz
@@ -820,8 +814,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
     s_ext = np.empty((ns, 7))
     pl_out = np.empty((ns * npl, 3))
     qtmp = np.empty((nb, 4))
-    kj, rt = material_constants(Es, Gs, gam)
-    mt = pair_table(Es, Gs, gam, beta, mu, kj, rt, mur)
+    mt = pair_table(Es, Gs, gam, beta, mu, mur)
     # the integrator multiplies by these where it would divide by mass and moments (per body, once per call)
     inv_mass = 1.0 / mass
     inv_inertia = 1.0 / inertia
@@ -835,7 +828,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
         if st != OK:
             return st, 0, info
     if integ == 1 and ipar[I_FVALID] == 0:
-        compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, mt, x, v, omg, F, T, Mroll, mass,
+        compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
                        body_first, s_body, s_rad, s_mat, s_x, s_ext,
                        nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
                        pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_out, pl_force,
@@ -865,7 +858,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
             _set_mesh_vel(prof_ptr, prof_t, prof_v, mesh_vel, nmesh, t)
             sphere_positions(x, q, s_body, s_off, s_x)
             omega_into(q, L, inv_inertia, omg)
-            compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, mt, x, v, omg, F, T, Mroll, mass,
+            compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
                            body_first, s_body, s_rad, s_mat, s_x, s_ext,
                            nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
                            pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_out, pl_force,
@@ -873,7 +866,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
                            mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque)
             kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, 0.5 * dt)
         else:
-            compute_forces(fpar, ipar, Es, Gs, gam, beta, mu, mur, kj, rt, mt, x, v, omg, F, T, Mroll, mass,
+            compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
                            body_first, s_body, s_rad, s_mat, s_x, s_ext,
                            nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
                            pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_out, pl_force,

@@ -74,7 +74,7 @@ def test_p1_table(d_um, a_um, f_mn, frep_mn):
 
 @settings(max_examples=200, deadline=None)
 @given(d_u=st.floats(-1.18642, 500.0), warm=st.floats(0.0, 3.0), logR=st.floats(-5, -1), logg=st.floats(-2, 1))
-def test_newton_matches_bisection(d_u, warm, logR, logg):
+def test_root_matches_bisection_and_stops_at_round_off(d_u, warm, logR, logg):
     R, g, E = 10**logR, 10**logg, 2.3e6
     u, _ = units(R, E, g)
     delta = d_u * u
@@ -82,6 +82,14 @@ def test_newton_matches_bisection(d_u, warm, logR, logg):
     # warm starts anywhere (even left of the root, or below the turning point) must converge to the stable root
     a = kc.jkr_radius(delta, R, E, g, warm * a_ref)
     assert a == pytest.approx(a_ref, rel=1e-9)
+    # the loop (Halley, Newton far from the root) stops on its predicted error, without an extra iteration:
+    # one more Newton step from the returned root must not move it beyond round-off
+    k = math.sqrt(4.0 * math.pi * g / E)
+    s = kc.jkr_sqrt_radius(delta, R, k, warm * a_ref)
+    f = s**4 / R - k * s - delta
+    fp = 4.0 * s**3 / R - k
+    assert fp > 0.0
+    assert abs(f / fp) <= 1e-13 * s
 
 
 def test_gamma_zero_is_hertz():
@@ -114,20 +122,3 @@ def test_reference_agrees_on_landmarks():
         assert a * 1e6 == pytest.approx(a_um, abs=0.006)
         assert f * 1e3 == pytest.approx(f_mn, abs=0.0006)
     assert np.isfinite(ref.jkr_constants(**P1)[0])
-
-
-@settings(max_examples=200, deadline=None)
-@given(d_u=st.floats(-1.18642, 500.0), warm=st.floats(0.0, 3.0), logR=st.floats(-5, -1), logg=st.floats(-2, 1))
-def test_stopping_rule_leaves_only_round_off(d_u, warm, logR, logg):
-    # the loop (Halley, Newton far from the root) stops on its predicted error, without an extra iteration:
-    # one more Newton step from the returned root must not move it beyond round-off
-    R, g, E = 10**logR, 10**logg, 2.3e6
-    u, _ = units(R, E, g)
-    delta = d_u * u
-    k = math.sqrt(4.0 * math.pi * g / E)
-    a_ref = ref.jkr_radius_bisect(delta, R, E, g)
-    s = kc.jkr_sqrt_radius(delta, R, k, warm * a_ref)
-    f = s**4 / R - k * s - delta
-    fp = 4.0 * s**3 / R - k
-    assert fp > 0.0
-    assert abs(f / fp) <= 1e-13 * s

@@ -706,12 +706,13 @@ def profile_engine(eng, steps: int) -> dict:
     nb, nsph, npl = len(ns["x"]), len(ns["s_x"]), len(ns["pl_p"])
     fpar, ipar = ns["fpar"], ns["ipar"]
     dt = float(fpar[ki.F_DT])
-    ns.update(omg=ki.omega_all(ns["q"], ns["L"], ns["inertia"]), s_ext=np.empty((nsph, 7)),
+    ns.update(omg=np.empty((nb, 3)), s_ext=np.empty((nsph, 7)),
               pl_out=np.empty((nsph * npl, 3)), qtmp=np.empty((nb, 4)), info=np.zeros(8), t=float(ns["clock"][0]),
               dt=dt, skin=float(fpar[ki.F_SKIN]), nmesh=int(ipar[ki.I_NMESH]), predict=False, midpoint=True,
               h=dt, ke_ref=-1.0, w_in=0.0)
     # what run_steps derives once per call
     ns["inv_mass"], ns["inv_inertia"] = 1.0 / ns["mass"], 1.0 / ns["inertia"]
+    ki.omega_into(ns["q"], ns["L"], ns["inv_inertia"], ns["omg"])
     ns["mt"] = ki.pair_table(ns["Es"], ns["Gs"], ns["gam"], ns["beta"], ns["mu"], ns["mur"])
     check = int(ipar[ki.I_CHECK])
     phases = ("neighbour check", "neighbour rebuild", "contact forces", "integration (kick+drift)",

@@ -41,10 +41,22 @@ def jkr_delta_min(R, E, g):
     return am * am / R - math.sqrt(4.0 * PI * g * am / E)
 
 
+@njit(cache=True, inline="always")
+def jkr_k(g, E):
+    """k = sqrt(4 pi gamma / E*) of the JKR curve delta = a^2/R - k sqrt(a) (a constant of the material pair)."""
+    return math.sqrt(4.0 * PI * g / E)
+
+
+@njit(cache=True, inline="always")
+def shear_ratio(G, E):
+    """rt = sqrt(4 G*/E*) = sqrt(S_t / S_n): the tangential damping coefficient over the normal one."""
+    return math.sqrt(4.0 * G / E)
+
+
 @njit(cache=True)
 def jkr_radius(delta, R, E, g, a_warm):
     """Contact radius on the stable branch for overlap delta (>= delta_min), iterated from a_warm (<= 0: cold)."""
-    sq = jkr_sqrt_radius(delta, R, math.sqrt(4.0 * PI * g / E), a_warm)
+    sq = jkr_sqrt_radius(delta, R, jkr_k(g, E), a_warm)
     return sq * sq
 
 
@@ -110,7 +122,7 @@ def normal_law(model, delta, R, E, g, a_warm, touched):
     F_elastic = 4E a^3/(3R) - 4 sqrt(pi g E a^3) (positive = repulsive); F_repulsive is its first term.
     ``touched`` (0/1) is the hysteretic model's memory of a first touch; other models return 1 while active.
     """
-    return normal_law_k(model, delta, R, E, g, math.sqrt(4.0 * PI * g / E), a_warm, touched)
+    return normal_law_k(model, delta, R, E, g, jkr_k(g, E), a_warm, touched)
 
 
 @njit(cache=True, inline="always")
@@ -154,7 +166,7 @@ def contact_force(model, flimit, dt, n0, n1, n2, delta, vr0, vr1, vr2, R, m, E, 
                   xi, k, ha, hf):
     """Force on body i of one contact; updates the history row k of (xi, ha, hf) in place (contact_force_k)."""
     return contact_force_k(model, flimit, dt, n0, n1, n2, delta, vr0, vr1, vr2, R, m, E, G, g, beta, mu,
-                           math.sqrt(4.0 * PI * g / E), math.sqrt(4.0 * G / E), xi, k, ha, hf)
+                           jkr_k(g, E), shear_ratio(G, E), xi, k, ha, hf)
 
 
 @njit(cache=True, inline="always")
@@ -250,7 +262,7 @@ def pair_table(Es, Gs, gam, beta, mu, mur):
             mt[a, b, MT_GAMMA] = gam[a, b]
             mt[a, b, MT_BETA] = beta[a, b]
             mt[a, b, MT_MU] = mu[a, b]
-            mt[a, b, MT_KJ] = math.sqrt(4.0 * PI * gam[a, b] / Es[a, b])
-            mt[a, b, MT_RT] = math.sqrt(4.0 * Gs[a, b] / Es[a, b])
+            mt[a, b, MT_KJ] = jkr_k(gam[a, b], Es[a, b])
+            mt[a, b, MT_RT] = shear_ratio(Gs[a, b], Es[a, b])
             mt[a, b, MT_MUR] = mur[a, b]
     return mt

@@ -819,8 +819,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
     inv_mass = 1.0 / mass
     inv_inertia = 1.0 / inertia
     sphere_positions(x, q, s_body, s_off, s_x)
-    for b in range(nb):
-        omg[b, 0], omg[b, 1], omg[b, 2] = omega_of(q, L, inertia, b)
+    omega_into(q, L, inv_inertia, omg)
     _set_mesh_vel(prof_ptr, prof_t, prof_v, mesh_vel, nmesh, t)
     if ipar[I_BUILD] != 0:
         st = _rebuild(fpar, s_x, s_rad, s_body, nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, x_ref,

@@ -707,7 +707,7 @@ def profile_engine(eng, steps: int) -> dict:
     fpar, ipar = ns["fpar"], ns["ipar"]
     dt = float(fpar[ki.F_DT])
     ns.update(omg=np.empty((nb, 3)), s_ext=np.empty((nsph, 7)),
-              pl_out=np.empty((nsph * npl, 3)), qtmp=np.empty((nb, 4)), info=np.zeros(8), t=float(ns["clock"][0]),
+              pl_part=np.empty((((nsph + ki.PAIR_BLOCK - 1) // ki.PAIR_BLOCK) * npl, 3)), qtmp=np.empty((nb, 4)), info=np.zeros(8), t=float(ns["clock"][0]),
               dt=dt, skin=float(fpar[ki.F_SKIN]), nmesh=int(ipar[ki.I_NMESH]), predict=False, midpoint=True,
               h=dt, ke_ref=-1.0, w_in=0.0)
     # what run_steps derives once per call
@@ -715,8 +715,8 @@ def profile_engine(eng, steps: int) -> dict:
     ki.omega_into(ns["q"], ns["L"], ns["inv_inertia"], ns["omg"])
     ns["mt"] = ki.pair_table(ns["Es"], ns["Gs"], ns["gam"], ns["beta"], ns["mu"], ns["mur"])
     check = int(ipar[ki.I_CHECK])
-    phases = ("neighbour check", "neighbour rebuild", "contact forces", "integration (kick+drift)",
-              "sphere positions + omega", "stability watch", "mesh motion")
+    phases = ("neighbour check", "neighbour rebuild", "contact forces",
+              "integration (kick, drift, sphere positions, omega)", "stability watch", "mesh motion")
     acc = dict.fromkeys(phases, 0.0)
     cpu = dict.fromkeys(phases, 0.0)
     rebuilds = 0
@@ -749,19 +749,14 @@ def profile_engine(eng, steps: int) -> dict:
         _kernel_call(ki.compute_forces, ns)
         c3 = now()
         add("contact forces", c2, c3)
-        _kernel_call(ki.kick, ns)
-        _kernel_call(ki.drift, ns)
+        _kernel_call(ki.advance_euler, ns)
         c4 = now()
-        add("integration (kick+drift)", c3, c4)
+        add("integration (kick, drift, sphere positions, omega)", c3, c4)
         _kernel_call(ki._advance_meshes, ns)
         ns["t"] += dt
         _kernel_call(ki._set_mesh_vel, ns)
-        c5 = now()
-        add("mesh motion", c4, c5)
-        _kernel_call(ki.sphere_positions, ns)
-        ki.omega_into(ns["q"], ns["L"], ns["inv_inertia"], ns["omg"])
         c6 = now()
-        add("sphere positions + omega", c5, c6)
+        add("mesh motion", c4, c6)
         if (step + 1) % check == 0:
             _kernel_call(ki._watch, ns)
         add("stability watch", c6, now())
@@ -782,7 +777,7 @@ def profile_engine(eng, steps: int) -> dict:
     empty = np.zeros(nsph + 1, np.int64)
     noplanes = dict(pl_p=np.zeros((0, 3)), pl_n=np.zeros((0, 3)), pl_v=np.zeros((0, 3)),
                     pl_mat=np.zeros(0, np.int64), pl_xi=np.zeros((0, 3)), pl_a=np.zeros(0),
-                    pl_flag=np.zeros(0, np.int64), pl_out=np.zeros((0, 3)), pl_force=np.zeros((0, 3)))
+                    pl_flag=np.zeros(0, np.int64), pl_part=np.zeros((0, 3)), pl_force=np.zeros((0, 3)))
     _kernel_call(ki.compute_forces, ns, nbr_ptr=empty, rev_ptr=empty)  # compile/load outside the timing
     f_full = timed()
     f_nopairs = timed(nbr_ptr=empty, rev_ptr=empty)

@@ -151,3 +151,61 @@ def test_quaternion_exponential_matches_sin_cos(angle):
     qw, qv = q0[0], q0[1:]
     want = np.array([dw * qw - dv @ qv, *(dw * qv + qw * dv + np.cross(dv, qv))])
     assert np.abs(out[0] - want).max() < 4e-16
+
+
+def test_quaternion_stays_unit_over_many_steps():
+    """quat_advance renormalises by one Newton step (no sqrt): over 200,000 steps at small and large angles the
+    norm stays within round-off of 1 instead of drifting."""
+    from dem_run.kernels.integrate import quat_advance
+
+    rng = np.random.default_rng(3)
+    h = 6.5e-5
+    for angle in (1e-6, 0.03, 0.7):
+        axis = rng.normal(size=3)
+        q = rng.normal(size=(1, 4))
+        q /= np.linalg.norm(q)
+        w = axis / np.linalg.norm(axis) * angle / h
+        worst = 0.0
+        for _ in range(200_000):
+            quat_advance(q, 0, w[0], w[1], w[2], h, q, 0)
+            worst = max(worst, abs(float(np.sqrt(q[0] @ q[0])) - 1.0))
+        assert worst < 2e-15
+
+
+def test_fused_euler_update_equals_its_pieces():
+    """advance_euler (one pass) gives bit for bit what kick, drift, sphere_positions and omega_into give one after
+    the other: bodies of one and of three spheres, isotropic and not, with and without a rolling magnitude."""
+    from dem_run.kernels import integrate as ki
+
+    rng = np.random.default_rng(8)
+    nb = 300
+    counts = rng.choice([1, 3], nb)
+    first = np.concatenate([[0], np.cumsum(counts)])
+    ns = int(first[-1])
+    s_body = np.repeat(np.arange(nb), counts)
+    s_off = np.where((counts[s_body] == 1)[:, None], 0.0, rng.normal(0, 1e-3, (ns, 3)))
+    inertia = np.where((counts == 1)[:, None], 2e-10, rng.uniform(1e-10, 4e-10, (nb, 3)))
+    q = rng.normal(size=(nb, 4))
+    q /= np.linalg.norm(q, axis=1)[:, None]
+    state = dict(x=rng.normal(0, 0.01, (nb, 3)), q=q, v=rng.normal(0, 0.1, (nb, 3)),
+                 L=rng.normal(0, 1e-8, (nb, 3)))
+    F = rng.normal(0, 1e-2, (nb, 3))
+    T = rng.normal(0, 1e-6, (nb, 3))
+    Mroll = np.where(rng.random(nb) < 0.5, 0.0, rng.uniform(0, 1e-5, nb))
+    inv_mass = 1.0 / rng.uniform(1e-5, 1e-4, nb)
+    inv_inertia = 1.0 / inertia
+    dt = 6.5e-5
+    a = {k: v.copy() for k, v in state.items()}
+    b = {k: v.copy() for k, v in state.items()}
+    s_a, s_b = np.empty((ns, 3)), np.empty((ns, 3))
+    w_a, w_b = np.empty((nb, 3)), np.empty((nb, 3))
+    ki.kick(a["x"], a["q"], a["v"], a["L"], F, T, Mroll, inv_mass, inv_inertia, dt)
+    ki.drift(a["x"], a["q"], a["v"], a["L"], inv_inertia, dt, True, np.empty((nb, 4)))
+    ki.sphere_positions(a["x"], a["q"], s_body, s_off, s_a)
+    ki.omega_into(a["q"], a["L"], inv_inertia, w_a)
+    ki.advance_euler(b["x"], b["q"], b["v"], b["L"], F, T, Mroll, inv_mass, inv_inertia, dt, np.empty((nb, 4)),
+                     first, s_off, s_b, w_b)
+    for k in state:
+        assert np.array_equal(a[k], b[k]), k
+    assert np.array_equal(s_a, s_b) and np.array_equal(w_a, w_b)
+    assert not np.array_equal(a["q"], state["q"])  # it did rotate

@@ -56,6 +56,7 @@ def test_forces_and_torques_across_pair_blocks(rolling):
     from scipy.spatial import cKDTree
 
     from dem_run.kernels.integrate import PAIR_BLOCK
+    from dem_run.kernels.neighbors import block_of_rows
 
     rng = np.random.default_rng(11)
     n = 3 * PAIR_BLOCK + 17
@@ -70,6 +71,7 @@ def test_forces_and_torques_across_pair_blocks(rolling):
                        domain_hi=(1, 1, 1), watch_overlap=10.0, rolling=rolling)
     eng = Engine(cfg, pairs, body_pos=x, body_vel=v, body_scale=r, body_material=mat, body_omega=w)
     eng.run(1)
+    blk = block_of_rows(eng.nbr_ptr, n, (n + PAIR_BLOCK - 1) // PAIR_BLOCK)
     f_ref = np.zeros((n, 3))
     t_ref = np.zeros((n, 3))
     m_ref = np.zeros(n)
@@ -103,7 +105,7 @@ def test_forces_and_torques_across_pair_blocks(rolling):
             tr -= (tr @ nv) * nv
             t_ref[i] -= tr
             t_ref[j] += tr
-        if i // PAIR_BLOCK == j // PAIR_BLOCK:
+        if blk[i] == blk[j]:
             inside += 1
         else:
             cross += 1
@@ -212,3 +214,23 @@ def test_pair_build_matches_brute_force_also_past_the_scratch_row():
     # a buffer too small is reported, not overrun
     assert nb.build_pairs(x, r, body, cell_of, cell_start, cell_items, nc, extra, ptr, np.empty(total - 1,
                                                                                                np.int64)) == -1
+
+
+def test_pair_blocks_partition_rows_with_equal_work():
+    """block_start splits rows into consecutive blocks whose rows + list slots differ by at most one row's weight,
+    for uneven lists (a dense half and a sparse half, empty rows, one row heavier than a block's share)."""
+    from dem_run.kernels.neighbors import block_of_rows, block_start
+
+    rng = np.random.default_rng(5)
+    counts = np.concatenate([rng.integers(4, 9, 3000), rng.integers(0, 2, 2000), [5000], np.zeros(50, int)])
+    ptr = np.concatenate([[0], np.cumsum(counts)])
+    nrow = counts.size
+    for nblk in (1, 2, 3, 6, 17):
+        starts = [block_start(ptr, nrow, nblk, b) for b in range(nblk + 1)]
+        assert starts[0] == 0 and starts[-1] == nrow and all(np.diff(starts) >= 0)
+        work = [ptr[b] - ptr[a] + (b - a) for a, b in zip(starts[:-1], starts[1:])]
+        share = (ptr[-1] + nrow) / nblk
+        heaviest = counts.max() + 1
+        assert max(work) <= share + heaviest and (nblk == 1 or min(work) >= share - heaviest - 1)
+        blk = block_of_rows(ptr, nrow, nblk)
+        assert np.array_equal(blk, np.repeat(np.arange(nblk), np.diff(starts)))

@@ -54,7 +54,7 @@ I_CONTACT, I_FLIMIT, I_INTEG, I_NSTEPS, I_CHECK, I_BUILD, I_FVALID, I_NMESH, I_R
 
 OK, NAN, OVERLAP, ESCAPE, ENERGY, OVERFLOW_PAIRS, OVERFLOW_MESH = 0, 1, 2, 3, 4, 5, 6
 
-# spheres per task of the pair pass: pairs inside a block accumulate in place; in Morton order most pairs do
+# mean spheres per task of the pair pass: pairs inside a block accumulate in place; in Morton order most pairs do
 # (bed20k: see docs/dem_performance.md), and 1024 still gives ~100 tasks for 100,000 spheres
 PAIR_BLOCK = 1024
 
@@ -141,7 +141,9 @@ def quat_advance(q, b, w0, w1, w2, h, out, ob):
         nz = dw * qz + dx * qy - dy * qx + dz * qw
     else:
         nw, nx, ny, nz = qw, qx, qy, qz
-    nn = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+    # renormalised by one Newton step for 1/sqrt about 1: the product of unit quaternions leaves |q|^2 = 1 + e with
+    # e ~ 1e-16 (round-off), so the step's error (3/8) e^2 is far below round-off, with no sqrt and no division
+    nn = 1.5 - 0.5 * (nw * nw + nx * nx + ny * ny + nz * nz)
     out[ob, 0] = nw * nn
     out[ob, 1] = nx * nn
     out[ob, 2] = ny * nn
@@ -284,7 +286,7 @@ def add_wall_rolling(s_ext, i, roll, omg, b, n0, n1, n2, magnitude):
 def compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
                    body_first, s_body, s_rad, s_mat, s_x, s_ext,
                    nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
-                   pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_out, pl_force,
+                   pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_part, pl_force,
                    tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat, mesh_off, mesh_vel,
                    mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque):
     """All contact forces for the current positions; fills F, T (about each COM), Mroll and the wall totals."""
@@ -296,148 +298,156 @@ def compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
     ns = s_x.shape[0]
     nb = x.shape[0]
     npl = pl_p.shape[0]
-    # --- planes and meshes, per sphere (each sphere owns its row of s_ext, zeroed here)
-    for i_s in prange(ns):
-        i = np.uint64(i_s)
-        for c in range(7):
-            s_ext[i, c] = 0.0
-        b = np.uint64(s_body[i])
-        r = s_rad[i]
-        mi = np.uint64(s_mat[i])
-        for p_s in range(npl):
-            p = np.uint64(p_s)
-            kk = np.uint64(i_s * npl + p_s)
-            dist = ((s_x[i, 0] - pl_p[p, 0]) * pl_n[p, 0] + (s_x[i, 1] - pl_p[p, 1]) * pl_n[p, 1]
-                    + (s_x[i, 2] - pl_p[p, 2]) * pl_n[p, 2])
-            delta = r - dist
-            if delta < -margin and pl_flag[kk] == 0:
-                continue  # the wall total skips rows whose flag is 0
-            n0, n1, n2 = pl_n[p, 0], pl_n[p, 1], pl_n[p, 2]
-            c0 = s_x[i, 0] - n0 * dist
-            c1 = s_x[i, 1] - n1 * dist
-            c2 = s_x[i, 2] - n2 * dist
-            a0, a1, a2 = c0 - x[b, 0], c1 - x[b, 1], c2 - x[b, 2]
-            vr0 = v[b, 0] + omg[b, 1] * a2 - omg[b, 2] * a1 - pl_v[p, 0]
-            vr1 = v[b, 1] + omg[b, 2] * a0 - omg[b, 0] * a2 - pl_v[p, 1]
-            vr2 = v[b, 2] + omg[b, 0] * a1 - omg[b, 1] * a0 - pl_v[p, 2]
-            mp = np.uint64(pl_mat[p])
-            fx, fy, fz, fN, act = contact_force_k(model, flim, dt, n0, n1, n2, delta, vr0, vr1, vr2, r, mass[b],
-                                                mt[mi, mp, MT_E], mt[mi, mp, MT_G], mt[mi, mp, MT_GAMMA],
-                                                mt[mi, mp, MT_BETA], mt[mi, mp, MT_MU], mt[mi, mp, MT_KJ],
-                                                mt[mi, mp, MT_RT],
-                                                pl_xi, kk, pl_a, pl_flag)
-            if act:
-                pl_out[kk, 0] = fx
-                pl_out[kk, 1] = fy
-                pl_out[kk, 2] = fz
+    # --- planes and meshes, per sphere (each sphere owns its row of s_ext, zeroed here), in fixed blocks of
+    # PAIR_BLOCK rows: each block sums its plane forces into its rows of pl_part (the wall totals then add
+    # nblk_w * npl rows, not ns * npl)
+    nblk_w = (ns + PAIR_BLOCK - 1) // PAIR_BLOCK
+    for wb in prange(nblk_w):
+        for pp in range(npl):
+            for c in range(3):
+                pl_part[wb * npl + pp, c] = 0.0
+        for i_s in range(wb * PAIR_BLOCK, min(ns, (wb + 1) * PAIR_BLOCK)):
+            i = np.uint64(i_s)
+            for c in range(7):
+                s_ext[i, c] = 0.0
+            b = np.uint64(s_body[i])
+            r = s_rad[i]
+            mi = np.uint64(s_mat[i])
+            for p_s in range(npl):
+                p = np.uint64(p_s)
+                kk = np.uint64(i_s * npl + p_s)
+                dist = ((s_x[i, 0] - pl_p[p, 0]) * pl_n[p, 0] + (s_x[i, 1] - pl_p[p, 1]) * pl_n[p, 1]
+                        + (s_x[i, 2] - pl_p[p, 2]) * pl_n[p, 2])
+                delta = r - dist
+                if delta < -margin and pl_flag[kk] == 0:
+                    continue  # the wall total skips rows whose flag is 0
+                n0, n1, n2 = pl_n[p, 0], pl_n[p, 1], pl_n[p, 2]
+                c0 = s_x[i, 0] - n0 * dist
+                c1 = s_x[i, 1] - n1 * dist
+                c2 = s_x[i, 2] - n2 * dist
+                a0, a1, a2 = c0 - x[b, 0], c1 - x[b, 1], c2 - x[b, 2]
+                vr0 = v[b, 0] + omg[b, 1] * a2 - omg[b, 2] * a1 - pl_v[p, 0]
+                vr1 = v[b, 1] + omg[b, 2] * a0 - omg[b, 0] * a2 - pl_v[p, 1]
+                vr2 = v[b, 2] + omg[b, 0] * a1 - omg[b, 1] * a0 - pl_v[p, 2]
+                mp = np.uint64(pl_mat[p])
+                fx, fy, fz, fN, act = contact_force_k(model, flim, dt, n0, n1, n2, delta, vr0, vr1, vr2, r, mass[b],
+                                                    mt[mi, mp, MT_E], mt[mi, mp, MT_G], mt[mi, mp, MT_GAMMA],
+                                                    mt[mi, mp, MT_BETA], mt[mi, mp, MT_MU], mt[mi, mp, MT_KJ],
+                                                    mt[mi, mp, MT_RT],
+                                                    pl_xi, kk, pl_a, pl_flag)
+                if act:
+                    pw = np.uint64(wb * npl + p_s)
+                    pl_part[pw, 0] += fx
+                    pl_part[pw, 1] += fy
+                    pl_part[pw, 2] += fz
+                    s_ext[i, 0] += fx
+                    s_ext[i, 1] += fy
+                    s_ext[i, 2] += fz
+                    s_ext[i, 3] += a1 * fz - a2 * fy
+                    s_ext[i, 4] += a2 * fx - a0 * fz
+                    s_ext[i, 5] += a0 * fy - a1 * fx
+                    add_wall_rolling(s_ext, i, roll, omg, b, n0, n1, n2,
+                                     mt[mi, mp, MT_MUR] * fN * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2))
+            tol2 = (1e-8 * r) ** 2
+            k_lo = mc_ptr[i]
+            k_hi = mc_ptr[i_s + 1]
+            # pass 1: closest points and the region/duplicate rule (mc_out[k, 6] = 2: kept)
+            for k in range(k_lo, k_hi):
+                for c in range(8):
+                    mc_out[k, c] = 0.0
+                t = mc_tri[k]
+                m = tri_mesh[t]
+                px = s_x[i, 0] - mesh_off[m, 0]
+                py = s_x[i, 1] - mesh_off[m, 1]
+                pz = s_x[i, 2] - mesh_off[m, 2]
+                cx, cy, cz, reg = closest_point(px, py, pz, tri, t)
+                e0, e1, e2 = px - cx, py - cy, pz - cz
+                dist = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+                keep = dist > 0.0 and (r - dist >= -margin or mc_flag[k] != 0)
+                if keep:
+                    keep = contact_kept(px, py, pz, tri, t, reg, cx, cy, cz, tri_nbr, tri_vid, vt_ptr, vt_tri, tol2)
+                if keep:
+                    for k2 in range(k_lo, k):
+                        if mc_out[k2, 6] != 0.0 and tri_mesh[mc_tri[k2]] == m:
+                            q0 = mc_out[k2, 3] - cx
+                            q1 = mc_out[k2, 4] - cy
+                            q2 = mc_out[k2, 5] - cz
+                            if q0 * q0 + q1 * q1 + q2 * q2 <= tol2:
+                                keep = False
+                                break
+                mc_out[k, 3] = cx
+                mc_out[k, 4] = cy
+                mc_out[k, 5] = cz
+                if keep:
+                    mc_out[k, 6] = 2.0
+            # pass 2: a contact that moved to a neighbouring facet inherits the spring of the one it left
+            for k in range(k_lo, k_hi):
+                if mc_out[k, 6] == 0.0 or mc_flag[k] != 0:
+                    continue
+                m = tri_mesh[mc_tri[k]]
+                for k2 in range(k_lo, k_hi):
+                    if mc_out[k2, 6] == 0.0 and mc_flag[k2] != 0 and tri_mesh[mc_tri[k2]] == m:
+                        mc_xi[k, 0] = mc_xi[k2, 0]
+                        mc_xi[k, 1] = mc_xi[k2, 1]
+                        mc_xi[k, 2] = mc_xi[k2, 2]
+                        mc_a[k] = mc_a[k2]
+                        mc_flag[k] = mc_flag[k2]
+                        mc_flag[k2] = 0
+                        break
+            # pass 3: forces of the kept contacts; the others forget their history
+            for k in range(k_lo, k_hi):
+                if mc_out[k, 6] == 0.0:
+                    mc_xi[k, 0] = 0.0
+                    mc_xi[k, 1] = 0.0
+                    mc_xi[k, 2] = 0.0
+                    mc_a[k] = 0.0
+                    mc_flag[k] = 0
+                    continue
+                mc_out[k, 6] = 0.0
+                t = mc_tri[k]
+                m = tri_mesh[t]
+                cx, cy, cz = mc_out[k, 3], mc_out[k, 4], mc_out[k, 5]
+                e0 = s_x[i, 0] - mesh_off[m, 0] - cx
+                e1 = s_x[i, 1] - mesh_off[m, 1] - cy
+                e2 = s_x[i, 2] - mesh_off[m, 2] - cz
+                dist = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+                delta = r - dist
+                n0, n1, n2 = e0 / dist, e1 / dist, e2 / dist
+                a0 = cx + mesh_off[m, 0] - x[b, 0]
+                a1 = cy + mesh_off[m, 1] - x[b, 1]
+                a2 = cz + mesh_off[m, 2] - x[b, 2]
+                vr0 = v[b, 0] + omg[b, 1] * a2 - omg[b, 2] * a1 - mesh_vel[m, 0]
+                vr1 = v[b, 1] + omg[b, 2] * a0 - omg[b, 0] * a2 - mesh_vel[m, 1]
+                vr2 = v[b, 2] + omg[b, 0] * a1 - omg[b, 1] * a0 - mesh_vel[m, 2]
+                mm = mesh_mat[m]
+                fx, fy, fz, fN, act = contact_force_k(model, flim, dt, n0, n1, n2, delta, vr0, vr1, vr2, r, mass[b],
+                                                    mt[mi, mm, MT_E], mt[mi, mm, MT_G], mt[mi, mm, MT_GAMMA],
+                                                    mt[mi, mm, MT_BETA], mt[mi, mm, MT_MU], mt[mi, mm, MT_KJ],
+                                                    mt[mi, mm, MT_RT],
+                                                    mc_xi, k, mc_a, mc_flag)
+                if not act:
+                    continue
+                mc_out[k, 0] = fx
+                mc_out[k, 1] = fy
+                mc_out[k, 2] = fz
+                mc_out[k, 6] = 1.0
+                mc_out[k, 7] = mt[mi, mm, MT_MUR] * fN * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
                 s_ext[i, 0] += fx
                 s_ext[i, 1] += fy
                 s_ext[i, 2] += fz
                 s_ext[i, 3] += a1 * fz - a2 * fy
                 s_ext[i, 4] += a2 * fx - a0 * fz
                 s_ext[i, 5] += a0 * fy - a1 * fx
-                add_wall_rolling(s_ext, i, roll, omg, b, n0, n1, n2,
-                                 mt[mi, mp, MT_MUR] * fN * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2))
-        tol2 = (1e-8 * r) ** 2
-        k_lo = mc_ptr[i]
-        k_hi = mc_ptr[i_s + 1]
-        # pass 1: closest points and the region/duplicate rule (mc_out[k, 6] = 2: kept)
-        for k in range(k_lo, k_hi):
-            for c in range(8):
-                mc_out[k, c] = 0.0
-            t = mc_tri[k]
-            m = tri_mesh[t]
-            px = s_x[i, 0] - mesh_off[m, 0]
-            py = s_x[i, 1] - mesh_off[m, 1]
-            pz = s_x[i, 2] - mesh_off[m, 2]
-            cx, cy, cz, reg = closest_point(px, py, pz, tri, t)
-            e0, e1, e2 = px - cx, py - cy, pz - cz
-            dist = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-            keep = dist > 0.0 and (r - dist >= -margin or mc_flag[k] != 0)
-            if keep:
-                keep = contact_kept(px, py, pz, tri, t, reg, cx, cy, cz, tri_nbr, tri_vid, vt_ptr, vt_tri, tol2)
-            if keep:
-                for k2 in range(k_lo, k):
-                    if mc_out[k2, 6] != 0.0 and tri_mesh[mc_tri[k2]] == m:
-                        q0 = mc_out[k2, 3] - cx
-                        q1 = mc_out[k2, 4] - cy
-                        q2 = mc_out[k2, 5] - cz
-                        if q0 * q0 + q1 * q1 + q2 * q2 <= tol2:
-                            keep = False
-                            break
-            mc_out[k, 3] = cx
-            mc_out[k, 4] = cy
-            mc_out[k, 5] = cz
-            if keep:
-                mc_out[k, 6] = 2.0
-        # pass 2: a contact that moved to a neighbouring facet inherits the spring of the one it left
-        for k in range(k_lo, k_hi):
-            if mc_out[k, 6] == 0.0 or mc_flag[k] != 0:
-                continue
-            m = tri_mesh[mc_tri[k]]
-            for k2 in range(k_lo, k_hi):
-                if mc_out[k2, 6] == 0.0 and mc_flag[k2] != 0 and tri_mesh[mc_tri[k2]] == m:
-                    mc_xi[k, 0] = mc_xi[k2, 0]
-                    mc_xi[k, 1] = mc_xi[k2, 1]
-                    mc_xi[k, 2] = mc_xi[k2, 2]
-                    mc_a[k] = mc_a[k2]
-                    mc_flag[k] = mc_flag[k2]
-                    mc_flag[k2] = 0
-                    break
-        # pass 3: forces of the kept contacts; the others forget their history
-        for k in range(k_lo, k_hi):
-            if mc_out[k, 6] == 0.0:
-                mc_xi[k, 0] = 0.0
-                mc_xi[k, 1] = 0.0
-                mc_xi[k, 2] = 0.0
-                mc_a[k] = 0.0
-                mc_flag[k] = 0
-                continue
-            mc_out[k, 6] = 0.0
-            t = mc_tri[k]
-            m = tri_mesh[t]
-            cx, cy, cz = mc_out[k, 3], mc_out[k, 4], mc_out[k, 5]
-            e0 = s_x[i, 0] - mesh_off[m, 0] - cx
-            e1 = s_x[i, 1] - mesh_off[m, 1] - cy
-            e2 = s_x[i, 2] - mesh_off[m, 2] - cz
-            dist = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-            delta = r - dist
-            n0, n1, n2 = e0 / dist, e1 / dist, e2 / dist
-            a0 = cx + mesh_off[m, 0] - x[b, 0]
-            a1 = cy + mesh_off[m, 1] - x[b, 1]
-            a2 = cz + mesh_off[m, 2] - x[b, 2]
-            vr0 = v[b, 0] + omg[b, 1] * a2 - omg[b, 2] * a1 - mesh_vel[m, 0]
-            vr1 = v[b, 1] + omg[b, 2] * a0 - omg[b, 0] * a2 - mesh_vel[m, 1]
-            vr2 = v[b, 2] + omg[b, 0] * a1 - omg[b, 1] * a0 - mesh_vel[m, 2]
-            mm = mesh_mat[m]
-            fx, fy, fz, fN, act = contact_force_k(model, flim, dt, n0, n1, n2, delta, vr0, vr1, vr2, r, mass[b],
-                                                mt[mi, mm, MT_E], mt[mi, mm, MT_G], mt[mi, mm, MT_GAMMA],
-                                                mt[mi, mm, MT_BETA], mt[mi, mm, MT_MU], mt[mi, mm, MT_KJ],
-                                                mt[mi, mm, MT_RT],
-                                                mc_xi, k, mc_a, mc_flag)
-            if not act:
-                continue
-            mc_out[k, 0] = fx
-            mc_out[k, 1] = fy
-            mc_out[k, 2] = fz
-            mc_out[k, 6] = 1.0
-            mc_out[k, 7] = mt[mi, mm, MT_MUR] * fN * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-            s_ext[i, 0] += fx
-            s_ext[i, 1] += fy
-            s_ext[i, 2] += fz
-            s_ext[i, 3] += a1 * fz - a2 * fy
-            s_ext[i, 4] += a2 * fx - a0 * fz
-            s_ext[i, 5] += a0 * fy - a1 * fx
-            add_wall_rolling(s_ext, i, roll, omg, b, n0, n1, n2, mc_out[k, 7])
-    # --- sphere-sphere: one pass per pair over fixed blocks of PAIR_BLOCK spheres (one block per task).
-    # A pair whose both spheres lie in the block adds its force, torque about each body's COM and rolling
-    # magnitude straight to both rows of s_ext; a pair that crosses blocks adds i's share and leaves j's in its
-    # p_out row for the gather (the cross reverse list). Blocks do not depend on the thread count, so neither do
-    # the sums.
+                add_wall_rolling(s_ext, i, roll, omg, b, n0, n1, n2, mc_out[k, 7])
+    # --- sphere-sphere: one pass per pair over ceil(ns / PAIR_BLOCK) blocks of consecutive spheres of equal work
+    # (neighbors.block_start; one block per task). A pair whose both spheres lie in the block adds its force, torque
+    # about each body's COM and rolling magnitude straight to both rows of s_ext; a pair that crosses blocks adds
+    # i's share and leaves j's in its p_out row for the gather (the cross reverse list). Blocks do not depend on the
+    # thread count, so neither do the sums.
     nblk = (ns + PAIR_BLOCK - 1) // PAIR_BLOCK
     for blk in prange(nblk):
-        lo = blk * PAIR_BLOCK
-        hi = min(ns, lo + PAIR_BLOCK)
+        lo = neighbors.block_start(nbr_ptr, ns, nblk, blk)
+        hi = neighbors.block_start(nbr_ptr, ns, nblk, blk + 1)
         for i_s in range(lo, hi):
             # unsigned indices: numba adds no negative-index wrap-around to their array accesses (~20 per contact)
             i = np.uint64(i_s)
@@ -451,11 +461,14 @@ def compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
                 d0 = s_x[i, 0] - s_x[j, 0]
                 d1 = s_x[i, 1] - s_x[j, 1]
                 d2 = s_x[i, 2] - s_x[j, 2]
-                dist = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+                dsq = d0 * d0 + d1 * d1 + d2 * d2
                 rj = s_rad[j]
-                delta = ri + rj - dist
-                if delta < -margin and h_flag[k] == 0:
+                reach = ri + rj + margin
+                # the range test on the squared distance: the ~half of the slots out of range skip the square root
+                if dsq > reach * reach and h_flag[k] == 0:
                     continue  # out of range (flag 0: the gather skips the row)
+                dist = math.sqrt(dsq)
+                delta = ri + rj - dist
                 bj = np.uint64(s_body[j])
                 mj = np.uint64(s_mat[j])
                 inv = 1.0 / dist
@@ -568,15 +581,11 @@ def compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
         pl_force[p, 0] = 0.0
         pl_force[p, 1] = 0.0
         pl_force[p, 2] = 0.0
-    if npl > 0:
-        for i in range(ns):
-            for p in range(npl):
-                kk = i * npl + p
-                if pl_flag[kk] == 0:
-                    continue
-                pl_force[p, 0] -= pl_out[kk, 0]
-                pl_force[p, 1] -= pl_out[kk, 1]
-                pl_force[p, 2] -= pl_out[kk, 2]
+    for wb in range(nblk_w):
+        for p in range(npl):
+            pl_force[p, 0] -= pl_part[wb * npl + p, 0]
+            pl_force[p, 1] -= pl_part[wb * npl + p, 1]
+            pl_force[p, 2] -= pl_part[wb * npl + p, 2]
     nmesh = mesh_force.shape[0]
     for m in range(nmesh):
         for c in range(3):
@@ -607,25 +616,31 @@ def kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, h):
         L[b, 0] += T[b, 0] * h
         L[b, 1] += T[b, 1] * h
         L[b, 2] += T[b, 2] * h
-        M = Mroll[b]
-        if M > 0.0:
-            w0, w1, w2 = omega_inv(q, L, inv_inertia, b)
-            wn = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
-            if wn > 0.0:
-                iw = 1.0 / wn
-                u0, u1, u2 = w0 * iw, w1 * iw, w2 * iw
-                j0 = inv_inertia[b, 0]
-                if j0 == inv_inertia[b, 1] and j0 == inv_inertia[b, 2]:
-                    c = j0  # u^T I^-1 u of a unit u
-                else:
-                    b0, b1, b2 = rotate_inv(q, b, u0, u1, u2)
-                    c = b0 * b0 * j0 + b1 * b1 * inv_inertia[b, 1] + b2 * b2 * inv_inertia[b, 2]
-                mmax = wn / (h * c)
-                if M > mmax:
-                    M = mmax
-                L[b, 0] -= M * h * u0
-                L[b, 1] -= M * h * u1
-                L[b, 2] -= M * h * u2
+        rolling_limit(q, L, Mroll, inv_inertia, h, b)
+
+
+@njit(cache=True, inline="always")
+def rolling_limit(q, L, Mroll, inv_inertia, h, b):
+    """The EDEM rolling torque -M u over h, limited so that it at most stops the spin along u (module docstring)."""
+    M = Mroll[b]
+    if M > 0.0:
+        w0, w1, w2 = omega_inv(q, L, inv_inertia, b)
+        wn = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+        if wn > 0.0:
+            iw = 1.0 / wn
+            u0, u1, u2 = w0 * iw, w1 * iw, w2 * iw
+            j0 = inv_inertia[b, 0]
+            if j0 == inv_inertia[b, 1] and j0 == inv_inertia[b, 2]:
+                c = j0  # u^T I^-1 u of a unit u
+            else:
+                b0, b1, b2 = rotate_inv(q, b, u0, u1, u2)
+                c = b0 * b0 * j0 + b1 * b1 * inv_inertia[b, 1] + b2 * b2 * inv_inertia[b, 2]
+            mmax = wn / (h * c)
+            if M > mmax:
+                M = mmax
+            L[b, 0] -= M * h * u0
+            L[b, 1] -= M * h * u1
+            L[b, 2] -= M * h * u2
 
 
 @njit(cache=True, parallel=True)
@@ -642,6 +657,39 @@ def drift(x, q, v, L, inv_inertia, dt, midpoint, qtmp):
             quat_advance(q, b, w0, w1, w2, 0.5 * dt, qtmp, b)
             w0, w1, w2 = omega_inv(qtmp, L, inv_inertia, b)
         quat_advance(q, b, w0, w1, w2, dt, q, b)
+
+
+@njit(cache=True, parallel=True)
+def advance_euler(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, dt, qtmp, body_first, s_off, s_x, omg):
+    """One semi-implicit Euler update in one pass over the bodies: kick (dt), drift (midpoint rotation), then the
+    bodies' sphere centres and angular velocities; the same arithmetic as kick, drift, sphere_positions and
+    omega_into one after the other (bit-identical), reading each body's state once instead of four times, which
+    the memory-bound 2-thread step feels most."""
+    for b_s in prange(x.shape[0]):
+        b = np.uint64(b_s)
+        im = dt * inv_mass[b]
+        v[b, 0] += F[b, 0] * im
+        v[b, 1] += F[b, 1] * im
+        v[b, 2] += F[b, 2] * im
+        L[b, 0] += T[b, 0] * dt
+        L[b, 1] += T[b, 1] * dt
+        L[b, 2] += T[b, 2] * dt
+        rolling_limit(q, L, Mroll, inv_inertia, dt, b)
+        x[b, 0] += v[b, 0] * dt
+        x[b, 1] += v[b, 1] * dt
+        x[b, 2] += v[b, 2] * dt
+        w0, w1, w2 = omega_inv(q, L, inv_inertia, b)
+        if not (inv_inertia[b, 0] == inv_inertia[b, 1] and inv_inertia[b, 0] == inv_inertia[b, 2]):
+            quat_advance(q, b, w0, w1, w2, 0.5 * dt, qtmp, b)
+            w0, w1, w2 = omega_inv(qtmp, L, inv_inertia, b)
+        quat_advance(q, b, w0, w1, w2, dt, q, b)
+        for s_s in range(body_first[b], body_first[b_s + 1]):
+            s = np.uint64(s_s)
+            o0, o1, o2 = rotate(q, b, s_off[s, 0], s_off[s, 1], s_off[s, 2])
+            s_x[s, 0] = x[b, 0] + o0
+            s_x[s, 1] = x[b, 1] + o1
+            s_x[s, 2] = x[b, 2] + o2
+        omg[b, 0], omg[b, 1], omg[b, 2] = omega_inv(q, L, inv_inertia, b)
 
 
 @njit(cache=True)
@@ -666,18 +714,27 @@ def _need_rebuild(s_x, x_ref, v, omg, F, mass, s_body, s_off, s_rad, mesh_off, m
 
     With ``predict`` (velocity Verlet, forces after the drift) the bound includes this step's motion."""
     dmax = 0.0
-    for s in range(s_x.shape[0]):
-        d = math.sqrt((s_x[s, 0] - x_ref[s, 0]) ** 2 + (s_x[s, 1] - x_ref[s, 1]) ** 2
-                      + (s_x[s, 2] - x_ref[s, 2]) ** 2)
-        if predict:
+    if not predict:
+        # the largest squared displacement, one square root at the end (this loop is serial)
+        d2max = 0.0
+        for s in range(s_x.shape[0]):
+            d2 = ((s_x[s, 0] - x_ref[s, 0]) ** 2 + (s_x[s, 1] - x_ref[s, 1]) ** 2
+                  + (s_x[s, 2] - x_ref[s, 2]) ** 2)
+            if d2 > d2max:
+                d2max = d2
+        dmax = math.sqrt(d2max)
+    else:
+        for s in range(s_x.shape[0]):
+            d = math.sqrt((s_x[s, 0] - x_ref[s, 0]) ** 2 + (s_x[s, 1] - x_ref[s, 1]) ** 2
+                          + (s_x[s, 2] - x_ref[s, 2]) ** 2)
             b = s_body[s]
             h = 0.5 * dt / mass[b]
             u = math.sqrt((v[b, 0] + F[b, 0] * h) ** 2 + (v[b, 1] + F[b, 1] * h) ** 2 + (v[b, 2] + F[b, 2] * h) ** 2)
             w = math.sqrt(omg[b, 0] ** 2 + omg[b, 1] ** 2 + omg[b, 2] ** 2)
             o = math.sqrt(s_off[s, 0] ** 2 + s_off[s, 1] ** 2 + s_off[s, 2] ** 2)
             d += 1.05 * (u + 2.0 * w * o) * dt
-        if d > dmax:
-            dmax = d
+            if d > dmax:
+                dmax = d
     mmax = 0.0
     for m in range(nmesh):
         e0 = mesh_off[m, 0] - mesh_off_ref[m, 0]
@@ -812,7 +869,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
     t = clock[0]
     omg = np.empty((nb, 3))
     s_ext = np.empty((ns, 7))
-    pl_out = np.empty((ns * npl, 3))
+    pl_part = np.empty((((ns + PAIR_BLOCK - 1) // PAIR_BLOCK) * npl, 3))
     qtmp = np.empty((nb, 4))
     mt = pair_table(Es, Gs, gam, beta, mu, mur)
     # the integrator multiplies by these where it would divide by mass and moments (per body, once per call)
@@ -830,7 +887,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
         compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
                        body_first, s_body, s_rad, s_mat, s_x, s_ext,
                        nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
-                       pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_out, pl_force,
+                       pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_part, pl_force,
                        tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat, mesh_off, mesh_vel,
                        mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque)
     ke_ref = -1.0
@@ -860,7 +917,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
             compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
                            body_first, s_body, s_rad, s_mat, s_x, s_ext,
                            nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
-                           pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_out, pl_force,
+                           pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_part, pl_force,
                            tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat, mesh_off, mesh_vel,
                            mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque)
             kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, 0.5 * dt)
@@ -868,23 +925,23 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
             compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
                            body_first, s_body, s_rad, s_mat, s_x, s_ext,
                            nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
-                           pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_out, pl_force,
+                           pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_part, pl_force,
                            tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat, mesh_off, mesh_vel,
                            mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque)
             if integ == 0:
-                kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, dt)
-                drift(x, q, v, L, inv_inertia, dt, True, qtmp)
+                advance_euler(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, dt, qtmp, body_first, s_off, s_x,
+                              omg)
             else:
                 drift(x, q, v, L, inv_inertia, dt, False, qtmp)
                 kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, dt)
+                sphere_positions(x, q, s_body, s_off, s_x)
+                omega_into(q, L, inv_inertia, omg)
             _advance_meshes(prof_ptr, prof_t, prof_v, mesh_off, mesh_vel, nmesh, t, dt)
             for p in range(npl):
                 for c in range(3):
                     pl_p[p, c] += pl_v[p, c] * dt
             t += dt
             _set_mesh_vel(prof_ptr, prof_t, prof_v, mesh_vel, nmesh, t)
-            sphere_positions(x, q, s_body, s_off, s_x)
-            omega_into(q, L, inv_inertia, omg)
         # work done on the particles by moving walls and meshes (the watch's energy budget)
         for p in range(npl):
             w_in -= (pl_force[p, 0] * pl_v[p, 0] + pl_force[p, 1] * pl_v[p, 1] + pl_force[p, 2] * pl_v[p, 2]) * dt

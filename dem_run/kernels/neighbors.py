@@ -181,16 +181,50 @@ def merge_history(old_ptr, old_key, old_xi, old_a, old_f, new_ptr, new_key, new_
                 new_f[k] = 0
 
 
+@njit(cache=True, inline="always")
+def block_start(ptr, nrow, nblk, b):
+    """First row of pair block b of nblk: the blocks split rows + list slots (the pair pass's work) evenly.
+
+    Equal work per block, not equal rows, because threads take equal numbers of blocks (static schedule): a bed's
+    last, partial block of rows and its looser top layers left 2 threads at 52:48 with equal rows. The bounds
+    depend on the list only, never on the thread count, so neither do the sums."""
+    if b <= 0:
+        return 0
+    if b >= nblk:
+        return nrow
+    target = (b * (ptr[nrow] + nrow)) // nblk
+    lo = 0
+    hi = nrow
+    while lo < hi:  # the smallest i with ptr[i] + i >= target (strictly increasing in i)
+        mid = (lo + hi) // 2
+        if ptr[mid] + mid >= target:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+@njit(cache=True)
+def block_of_rows(ptr, nrow, nblk):
+    """The pair block (block_start) of every row."""
+    out = np.empty(nrow, np.int64)
+    for b in range(nblk):
+        for i in range(block_start(ptr, nrow, nblk, b), block_start(ptr, nrow, nblk, b + 1)):
+            out[i] = b
+    return out
+
+
 @njit(cache=True)
 def build_reverse(ptr, key, nrow, rev_ptr, rev_pair, block):
-    """For each j, the pair ids (ascending) where j is the second sphere and the first lies in another block of
-    ``block`` rows (i // block != j // block): the pairs compute_forces leaves to the gather."""
+    """For each j, the pair ids (ascending) where j is the second sphere and the first lies in another of the
+    ceil(nrow / block) pair blocks (block_start): the pairs compute_forces leaves to the gather."""
+    blk = block_of_rows(ptr, nrow, (nrow + block - 1) // block)
     for j in range(nrow + 1):
         rev_ptr[j] = 0
     for i in range(nrow):
         for k in range(ptr[i], ptr[i + 1]):
             j = key[k]
-            if i // block != j // block:
+            if blk[i] != blk[j]:
                 rev_ptr[j + 1] += 1
     for j in range(nrow):
         rev_ptr[j + 1] += rev_ptr[j]
@@ -198,7 +232,7 @@ def build_reverse(ptr, key, nrow, rev_ptr, rev_pair, block):
     for i in range(nrow):
         for k in range(ptr[i], ptr[i + 1]):
             j = key[k]
-            if i // block != j // block:
+            if blk[i] != blk[j]:
                 rev_pair[fill[j]] = k
                 fill[j] += 1
 

@@ -707,7 +707,8 @@ def profile_engine(eng, steps: int) -> dict:
     fpar, ipar = ns["fpar"], ns["ipar"]
     dt = float(fpar[ki.F_DT])
     ns.update(omg=np.empty((nb, 3)), s_ext=np.empty((nsph, 7)),
-              pl_part=np.empty((((nsph + ki.PAIR_BLOCK - 1) // ki.PAIR_BLOCK) * npl, 3)), qtmp=np.empty((nb, 4)), info=np.zeros(8), t=float(ns["clock"][0]),
+              pl_part=np.empty((((nsph + ki.PAIR_BLOCK - 1) // ki.PAIR_BLOCK) * npl, 3)), qtmp=np.empty((nb, 4)),
+              info=np.zeros(8), t=float(ns["clock"][0]),
               dt=dt, skin=float(fpar[ki.F_SKIN]), nmesh=int(ipar[ki.I_NMESH]), predict=False, midpoint=True,
               h=dt, ke_ref=-1.0, w_in=0.0)
     # what run_steps derives once per call

@@ -228,7 +228,7 @@ def test_pair_blocks_partition_rows_with_equal_work():
     for nblk in (1, 2, 3, 6, 17):
         starts = [block_start(ptr, nrow, nblk, b) for b in range(nblk + 1)]
         assert starts[0] == 0 and starts[-1] == nrow and all(np.diff(starts) >= 0)
-        work = [ptr[b] - ptr[a] + (b - a) for a, b in zip(starts[:-1], starts[1:])]
+        work = [ptr[b] - ptr[a] + (b - a) for a, b in zip(starts[:-1], starts[1:], strict=True)]
         share = (ptr[-1] + nrow) / nblk
         heaviest = counts.max() + 1
         assert max(work) <= share + heaviest and (nblk == 1 or min(work) >= share - heaviest - 1)

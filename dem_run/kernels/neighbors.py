@@ -94,9 +94,11 @@ def bin_spheres(s_x, lo, cs, nc):
 
 
 @njit(cache=True)
-def _scan_pairs(i, s_x, s_rad, s_body, cell_of, cell_start, cell_items, nc, extra, out, base, cap):
+def _scan_pairs(i, s_x, s_rad, s_body, cell_of, cell_start, cell_items, cell_xr, cell_body, nc, extra, out, base,
+                cap):
     """Count the partners j > i of sphere i and write the first ``cap`` of them, sorted, into out[base:];
-    returns the count (all of them, also beyond ``cap``)."""
+    returns the count (all of them, also beyond ``cap``). cell_xr / cell_body: centre, radius and body of each
+    cell entry, in cell order (contiguous per cell)."""
     c = cell_of[i]
     cz = c % nc[2]
     cy = (c // nc[2]) % nc[1]
@@ -107,20 +109,20 @@ def _scan_pairs(i, s_x, s_rad, s_body, cell_of, cell_start, cell_items, nc, extr
     bi = s_body[i]
     for ax in range(max(cx - 1, 0), min(cx + 2, nc[0])):
         for ay in range(max(cy - 1, 0), min(cy + 2, nc[1])):
-            for az in range(max(cz - 1, 0), min(cz + 2, nc[2])):
-                cc = (ax * nc[1] + ay) * nc[2] + az
-                for kk in range(cell_start[cc], cell_start[cc + 1]):
-                    j = cell_items[kk]
-                    if j <= i or s_body[j] == bi:
-                        continue
-                    d0 = s_x[j, 0] - xi0
-                    d1 = s_x[j, 1] - xi1
-                    d2 = s_x[j, 2] - xi2
-                    rc = ri + s_rad[j] + extra
-                    if d0 * d0 + d1 * d1 + d2 * d2 < rc * rc:
-                        if n < cap:
-                            out[base + n] = j
-                        n += 1
+            # the three cells along z are consecutive in cell order, so their entries are one contiguous run
+            c0 = (ax * nc[1] + ay) * nc[2]
+            k_lo = cell_start[c0 + max(cz - 1, 0)]
+            k_hi = cell_start[c0 + min(cz + 2, nc[2])]
+            for kk in range(k_lo, k_hi):
+                d0 = cell_xr[kk, 0] - xi0
+                d1 = cell_xr[kk, 1] - xi1
+                d2 = cell_xr[kk, 2] - xi2
+                rc = ri + cell_xr[kk, 3] + extra
+                # one branch, almost never taken (~4 of ~80 candidates): no mispredicted j <= i test per entry
+                if (d0 * d0 + d1 * d1 + d2 * d2 < rc * rc) & (cell_items[kk] > i) & (cell_body[kk] != bi):
+                    if n < cap:
+                        out[base + n] = cell_items[kk]
+                    n += 1
     sort_run(out, base, min(n, cap))
     return n
 
@@ -131,15 +133,26 @@ def build_pairs(s_x, s_rad, s_body, cell_of, cell_start, cell_items, nc, extra, 
 
     One scan per sphere writes its partners into a scratch row of PAIR_SCRATCH slots while counting them (a
     separate counting scan would double the cost of the build, ~2/3 of which is the cell scan); the rows are then
-    packed into CSR. A sphere with more partners than that is scanned again, straight into its CSR row.
+    packed into CSR. A sphere with more partners than that is scanned again, straight into its CSR row. The scan
+    reads the candidates' centres, radii and bodies from a copy in cell order, so each cell is one contiguous run
+    instead of a gather from the sphere arrays.
     """
     ns = s_x.shape[0]
     cap = PAIR_SCRATCH
+    cell_xr = np.empty((ns, 4))
+    cell_body = np.empty(ns, np.int64)
+    for kk in prange(ns):
+        j = cell_items[kk]
+        cell_xr[kk, 0] = s_x[j, 0]
+        cell_xr[kk, 1] = s_x[j, 1]
+        cell_xr[kk, 2] = s_x[j, 2]
+        cell_xr[kk, 3] = s_rad[j]
+        cell_body[kk] = s_body[j]
     cnt = np.empty(ns, np.int64)
     scratch = np.empty(ns * cap, np.int64)
     for i in prange(ns):
-        cnt[i] = _scan_pairs(i, s_x, s_rad, s_body, cell_of, cell_start, cell_items, nc, extra, scratch, i * cap,
-                             cap)
+        cnt[i] = _scan_pairs(i, s_x, s_rad, s_body, cell_of, cell_start, cell_items, cell_xr, cell_body, nc, extra,
+                             scratch, i * cap, cap)
     new_ptr[0] = 0
     for i in range(ns):
         new_ptr[i + 1] = new_ptr[i] + cnt[i]
@@ -152,7 +165,8 @@ def build_pairs(s_x, s_rad, s_body, cell_of, cell_start, cell_items, nc, extra, 
             for a in range(n):
                 new_j[base + a] = scratch[i * cap + a]
         else:
-            _scan_pairs(i, s_x, s_rad, s_body, cell_of, cell_start, cell_items, nc, extra, new_j, base, n)
+            _scan_pairs(i, s_x, s_rad, s_body, cell_of, cell_start, cell_items, cell_xr, cell_body, nc, extra, new_j,
+                        base, n)
     return new_ptr[ns]
 
 

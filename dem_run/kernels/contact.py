@@ -75,13 +75,38 @@ def jkr_sqrt_radius_inv(delta, R, inv_r, k, a_warm):
     square root of a^3 in the adhesive force.
 
     Halley's iteration (one division per step, like Newton's, and cubic convergence): from the previous step's
-    root (relative change ~1e-3 per step in a relaxing bed) it needs 1-2 iterations where Newton needs 3. It is
+    root (relative change ~1e-3 per step in a relaxing bed) it needs 1-2 iterations where Newton needs 3. The
+    warm-started case runs two Halley steps straight, without the loop's tests (99.4 % of the contacts of the
+    settled 20k bed: 16 instead of 40 ns per root), and hands anything else to the loop. It is
     used where it moves less than twice Newton's step (f f'' < f'^2); elsewhere (far right of the root, or a cold
     start) the step is Newton's, which decreases monotonically to the root from the right. Each loop stops as soon
     as the predicted relative error of the step just taken is below 1e-16 (written without a division): Halley's
     e' = |f''^2/(4 f'^2) - f'''/(6 f')| h^3, Newton's e' = f''/(2 f') h^2.
     """
     a = a_warm
+    if a > 0.0 and 16.0 * a * a * a > k * k * R * R:  # delta'(a) > 0 (right of the turning point), without a sqrt
+        # the common case, a warm start from the previous step: two Halley steps with no test between them (the
+        # tests and branches of the general loop below cost three times the arithmetic), then the loop's stop rule;
+        # a start that needs more than two steps, or is too far for Halley's (f f'' >= f'^2 / 2), goes on below
+        sq = math.sqrt(a)
+        s2 = sq * sq
+        s3r = s2 * sq * inv_r
+        f = s3r * sq - k * sq - delta
+        fp = 4.0 * s3r - k
+        fpp = 12.0 * s2 * inv_r
+        if f * fpp < 0.5 * fp * fp:
+            sq -= 2.0 * f * fp / (2.0 * fp * fp - f * fpp)
+            s2 = sq * sq
+            s3r = s2 * sq * inv_r
+            f = s3r * sq - k * sq - delta
+            fp = 4.0 * s3r - k
+            fpp = 12.0 * s2 * inv_r
+            step = 2.0 * f * fp / (2.0 * fp * fp - f * fpp)
+            kk = abs(3.0 * fpp * fpp - 48.0 * sq * inv_r * fp)
+            sq -= step
+            if fp > 0.0 and kk * abs(step * step * step) <= 1.2e-15 * fp * fp * sq:
+                return sq
+            a = sq * sq if sq > 0.0 else -1.0  # go on from the better point (or start cold)
     # a warm start is usable where delta'(a) > 0 (right of the turning point); else start right of the root:
     # f(sqrt(R d+) + 2 (kR)^(2/3)) >= 0 by construction
     if not (a > 0.0 and 16.0 * a * a * a > k * k * R * R):  # delta'(a) > 0, without a sqrt

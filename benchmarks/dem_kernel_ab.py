@@ -1,6 +1,7 @@
-"""Interleaved A/B of dem-run kernel variants on the settled 20k bed: CPU ms per step, one thread.
+"""Interleaved A/B of dem-run kernel variants on a bench scene (default the settled 20k bed): CPU ms per step.
 
     .venv/bin/python benchmarks/dem_kernel_ab.py TREE_A TREE_B [--rounds 3] [--steps 100] [--reps 6] [--threads N]
+        [--scene bed20k-plain]
 
 Each TREE is a directory holding a ``dem_run/`` package (e.g. a copy of this checkout with other kernel files);
 every round runs each tree once in a fresh process (A, B, A, B, ...), each repeat timing ``eng.run(steps)`` by
@@ -29,7 +30,7 @@ threads = int(sys.argv[3])
 numba.set_num_threads(threads)
 from dem_run import bench
 from dem_run.kernels import sources_digest
-sc = bench.get_scene("bed20k")
+sc = bench.get_scene(sys.argv[4])
 eng = bench.make_engine(sc, bench.load_bed(sc), threads)
 eng.run(21)
 steps, reps = int(sys.argv[1]), int(sys.argv[2])
@@ -43,12 +44,12 @@ print(json.dumps(dict(digest=sources_digest(), ms=ms, spheres=eng.n_spheres)))
 """
 
 
-def run_tree(tree: Path, steps: int, reps: int, threads: int = 1) -> dict:
+def run_tree(tree: Path, steps: int, reps: int, threads: int = 1, scene: str = "bed20k") -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree), DEM_BENCH_WORK=os.environ.get("DEM_BENCH_WORK",
                                                                           str(ROOT / "build" / "dem_bench")),
                DEM_BENCH_PEERS=os.environ.get("DEM_BENCH_PEERS", str(ROOT / "benchmarks" / "peers")))
     env.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
-    out = subprocess.run([sys.executable, "-c", CHILD, str(steps), str(reps), str(threads)], cwd=tree, env=env,
+    out = subprocess.run([sys.executable, "-c", CHILD, str(steps), str(reps), str(threads), scene], cwd=tree, env=env,
                          capture_output=True, text=True, check=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
@@ -60,11 +61,12 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--reps", type=int, default=6)
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--scene", default="bed20k", help="a bench scene (dem-run bench --help lists them)")
     a = ap.parse_args(argv)
     best = {str(t): [] for t in a.trees}
     for r in range(a.rounds):
         for t in a.trees:
-            res = run_tree(t.resolve(), a.steps, a.reps, a.threads)
+            res = run_tree(t.resolve(), a.steps, a.reps, a.threads, a.scene)
             best[str(t)].append(min(res["ms"]))
             unit = "CPU" if a.threads == 1 else "wall"
             print(f"round {r + 1} {t} [{res['digest']}]: ms {unit}/step " + " ".join(f"{m:.2f}" for m in res["ms"])
@@ -81,7 +83,7 @@ def main(argv=None) -> int:
         ax.plot(range(1, len(v) + 1), v, "o-", label=t)
     ax.set_xlabel("round")
     ax.set_ylabel(("CPU" if a.threads == 1 else "wall") + " ms per step (best repeat)")
-    ax.set_title(f"bed20k, {a.threads} thread(s), interleaved A/B")
+    ax.set_title(f"{a.scene}, {a.threads} thread(s), interleaved A/B")
     ax.legend(fontsize=7)
     out = ROOT / "build" / "dem_bench" / "results" / "dem_kernel_ab.png"
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -238,9 +238,14 @@ def contact_force_k(model, flimit, dt, n0, n1, n2, delta, vr0, vr1, vr2, R, m, E
         x0 -= xn * n0
         x1 -= xn * n1
         x2 -= xn * n2
-        new2 = x0 * x0 + x1 * x1 + x2 * x2
-        # a spring (almost) along the normal has no tangential direction left to keep: drop it
-        s = math.sqrt(old2 / new2) if new2 > 1e-12 * old2 else 0.0
+        rho = xn * xn / old2  # the squared sine of the spring's tilt out of the tangent plane: new2 = old2 (1 - rho)
+        if rho < 1e-4:
+            # a step turns the plane by ~omega dt: 1/sqrt(1 - rho) by its series (error 35/128 rho^4 < 3e-17), no sqrt
+            s = 1.0 + rho * (0.5 + rho * (0.375 + rho * 0.3125))
+        else:
+            new2 = x0 * x0 + x1 * x1 + x2 * x2
+            # a spring (almost) along the normal has no tangential direction left to keep: drop it
+            s = math.sqrt(old2 / new2) if new2 > 1e-12 * old2 else 0.0
         x0 *= s
         x1 *= s
         x2 *= s

@@ -508,7 +508,13 @@ def compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
                 s_ext[i, 3] += ai1 * fz - ai2 * fy - tr0
                 s_ext[i, 4] += ai2 * fx - ai0 * fz - tr1
                 s_ext[i, 5] += ai0 * fy - ai1 * fx - tr2
-                s_ext[i, 6] += mr * math.sqrt(ai0 * ai0 + ai1 * ai1 + ai2 * ai2)
+                if mr != 0.0:
+                    # a one-sphere body's arm is |lever| (its centre is the COM; lever < 0 for a centre inside the
+                    # other sphere); no square root for it
+                    if body_first[bi + np.uint64(1)] - body_first[bi] == 1:
+                        s_ext[i, 6] += mr * abs(lever)
+                    else:
+                        s_ext[i, 6] += mr * math.sqrt(ai0 * ai0 + ai1 * ai1 + ai2 * ai2)
                 if j_s < hi:
                     s_ext[j, 0] -= fx
                     s_ext[j, 1] -= fy
@@ -516,7 +522,11 @@ def compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
                     s_ext[j, 3] -= aj1 * fz - aj2 * fy - tr0
                     s_ext[j, 4] -= aj2 * fx - aj0 * fz - tr1
                     s_ext[j, 5] -= aj0 * fy - aj1 * fx - tr2
-                    s_ext[j, 6] += mr * math.sqrt(aj0 * aj0 + aj1 * aj1 + aj2 * aj2)
+                    if mr != 0.0:
+                        if body_first[bj + np.uint64(1)] - body_first[bj] == 1:
+                            s_ext[j, 6] += mr * abs(dist - lever)
+                        else:
+                            s_ext[j, 6] += mr * math.sqrt(aj0 * aj0 + aj1 * aj1 + aj2 * aj2)
                 else:
                     # force on i, contact point, mu_r F_N (and the relative rolling torque on i) for j's gather
                     p_out[k, 0] = fx

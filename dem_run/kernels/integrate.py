@@ -124,7 +124,10 @@ def quat_advance(q, b, w0, w1, w2, h, out, ob):
     w2n = w0 * w0 + w1 * w1 + w2 * w2
     qw, qx, qy, qz = q[b, 0], q[b, 1], q[b, 2], q[b, 3]
     x2 = 0.25 * w2n * h * h  # (half angle)^2
-    if x2 > 0.0:
+    # below a half angle of 1e-18 the rotation moves no component of q by more than 1e-18, under 1 % of an ulp of
+    # the components that matter: q is kept (a bed under EDEM rolling friction holds most spheres at rest, where
+    # the rolling limit leaves |omega| ~ 1e-15 rad/s)
+    if x2 > 1e-36:
         if x2 < 2.5e-3:
             # half angle < 0.05: Taylor series of cos x and sin(x)/x to x^8 (next terms < 3e-21): no sqrt, sin, cos
             cw = 1.0 - x2 * (1.0 / 2.0 - x2 * (1.0 / 24.0 - x2 * (1.0 / 720.0 - x2 * (1.0 / 40320.0))))

@@ -209,6 +209,25 @@ def profile_displacement(prof_ptr, prof_t, prof_v, m, ta, tb):
     return d0, d1, d2
 
 
+@njit(cache=True, parallel=True)
+def _install_list(new_ptr, new_j, new_xi, new_a, new_f, n, nbr_ptr, nbr_j, h_xi, h_a, h_flag, s_x, x_ref):
+    """Copy the rebuilt list and its histories into the engine's buffers, and the positions into x_ref, in
+    parallel (~4 MB for 20k spheres: serial copies were a sixth of a rebuild at 2 threads)."""
+    for k in prange(n):
+        nbr_j[k] = new_j[k]
+        h_xi[k, 0] = new_xi[k, 0]
+        h_xi[k, 1] = new_xi[k, 1]
+        h_xi[k, 2] = new_xi[k, 2]
+        h_a[k] = new_a[k]
+        h_flag[k] = new_f[k]
+    for i in prange(s_x.shape[0]):
+        nbr_ptr[i] = new_ptr[i]
+        x_ref[i, 0] = s_x[i, 0]
+        x_ref[i, 1] = s_x[i, 1]
+        x_ref[i, 2] = s_x[i, 2]
+    nbr_ptr[s_x.shape[0]] = new_ptr[s_x.shape[0]]
+
+
 @njit(cache=True)
 def _rebuild(fpar, s_x, s_rad, s_body, nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, x_ref,
              tri, tri_mesh, mesh_off, mesh_off_ref, mc_ptr, mc_tri, mc_xi, mc_a, mc_flag):
@@ -249,13 +268,8 @@ def _rebuild(fpar, s_x, s_rad, s_body, nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_pt
         mc_xi[:m] = new_mxi
         mc_a[:m] = new_ma
         mc_flag[:m] = new_mf
-    nbr_ptr[:] = new_ptr
-    nbr_j[:n] = new_j[:n]
-    h_xi[:n] = new_xi
-    h_a[:n] = new_a
-    h_flag[:n] = new_f
+    _install_list(new_ptr, new_j, new_xi, new_a, new_f, n, nbr_ptr, nbr_j, h_xi, h_a, h_flag, s_x, x_ref)
     neighbors.build_reverse(nbr_ptr, nbr_j, ns, rev_ptr, rev_pair, PAIR_BLOCK)
-    x_ref[:] = s_x
     mesh_off_ref[:] = mesh_off
     return OK
 
@@ -696,12 +710,22 @@ def advance_euler(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, dt, qtmp, body
             quat_advance(q, b, w0, w1, w2, 0.5 * dt, qtmp, b)
             w0, w1, w2 = omega_inv(qtmp, L, inv_inertia, b)
         quat_advance(q, b, w0, w1, w2, dt, q, b)
-        for s_s in range(body_first[b], body_first[b_s + 1]):
-            s = np.uint64(s_s)
-            o0, o1, o2 = rotate(q, b, s_off[s, 0], s_off[s, 1], s_off[s, 2])
-            s_x[s, 0] = x[b, 0] + o0
-            s_x[s, 1] = x[b, 1] + o1
-            s_x[s, 2] = x[b, 2] + o2
+        s_lo = body_first[b]
+        s_hi = body_first[b_s + 1]
+        if s_hi - s_lo == 1 and s_off[np.uint64(s_lo), 0] == 0.0 and s_off[np.uint64(s_lo), 1] == 0.0 \
+                and s_off[np.uint64(s_lo), 2] == 0.0:
+            # a one-sphere body: its centre is the COM (rotating a zero offset gives exactly 0)
+            s = np.uint64(s_lo)
+            s_x[s, 0] = x[b, 0]
+            s_x[s, 1] = x[b, 1]
+            s_x[s, 2] = x[b, 2]
+        else:
+            for s_s in range(s_lo, s_hi):
+                s = np.uint64(s_s)
+                o0, o1, o2 = rotate(q, b, s_off[s, 0], s_off[s, 1], s_off[s, 2])
+                s_x[s, 0] = x[b, 0] + o0
+                s_x[s, 1] = x[b, 1] + o1
+                s_x[s, 2] = x[b, 2] + o2
         omg[b, 0], omg[b, 1], omg[b, 2] = omega_inv(q, L, inv_inertia, b)
 
 

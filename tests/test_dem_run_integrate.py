@@ -131,9 +131,10 @@ def test_kernel_cache_is_keyed_by_all_kernel_sources():
     assert "dem_kernels_" not in config.CACHE_DIR  # restored for everybody else
 
 
-@pytest.mark.parametrize("angle", [0.0, 1e-9, 1e-4, 0.0999, 0.1001, 0.5, 3.0])
+@pytest.mark.parametrize("angle", [0.0, 1e-19, 1e-9, 1e-4, 0.0999, 0.1001, 0.5, 3.0])
 def test_quaternion_exponential_matches_sin_cos(angle):
-    """quat_advance's series branch (half angle < 0.05) and its sin/cos branch equal exp(omega h) q to round-off."""
+    """quat_advance's series branch (half angle < 0.05), its sin/cos branch and its skip below a half angle of 1e-18
+    equal exp(omega h) q to round-off."""
     from dem_run.kernels.integrate import quat_advance
 
     rng = np.random.default_rng(7)

@@ -67,6 +67,23 @@ def jkr_sqrt_radius(delta, R, k, a_warm):
 
 
 @njit(cache=True, inline="always")
+def _jkr_f(sq, inv_r, k, delta):
+    """f(s) = s^4/R - k s - delta of jkr_sqrt_radius_inv and its first two derivatives: (s^2, f, f', f'')."""
+    s2 = sq * sq
+    s3r = s2 * sq * inv_r
+    return s2, s3r * sq - k * sq - delta, 4.0 * s3r - k, 12.0 * s2 * inv_r
+
+
+@njit(cache=True, inline="always")
+def _halley_step(sq, inv_r, f, fp, fpp):
+    """Halley's step h from s, and whether s - h is within ~1e-16 relative of the root by the step's predicted
+    error |K| h^3: 12 f'^2 |K| = |3 f''^2 - 2 f3 f'| with the third derivative f3 = 24 s/R (no division)."""
+    step = 2.0 * f * fp / (2.0 * fp * fp - f * fpp)
+    kk = abs(3.0 * fpp * fpp - 48.0 * sq * inv_r * fp)
+    return step, kk * abs(step * step * step) <= 1.2e-15 * fp * fp * (sq - step)
+
+
+@njit(cache=True, inline="always")
 def jkr_sqrt_radius_inv(delta, R, inv_r, k, a_warm):
     """sqrt(a) of the stable-branch contact radius, k = sqrt(4 pi gamma / E*), inv_r = 1/R.
 
@@ -89,22 +106,14 @@ def jkr_sqrt_radius_inv(delta, R, inv_r, k, a_warm):
         # tests and branches of the general loop below cost three times the arithmetic), then the loop's stop rule;
         # a start that needs more than two steps, or is too far for Halley's (f f'' >= f'^2 / 2), goes on below
         sq = math.sqrt(a)
-        s2 = sq * sq
-        s3r = s2 * sq * inv_r
-        f = s3r * sq - k * sq - delta
-        fp = 4.0 * s3r - k
-        fpp = 12.0 * s2 * inv_r
+        s2, f, fp, fpp = _jkr_f(sq, inv_r, k, delta)
         if f * fpp < 0.5 * fp * fp:
-            sq -= 2.0 * f * fp / (2.0 * fp * fp - f * fpp)
-            s2 = sq * sq
-            s3r = s2 * sq * inv_r
-            f = s3r * sq - k * sq - delta
-            fp = 4.0 * s3r - k
-            fpp = 12.0 * s2 * inv_r
-            step = 2.0 * f * fp / (2.0 * fp * fp - f * fpp)
-            kk = abs(3.0 * fpp * fpp - 48.0 * sq * inv_r * fp)
+            step, _ = _halley_step(sq, inv_r, f, fp, fpp)
             sq -= step
-            if fp > 0.0 and kk * abs(step * step * step) <= 1.2e-15 * fp * fp * sq:
+            s2, f, fp, fpp = _jkr_f(sq, inv_r, k, delta)
+            step, done = _halley_step(sq, inv_r, f, fp, fpp)
+            sq -= step
+            if fp > 0.0 and done:
                 return sq
             a = sq * sq if sq > 0.0 else -1.0  # go on from the better point (or start cold)
     # a warm start is usable where delta'(a) > 0 (right of the turning point); else start right of the root:
@@ -114,22 +123,16 @@ def jkr_sqrt_radius_inv(delta, R, inv_r, k, a_warm):
         a = math.sqrt(R * max(delta, 0.0)) + 2.0 * c * c
     sq = math.sqrt(a)
     for _ in range(60):
-        s2 = sq * sq
-        s3r = s2 * sq * inv_r
-        f = s3r * sq - k * sq - delta
-        fp = 4.0 * s3r - k
+        s2, f, fp, fpp = _jkr_f(sq, inv_r, k, delta)
         if fp <= 0.0:
             # below the turning point (only through round-off): restart from the right
             c = np.cbrt(k * R)
             sq = math.sqrt(math.sqrt(R * max(delta, 0.0)) + 2.0 * c * c)
             continue
-        fpp = 12.0 * s2 * inv_r
         if f * fpp < fp * fp:
-            step = 2.0 * f * fp / (2.0 * fp * fp - f * fpp)
-            # 12 f'^2 |K| = |3 f''^2 - 2 f''' f'| with f''' = 24 s/R
-            kk = abs(3.0 * fpp * fpp - 48.0 * sq * inv_r * fp)
+            step, done = _halley_step(sq, inv_r, f, fp, fpp)
             sq -= step
-            if kk * abs(step * step * step) <= 1.2e-15 * fp * fp * sq:
+            if done:
                 break
         else:
             step = f / fp

@@ -635,15 +635,20 @@ def compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
 def kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, h):
     """v += F h/m; L += T h, then the limited rolling torque (see the module docstring); inverse mass and moments."""
     for b_s in prange(x.shape[0]):
-        b = np.uint64(b_s)
-        im = h * inv_mass[b]
-        v[b, 0] += F[b, 0] * im
-        v[b, 1] += F[b, 1] * im
-        v[b, 2] += F[b, 2] * im
-        L[b, 0] += T[b, 0] * h
-        L[b, 1] += T[b, 1] * h
-        L[b, 2] += T[b, 2] * h
-        rolling_limit(q, L, Mroll, inv_inertia, h, b)
+        kick_body(q, v, L, F, T, Mroll, inv_mass, inv_inertia, h, np.uint64(b_s))
+
+
+@njit(cache=True, inline="always")
+def kick_body(q, v, L, F, T, Mroll, inv_mass, inv_inertia, h, b):
+    """kick's update of body b (kick and advance_euler share it)."""
+    im = h * inv_mass[b]
+    v[b, 0] += F[b, 0] * im
+    v[b, 1] += F[b, 1] * im
+    v[b, 2] += F[b, 2] * im
+    L[b, 0] += T[b, 0] * h
+    L[b, 1] += T[b, 1] * h
+    L[b, 2] += T[b, 2] * h
+    rolling_limit(q, L, Mroll, inv_inertia, h, b)
 
 
 @njit(cache=True, inline="always")
@@ -674,16 +679,21 @@ def rolling_limit(q, L, Mroll, inv_inertia, h, b):
 def drift(x, q, v, L, inv_inertia, dt, midpoint, qtmp):
     """x += v dt; q advanced by the exact exponential (midpoint omega for ``midpoint``); inverse moments."""
     for b_s in prange(x.shape[0]):
-        b = np.uint64(b_s)
-        x[b, 0] += v[b, 0] * dt
-        x[b, 1] += v[b, 1] * dt
-        x[b, 2] += v[b, 2] * dt
-        w0, w1, w2 = omega_inv(q, L, inv_inertia, b)
-        # an isotropic body's omega does not depend on q: its midpoint omega is the same (exact, not a shortcut)
-        if midpoint and not (inv_inertia[b, 0] == inv_inertia[b, 1] and inv_inertia[b, 0] == inv_inertia[b, 2]):
-            quat_advance(q, b, w0, w1, w2, 0.5 * dt, qtmp, b)
-            w0, w1, w2 = omega_inv(qtmp, L, inv_inertia, b)
-        quat_advance(q, b, w0, w1, w2, dt, q, b)
+        drift_body(x, q, v, L, inv_inertia, dt, midpoint, qtmp, np.uint64(b_s))
+
+
+@njit(cache=True, inline="always")
+def drift_body(x, q, v, L, inv_inertia, dt, midpoint, qtmp, b):
+    """drift's update of body b (drift and advance_euler share it)."""
+    x[b, 0] += v[b, 0] * dt
+    x[b, 1] += v[b, 1] * dt
+    x[b, 2] += v[b, 2] * dt
+    w0, w1, w2 = omega_inv(q, L, inv_inertia, b)
+    # an isotropic body's omega does not depend on q: its midpoint omega is the same (exact, not a shortcut)
+    if midpoint and not (inv_inertia[b, 0] == inv_inertia[b, 1] and inv_inertia[b, 0] == inv_inertia[b, 2]):
+        quat_advance(q, b, w0, w1, w2, 0.5 * dt, qtmp, b)
+        w0, w1, w2 = omega_inv(qtmp, L, inv_inertia, b)
+    quat_advance(q, b, w0, w1, w2, dt, q, b)
 
 
 @njit(cache=True, parallel=True)
@@ -694,22 +704,8 @@ def advance_euler(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, dt, qtmp, body
     the memory-bound 2-thread step feels most."""
     for b_s in prange(x.shape[0]):
         b = np.uint64(b_s)
-        im = dt * inv_mass[b]
-        v[b, 0] += F[b, 0] * im
-        v[b, 1] += F[b, 1] * im
-        v[b, 2] += F[b, 2] * im
-        L[b, 0] += T[b, 0] * dt
-        L[b, 1] += T[b, 1] * dt
-        L[b, 2] += T[b, 2] * dt
-        rolling_limit(q, L, Mroll, inv_inertia, dt, b)
-        x[b, 0] += v[b, 0] * dt
-        x[b, 1] += v[b, 1] * dt
-        x[b, 2] += v[b, 2] * dt
-        w0, w1, w2 = omega_inv(q, L, inv_inertia, b)
-        if not (inv_inertia[b, 0] == inv_inertia[b, 1] and inv_inertia[b, 0] == inv_inertia[b, 2]):
-            quat_advance(q, b, w0, w1, w2, 0.5 * dt, qtmp, b)
-            w0, w1, w2 = omega_inv(qtmp, L, inv_inertia, b)
-        quat_advance(q, b, w0, w1, w2, dt, q, b)
+        kick_body(q, v, L, F, T, Mroll, inv_mass, inv_inertia, dt, b)
+        drift_body(x, q, v, L, inv_inertia, dt, True, qtmp, b)
         s_lo = body_first[b]
         s_hi = body_first[b_s + 1]
         if s_hi - s_lo == 1 and s_off[np.uint64(s_lo), 0] == 0.0 and s_off[np.uint64(s_lo), 1] == 0.0 \

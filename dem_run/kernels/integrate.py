@@ -299,6 +299,19 @@ def add_wall_rolling(s_ext, i, roll, omg, b, n0, n1, n2, magnitude):
         s_ext[i, 5] -= tr2
 
 
+@njit(cache=True, inline="always")
+def add_wall_contact(s_ext, i, fx, fy, fz, a0, a1, a2, roll, omg, b, n0, n1, n2, magnitude):
+    """A plane's or mesh's force on sphere i into its row of s_ext: the force, its torque about the body's COM
+    (arm a), and the rolling torque of the given magnitude (add_wall_rolling)."""
+    s_ext[i, 0] += fx
+    s_ext[i, 1] += fy
+    s_ext[i, 2] += fz
+    s_ext[i, 3] += a1 * fz - a2 * fy
+    s_ext[i, 4] += a2 * fx - a0 * fz
+    s_ext[i, 5] += a0 * fy - a1 * fx
+    add_wall_rolling(s_ext, i, roll, omg, b, n0, n1, n2, magnitude)
+
+
 @njit(cache=True, parallel=True)
 def compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
                    body_first, s_body, s_rad, s_mat, s_x, s_ext,
@@ -357,13 +370,7 @@ def compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
                     pl_part[pw, 0] += fx
                     pl_part[pw, 1] += fy
                     pl_part[pw, 2] += fz
-                    s_ext[i, 0] += fx
-                    s_ext[i, 1] += fy
-                    s_ext[i, 2] += fz
-                    s_ext[i, 3] += a1 * fz - a2 * fy
-                    s_ext[i, 4] += a2 * fx - a0 * fz
-                    s_ext[i, 5] += a0 * fy - a1 * fx
-                    add_wall_rolling(s_ext, i, roll, omg, b, n0, n1, n2,
+                    add_wall_contact(s_ext, i, fx, fy, fz, a0, a1, a2, roll, omg, b, n0, n1, n2,
                                      mt[mi, mp, MT_MUR] * fN * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2))
             tol2 = (1e-8 * r) ** 2
             k_lo = mc_ptr[i]
@@ -449,13 +456,7 @@ def compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
                 mc_out[k, 2] = fz
                 mc_out[k, 6] = 1.0
                 mc_out[k, 7] = mt[mi, mm, MT_MUR] * fN * math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-                s_ext[i, 0] += fx
-                s_ext[i, 1] += fy
-                s_ext[i, 2] += fz
-                s_ext[i, 3] += a1 * fz - a2 * fy
-                s_ext[i, 4] += a2 * fx - a0 * fz
-                s_ext[i, 5] += a0 * fy - a1 * fx
-                add_wall_rolling(s_ext, i, roll, omg, b, n0, n1, n2, mc_out[k, 7])
+                add_wall_contact(s_ext, i, fx, fy, fz, a0, a1, a2, roll, omg, b, n0, n1, n2, mc_out[k, 7])
     # --- sphere-sphere: one pass per pair over ceil(ns / PAIR_BLOCK) blocks of consecutive spheres of equal work
     # (neighbors.block_start; one block per task). A pair whose both spheres lie in the block adds its force, torque
     # about each body's COM and rolling magnitude straight to both rows of s_ext; a pair that crosses blocks adds

@@ -1,7 +1,7 @@
 """Interleaved A/B of dem-run kernel variants on a bench scene (default the settled 20k bed): CPU ms per step.
 
     .venv/bin/python benchmarks/dem_kernel_ab.py TREE_A TREE_B [--rounds 3] [--steps 100] [--reps 6] [--threads N]
-        [--scene bed20k-plain]
+        [--scene bed20k-plain] [--spheres 200000]
 
 Each TREE is a directory holding a ``dem_run/`` package (e.g. a copy of this checkout with other kernel files);
 every round runs each tree once in a fresh process (A, B, A, B, ...), each repeat timing ``eng.run(steps)`` by
@@ -31,7 +31,12 @@ numba.set_num_threads(threads)
 from dem_run import bench
 from dem_run.kernels import sources_digest
 sc = bench.get_scene(sys.argv[4])
-eng = bench.make_engine(sc, bench.load_bed(sc), threads)
+bed = bench.load_bed(sc)
+if int(sys.argv[5]) > 0:
+    import dataclasses
+    bed = bench.scaled_bed(bed, int(sys.argv[5]))
+    sc = dataclasses.replace(sc, name=f"{sc.name}-{bed.n_spheres}", count=bed.n_spheres, box=bed.box)
+eng = bench.make_engine(sc, bed, threads)
 eng.run(21)
 steps, reps = int(sys.argv[1]), int(sys.argv[2])
 clock = time.process_time if threads == 1 else time.perf_counter
@@ -44,12 +49,12 @@ print(json.dumps(dict(digest=sources_digest(), ms=ms, spheres=eng.n_spheres)))
 """
 
 
-def run_tree(tree: Path, steps: int, reps: int, threads: int = 1, scene: str = "bed20k") -> dict:
+def run_tree(tree: Path, steps: int, reps: int, threads: int = 1, scene: str = "bed20k", spheres: int = 0) -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree), DEM_BENCH_WORK=os.environ.get("DEM_BENCH_WORK",
                                                                           str(ROOT / "build" / "dem_bench")),
                DEM_BENCH_PEERS=os.environ.get("DEM_BENCH_PEERS", str(ROOT / "benchmarks" / "peers")))
     env.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
-    out = subprocess.run([sys.executable, "-c", CHILD, str(steps), str(reps), str(threads), scene], cwd=tree, env=env,
+    out = subprocess.run([sys.executable, "-c", CHILD, str(steps), str(reps), str(threads), scene, str(spheres)], cwd=tree, env=env,
                          capture_output=True, text=True, check=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
@@ -62,11 +67,13 @@ def main(argv=None) -> int:
     ap.add_argument("--reps", type=int, default=6)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--scene", default="bed20k", help="a bench scene (dem-run bench --help lists them)")
+    ap.add_argument("--spheres", type=int, default=0,
+                    help="cut or tile the scene's bed to about this many spheres (bench.scaled_bed; 0: as is)")
     a = ap.parse_args(argv)
     best = {str(t): [] for t in a.trees}
     for r in range(a.rounds):
         for t in a.trees:
-            res = run_tree(t.resolve(), a.steps, a.reps, a.threads, a.scene)
+            res = run_tree(t.resolve(), a.steps, a.reps, a.threads, a.scene, a.spheres)
             best[str(t)].append(min(res["ms"]))
             unit = "CPU" if a.threads == 1 else "wall"
             print(f"round {r + 1} {t} [{res['digest']}]: ms {unit}/step " + " ".join(f"{m:.2f}" for m in res["ms"])
@@ -83,7 +90,7 @@ def main(argv=None) -> int:
         ax.plot(range(1, len(v) + 1), v, "o-", label=t)
     ax.set_xlabel("round")
     ax.set_ylabel(("CPU" if a.threads == 1 else "wall") + " ms per step (best repeat)")
-    ax.set_title(f"{a.scene}, {a.threads} thread(s), interleaved A/B")
+    ax.set_title(f"{a.scene}{f' ({a.spheres} spheres)' if a.spheres else ''}, {a.threads} thread(s), interleaved A/B")
     ax.legend(fontsize=7)
     out = ROOT / "build" / "dem_bench" / "results" / "dem_kernel_ab.png"
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -94,35 +94,38 @@ def bin_spheres(s_x, lo, cs, nc):
 
 
 @njit(cache=True)
-def _scan_pairs(i, s_x, s_rad, s_body, cell_of, cell_start, cell_items, cell_xr, cell_body, nc, extra, out, base,
-                cap):
+def _scan_pairs(i, s_x, s_rad, s_body, cell_of, cell_start, cell_rec, nc, extra, out, base, cap):
     """Count the partners j > i of sphere i and write the first ``cap`` of them, sorted, into out[base:];
-    returns the count (all of them, also beyond ``cap``). cell_xr / cell_body: centre, radius and body of each
-    cell entry, in cell order (contiguous per cell)."""
+    returns the count (all of them, also beyond ``cap``). ``out[base + cap]`` must exist: it takes the stores of
+    the candidates that are no partner. cell_rec: centre, radius, index and body of each cell entry, in cell order
+    (contiguous per cell)."""
     c = cell_of[i]
     cz = c % nc[2]
     cy = (c // nc[2]) % nc[1]
     cx = c // (nc[1] * nc[2])
     n = 0
     xi0, xi1, xi2 = s_x[i, 0], s_x[i, 1], s_x[i, 2]
-    ri = s_rad[i]
-    bi = s_body[i]
+    ri_extra = s_rad[i] + extra
+    fi = float(i)
+    bi = float(s_body[i])
     for ax in range(max(cx - 1, 0), min(cx + 2, nc[0])):
         for ay in range(max(cy - 1, 0), min(cy + 2, nc[1])):
             # the three cells along z are consecutive in cell order, so their entries are one contiguous run
             c0 = (ax * nc[1] + ay) * nc[2]
             k_lo = cell_start[c0 + max(cz - 1, 0)]
             k_hi = cell_start[c0 + min(cz + 2, nc[2])]
-            for kk in range(k_lo, k_hi):
-                d0 = cell_xr[kk, 0] - xi0
-                d1 = cell_xr[kk, 1] - xi1
-                d2 = cell_xr[kk, 2] - xi2
-                rc = ri + cell_xr[kk, 3] + extra
-                # one branch, almost never taken (~4 of ~80 candidates): no mispredicted j <= i test per entry
-                if (d0 * d0 + d1 * d1 + d2 * d2 < rc * rc) & (cell_items[kk] > i) & (cell_body[kk] != bi):
-                    if n < cap:
-                        out[base + n] = cell_items[kk]
-                    n += 1
+            for kk_s in range(k_lo, k_hi):
+                kk = np.uint64(kk_s)
+                d0 = cell_rec[kk, 0] - xi0
+                d1 = cell_rec[kk, 1] - xi1
+                d2 = cell_rec[kk, 2] - xi2
+                rc = ri_extra + cell_rec[kk, 3]
+                j = cell_rec[kk, 4]
+                # no branch: every candidate is stored at the next free slot, which only a partner advances (~4
+                # of ~80 candidates are partners, at random: a branch there mispredicts; -21 % on the scan)
+                hit = (d0 * d0 + d1 * d1 + d2 * d2 < rc * rc) & (j > fi) & (cell_rec[kk, 5] != bi)
+                out[base + min(n, cap)] = np.int64(j)
+                n += np.int64(hit)
     sort_run(out, base, min(n, cap))
     return n
 
@@ -133,26 +136,26 @@ def build_pairs(s_x, s_rad, s_body, cell_of, cell_start, cell_items, nc, extra, 
 
     One scan per sphere writes its partners into a scratch row of PAIR_SCRATCH slots while counting them (a
     separate counting scan would double the cost of the build, ~2/3 of which is the cell scan); the rows are then
-    packed into CSR. A sphere with more partners than that is scanned again, straight into its CSR row. The scan
-    reads the candidates' centres, radii and bodies from a copy in cell order, so each cell is one contiguous run
-    instead of a gather from the sphere arrays.
+    packed into CSR. A sphere with more partners than that is scanned again into a row of its own size. The scan
+    reads the candidates' centres, radii, indices and bodies from one copy in cell order, so each cell is one
+    contiguous run of one array instead of a gather from the sphere arrays (indices and bodies as exact floats).
     """
     ns = s_x.shape[0]
     cap = PAIR_SCRATCH
-    cell_xr = np.empty((ns, 4))
-    cell_body = np.empty(ns, np.int64)
+    row = cap + 1  # + the slot that takes the stores of non-partners once a row is full
+    cell_rec = np.empty((ns, 6))
     for kk in prange(ns):
         j = cell_items[kk]
-        cell_xr[kk, 0] = s_x[j, 0]
-        cell_xr[kk, 1] = s_x[j, 1]
-        cell_xr[kk, 2] = s_x[j, 2]
-        cell_xr[kk, 3] = s_rad[j]
-        cell_body[kk] = s_body[j]
+        cell_rec[kk, 0] = s_x[j, 0]
+        cell_rec[kk, 1] = s_x[j, 1]
+        cell_rec[kk, 2] = s_x[j, 2]
+        cell_rec[kk, 3] = s_rad[j]
+        cell_rec[kk, 4] = float(j)
+        cell_rec[kk, 5] = float(s_body[j])
     cnt = np.empty(ns, np.int64)
-    scratch = np.empty(ns * cap, np.int64)
+    scratch = np.empty(ns * row, np.int64)
     for i in prange(ns):
-        cnt[i] = _scan_pairs(i, s_x, s_rad, s_body, cell_of, cell_start, cell_items, cell_xr, cell_body, nc, extra,
-                             scratch, i * cap, cap)
+        cnt[i] = _scan_pairs(i, s_x, s_rad, s_body, cell_of, cell_start, cell_rec, nc, extra, scratch, i * row, cap)
     new_ptr[0] = 0
     for i in range(ns):
         new_ptr[i + 1] = new_ptr[i] + cnt[i]
@@ -163,10 +166,12 @@ def build_pairs(s_x, s_rad, s_body, cell_of, cell_start, cell_items, nc, extra, 
         n = cnt[i]
         if n <= cap:
             for a in range(n):
-                new_j[base + a] = scratch[i * cap + a]
+                new_j[base + a] = scratch[i * row + a]
         else:
-            _scan_pairs(i, s_x, s_rad, s_body, cell_of, cell_start, cell_items, cell_xr, cell_body, nc, extra, new_j,
-                        base, n)
+            full = np.empty(n + 1, np.int64)
+            _scan_pairs(i, s_x, s_rad, s_body, cell_of, cell_start, cell_rec, nc, extra, full, 0, n)
+            for a in range(n):
+                new_j[base + a] = full[a]
     return new_ptr[ns]
 
 

@@ -54,8 +54,8 @@ def run_tree(tree: Path, steps: int, reps: int, threads: int = 1, scene: str = "
                                                                           str(ROOT / "build" / "dem_bench")),
                DEM_BENCH_PEERS=os.environ.get("DEM_BENCH_PEERS", str(ROOT / "benchmarks" / "peers")))
     env.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
-    out = subprocess.run([sys.executable, "-c", CHILD, str(steps), str(reps), str(threads), scene, str(spheres)], cwd=tree, env=env,
-                         capture_output=True, text=True, check=True).stdout
+    argv = [sys.executable, "-c", CHILD, str(steps), str(reps), str(threads), scene, str(spheres)]
+    out = subprocess.run(argv, cwd=tree, env=env, capture_output=True, text=True, check=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
 

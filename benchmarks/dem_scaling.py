@@ -8,6 +8,11 @@ are settled beds of the same packing and contact law (EDEM JKR + rolling frictio
 1.5 mm). Each point times about ``--budget`` particle-steps after one untimed step and reports particle-steps per
 wall second and per CPU second (the latter is the better figure on a machine shared with other jobs), and the
 cost per particle-step in ns. The target: cost per particle-step flat within 30 % over 5k-200k.
+
+Where LIGGGHTS is installed, each size is also run by LIGGGHTS at the same process counts (``--no-peer`` skips
+it): the same spheres, walls, materials and time step, read from a data file (``bench_data.in``, sjkr + cdt as in
+the bed decks, 100 untimed steps, then as many timed steps as dem-run's point), so the chart shows what this
+machine's caches do to a compiled peer on the same beds.
 """
 
 from __future__ import annotations
@@ -45,6 +50,15 @@ def point(base, bed, n, threads, budget):
                 source=b.source, load=list(os.getloadavg()))
 
 
+def peer_point(bed, n, procs, steps):
+    b = B.scaled_bed(bed, n)
+    r = B.measure_peer_bed(b, procs, steps)
+    return dict(n=r.particles, processes=r.processes, steps=r.steps, loop_s=r.loop_s,
+                particle_steps_per_s=r.particle_steps_per_s,
+                ns_per_particle_step=1e9 * r.loop_s / (r.particles * r.steps), peak_rss_mb=r.peak_rss_mb,
+                cpu_share=r.cpu_share, log=r.log, load=list(os.getloadavg()))
+
+
 def chart(res, path):
     import matplotlib
 
@@ -59,6 +73,13 @@ def chart(res, path):
         a1.plot(n, [p["per_cpu_s"] for p in pts], "x--", label=f"{t} thread(s), per CPU-s")
         a2.plot(n, [p["ns_per_particle_step"] for p in pts], "o-", label=f"{t} thread(s), wall")
         a2.plot(n, [p["cpu_ns_per_particle_step"] for p in pts], "x--", label=f"{t} thread(s), CPU")
+    for t in sorted({p["processes"] for p in res.get("peer", [])}):
+        pts = sorted((p for p in res["peer"] if p["processes"] == t), key=lambda p: p["n"])
+        n = [p["n"] for p in pts]
+        a1.plot(n, [p["particle_steps_per_s"] for p in pts], "s:", color="grey" if t == 1 else "k",
+                label=f"LIGGGHTS {t} process(es)")
+        a2.plot(n, [p["ns_per_particle_step"] for p in pts], "s:", color="grey" if t == 1 else "k",
+                label=f"LIGGGHTS {t} process(es), wall")
     for a in (a1, a2):
         a.set_xscale("log")
         a.set_xlabel("spheres")
@@ -77,8 +98,8 @@ def chart(res, path):
         a3.legend(fontsize=7)
         a3.grid(alpha=0.3)
     m = res["meta"]
-    fig.suptitle(f"dem-run settled-bed throughput (EDEM JKR + rolling), {m['when']}, {m['cpus']} CPUs, "
-                 f"load {m['load_start'][0]:.1f} at start", fontsize=10)
+    fig.suptitle(f"dem-run settled-bed throughput (EDEM JKR + rolling; LIGGGHTS sjkr + cdt), {m['when']}, "
+                 f"{m['cpus']} CPUs, load {m['load_start'][0]:.1f} at start", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
@@ -91,6 +112,7 @@ def main(argv=None):
     ap.add_argument("--budget", type=float, default=1.2e7, help="particle-steps per point")
     ap.add_argument("--work", default=None)
     ap.add_argument("--out-dir", default=None, help="[build/dem_bench/results]")
+    ap.add_argument("--no-peer", action="store_true", help="skip the LIGGGHTS points")
     a = ap.parse_args(argv)
     work = B.work_dir(a.work)
     outdir = Path(a.out_dir or work / "results")
@@ -103,7 +125,8 @@ def main(argv=None):
     res = {"schema": "dem_run.scaling/1", "meta": dict(when=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                                                         cpus=os.cpu_count(), load_start=list(os.getloadavg()),
                                                         bed_source=bed.source, budget=a.budget),
-           "size": [], "threads": []}
+           "size": [], "threads": [], "peer": []}
+    peer = not a.no_peer and B.liggghts_available()
     t0 = time.perf_counter()
     for n in sizes:
         for t in threads:
@@ -112,6 +135,12 @@ def main(argv=None):
             print(f"n={p['n']:7d} threads={p['threads']} steps={p['steps']:5d}: {p['particle_steps_per_s']:.3g} "
                   f"p-steps/s ({p['ns_per_particle_step']:.0f} ns wall, {p['cpu_ns_per_particle_step']:.0f} ns CPU "
                   f"per particle-step)", flush=True)
+            if peer:
+                q = peer_point(bed, n, t, p["steps"])
+                res["peer"].append(q)
+                print(f"    LIGGGHTS {q['processes']} process(es): {q['particle_steps_per_s']:.3g} p-steps/s "
+                      f"({q['ns_per_particle_step']:.0f} ns per particle-step); dem-run / LIGGGHTS "
+                      f"{p['particle_steps_per_s'] / q['particle_steps_per_s']:.2f}", flush=True)
     for t in sweep:
         p = next((q for q in res["size"] if q["n"] == 20000 and q["threads"] == t), None)
         res["threads"].append(p or point(base, bed, 20000, t, a.budget))
@@ -122,6 +151,10 @@ def main(argv=None):
                                                      "wall_max_over_min": max(w) / min(w)}
         print(f"{t} thread(s): cost per particle-step max/min = {max(c) / min(c):.2f} (CPU), "
               f"{max(w) / min(w):.2f} (wall); target <= 1.30")
+        pw = [p["ns_per_particle_step"] for p in res["peer"] if p["processes"] == t]
+        if pw:
+            res["flatness"][f"liggghts_{t}proc"] = {"wall_max_over_min": max(pw) / min(pw)}
+            print(f"  LIGGGHTS {t} process(es): max/min = {max(pw) / min(pw):.2f} (wall)")
     res["meta"]["wall_s"] = time.perf_counter() - t0
     stamp = time.strftime("%Y%m%dT%H%M%S")
     (outdir / f"dem_scaling_{stamp}.json").write_text(json.dumps(res, indent=1))

@@ -654,6 +654,58 @@ def measure_peer(scene: Scene, procs: int, work=None, steps: int | None = None) 
                       log=str(log_path), cpu_share=share)
 
 
+def write_liggghts_data(bed: Bed, path: Path, density: float) -> Path:
+    """The bed's spheres as a LIGGGHTS ``read_data`` file (atom_style granular: id type diameter density x y z;
+    soil = type 1), positions and velocities; written to a temporary name, then renamed."""
+    lx, ly, lz = bed.box
+    n = bed.n_spheres
+    ids = np.arange(1, n + 1)
+    atoms = np.column_stack([ids, np.ones(n), 2.0 * bed.radius, np.full(n, density), bed.pos])
+    vel = np.column_stack([ids, bed.vel, bed.omega])
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as f:
+        f.write(f"LIGGGHTS data file from dem_run.bench ({bed.source})\n\n{n} atoms\n2 atom types\n\n"
+                f"0.0 {lx!r} xlo xhi\n0.0 {ly!r} ylo yhi\n0.0 {lz!r} zlo zhi\n\nAtoms\n\n")
+        np.savetxt(f, atoms, fmt=["%d", "%d", "%.17g", "%.17g", "%.17g", "%.17g", "%.17g"])
+        f.write("\nVelocities\n\n")
+        np.savetxt(f, vel, fmt=["%d"] + ["%.17g"] * 6)
+    os.replace(tmp, path)
+    return path
+
+
+def measure_peer_bed(bed: Bed, procs: int, steps: int, relax: int = 100, contact: str = "jkr",
+                     work=None) -> PeerResult:
+    """Time LIGGGHTS on an arbitrary bed of single spheres (bench_data.in: the bed as a data file, ``relax``
+    untimed steps, then ``steps`` timed ones); the same walls, materials and time step as the bed scenes."""
+    if not liggghts_available():
+        raise InputError("bench: liggghts is not installed (apt-get install liggghts openmpi-bin)")
+    from dem_run import materials
+
+    work = work_dir(work)
+    beds = work / "beds"
+    beds.mkdir(parents=True, exist_ok=True)
+    logs = work / "logs"
+    logs.mkdir(exist_ok=True)
+    density = float(materials.TABLE3_MATERIALS[0].density)
+    data = write_liggghts_data(bed, beds / f"scaled_{bed.n_spheres}_{os.getpid()}.data", density)
+    stamp = time.strftime("%Y%m%dT%H%M%S")
+    log_path = logs / f"liggghts_data{bed.n_spheres}_np{procs}_{stamp}_{os.getpid()}.log"
+    coh, rf = ("sjkr", "cdt") if contact != "hertz-mindlin" else ("off", "off")
+    var = dict(data=data, Lx=bed.box[0], Ly=bed.box[1], nrelax=int(relax), nsteps=int(steps), coh=coh, rf=rf,
+               tag=f"data-{bed.n_spheres}")
+    try:
+        text, rss, share = run_liggghts("bench_data.in", var, procs, log_path)
+    finally:
+        data.unlink(missing_ok=True)
+    loops = [t for t in parse_loop_times(text) if t[2] == int(steps)]
+    if not loops:
+        raise SimulationError(f"bench: no 'Loop time ... for {steps} steps' line in {log_path}")
+    loop_s, np_, st, atoms = loops[-1]
+    return PeerResult(name="liggghts", processes=np_, particles=atoms, steps=st, loop_s=loop_s,
+                      particle_steps_per_s=atoms * st / loop_s if loop_s > 0 else float("nan"), peak_rss_mb=rss,
+                      log=str(log_path), cpu_share=share)
+
+
 def result_json(dem: DemResult | dict, peer: PeerResult | None) -> dict:
     """The issue's JSON: scene, particles, threads, particle_steps_per_s, peak_rss_mb, peer{...}, ratio (+ detail)."""
     d = dataclasses.asdict(dem) if isinstance(dem, DemResult) else dict(dem)

@@ -223,3 +223,42 @@ def test_dem_skin_follows_the_environment(monkeypatch):
     monkeypatch.setenv("DEM_BENCH_SKIN", "0")
     with pytest.raises(B.InputError, match="DEM_BENCH_SKIN"):
         B.dem_skin()
+
+
+def test_liggghts_data_file_holds_the_bed(tmp_path):
+    """write_liggghts_data: the header counts and box, then every sphere's id, type, diameter, density, position
+    and velocities exactly (the scaling chart's peer beds)."""
+    rng = np.random.default_rng(3)
+    n = 7
+    bed = B.Bed(pos=rng.uniform(0, 0.05, (n, 3)), radius=rng.uniform(1.5e-3, 3e-3, n), vel=rng.normal(size=(n, 3)),
+                omega=rng.normal(size=(n, 3)), body=np.arange(n), box=(0.05, 0.04, 0.3), source="test")
+    path = B.write_liggghts_data(bed, tmp_path / "bed.data", 2760.0)
+    text = path.read_text().splitlines()
+    assert f"{n} atoms" in text and "2 atom types" in text
+    assert "0.0 0.05 xlo xhi" in text and "0.0 0.04 ylo yhi" in text
+    a = text.index("Atoms") + 2
+    atoms = np.loadtxt(text[a:a + n])
+    v = text.index("Velocities") + 2
+    vel = np.loadtxt(text[v:v + n])
+    np.testing.assert_array_equal(atoms[:, 0], np.arange(1, n + 1))
+    np.testing.assert_array_equal(atoms[:, 1], 1)
+    np.testing.assert_array_equal(atoms[:, 2], 2 * bed.radius)
+    np.testing.assert_array_equal(atoms[:, 3], 2760.0)
+    np.testing.assert_array_equal(atoms[:, 4:], bed.pos)
+    np.testing.assert_array_equal(vel[:, 1:4], bed.vel)
+    np.testing.assert_array_equal(vel[:, 4:], bed.omega)
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+@pytest.mark.skipif(not B.liggghts_available(), reason="LIGGGHTS not installed")
+def test_peer_runs_a_data_file_bed(tmp_path):
+    """measure_peer_bed: LIGGGHTS reads the bed from a data file and times the requested steps on all of it."""
+    pos = np.stack(np.meshgrid(np.arange(5), np.arange(5), np.arange(2), indexing="ij"), -1).reshape(-1, 3)
+    pos = 0.004 + pos * 0.0061
+    n = len(pos)
+    bed = B.Bed(pos=pos, radius=np.full(n, 0.003), vel=np.zeros((n, 3)), omega=np.zeros((n, 3)), body=np.arange(n),
+                box=(0.04, 0.04, 0.1), source="lattice")
+    r = B.measure_peer_bed(bed, 1, 20, relax=5, work=tmp_path)
+    assert (r.particles, r.steps, r.processes) == (n, 20, 1)
+    assert r.particle_steps_per_s > 0
+    assert not list((tmp_path / "beds").glob("*.data"))

@@ -57,6 +57,8 @@ OK, NAN, OVERLAP, ESCAPE, ENERGY, OVERFLOW_PAIRS, OVERFLOW_MESH = 0, 1, 2, 3, 4,
 # mean spheres per task of the pair pass: pairs inside a block accumulate in place; in Morton order most pairs do
 # (bed20k: see docs/dem_performance.md), and 1024 still gives ~100 tasks for 100,000 spheres
 PAIR_BLOCK = 1024
+# bodies / spheres per task of the parallel scans (the rebuild check, the watch)
+SCAN_BLOCK = 4096
 
 
 @njit(cache=True, inline="always")
@@ -741,34 +743,51 @@ def _set_mesh_vel(prof_ptr, prof_t, prof_v, mesh_vel, nmesh, t):
         mesh_vel[m, 0], mesh_vel[m, 1], mesh_vel[m, 2] = profile_velocity(prof_ptr, prof_t, prof_v, m, t)
 
 
+@njit(cache=True, parallel=True)
+def _largest_displacement(s_x, x_ref, v, omg, F, mass, s_body, s_off, dt, predict):
+    """The largest sphere displacement since the last rebuild (with ``predict``, a bound that includes the coming
+    step's motion): per block of SCAN_BLOCK spheres in parallel, then the largest of the blocks (a maximum is
+    exact, so the decision does not depend on the thread count)."""
+    ns = s_x.shape[0]
+    nblk = (ns + SCAN_BLOCK - 1) // SCAN_BLOCK
+    part = np.zeros(nblk + 1)
+    for blk in prange(nblk):
+        m = 0.0
+        lo = blk * SCAN_BLOCK
+        hi = min(ns, (blk + 1) * SCAN_BLOCK)
+        if not predict:
+            # the largest squared displacement, one square root at the end (a loop LLVM vectorises)
+            for s in range(lo, hi):
+                d2 = ((s_x[s, 0] - x_ref[s, 0]) ** 2 + (s_x[s, 1] - x_ref[s, 1]) ** 2
+                      + (s_x[s, 2] - x_ref[s, 2]) ** 2)
+                if d2 > m:
+                    m = d2
+        else:
+            for s in range(lo, hi):
+                d = math.sqrt((s_x[s, 0] - x_ref[s, 0]) ** 2 + (s_x[s, 1] - x_ref[s, 1]) ** 2
+                              + (s_x[s, 2] - x_ref[s, 2]) ** 2)
+                b = s_body[s]
+                h = 0.5 * dt / mass[b]
+                u = math.sqrt((v[b, 0] + F[b, 0] * h) ** 2 + (v[b, 1] + F[b, 1] * h) ** 2
+                              + (v[b, 2] + F[b, 2] * h) ** 2)
+                w = math.sqrt(omg[b, 0] ** 2 + omg[b, 1] ** 2 + omg[b, 2] ** 2)
+                o = math.sqrt(s_off[s, 0] ** 2 + s_off[s, 1] ** 2 + s_off[s, 2] ** 2)
+                d += 1.05 * (u + 2.0 * w * o) * dt
+                m = max(m, d)
+        part[blk] = m
+    r = 0.0
+    for blk in range(nblk):
+        r = max(r, part[blk])
+    return r if predict else math.sqrt(r)
+
+
 @njit(cache=True)
 def _need_rebuild(s_x, x_ref, v, omg, F, mass, s_body, s_off, s_rad, mesh_off, mesh_off_ref, prof_ptr, prof_t,
                   prof_v, nmesh, t, dt, skin, predict):
     """Whether the lists must be rebuilt now so that they stay valid for this step's force evaluation.
 
     With ``predict`` (velocity Verlet, forces after the drift) the bound includes this step's motion."""
-    dmax = 0.0
-    if not predict:
-        # the largest squared displacement, one square root at the end (this loop is serial)
-        d2max = 0.0
-        for s in range(s_x.shape[0]):
-            d2 = ((s_x[s, 0] - x_ref[s, 0]) ** 2 + (s_x[s, 1] - x_ref[s, 1]) ** 2
-                  + (s_x[s, 2] - x_ref[s, 2]) ** 2)
-            if d2 > d2max:
-                d2max = d2
-        dmax = math.sqrt(d2max)
-    else:
-        for s in range(s_x.shape[0]):
-            d = math.sqrt((s_x[s, 0] - x_ref[s, 0]) ** 2 + (s_x[s, 1] - x_ref[s, 1]) ** 2
-                          + (s_x[s, 2] - x_ref[s, 2]) ** 2)
-            b = s_body[s]
-            h = 0.5 * dt / mass[b]
-            u = math.sqrt((v[b, 0] + F[b, 0] * h) ** 2 + (v[b, 1] + F[b, 1] * h) ** 2 + (v[b, 2] + F[b, 2] * h) ** 2)
-            w = math.sqrt(omg[b, 0] ** 2 + omg[b, 1] ** 2 + omg[b, 2] ** 2)
-            o = math.sqrt(s_off[s, 0] ** 2 + s_off[s, 1] ** 2 + s_off[s, 2] ** 2)
-            d += 1.05 * (u + 2.0 * w * o) * dt
-            if d > dmax:
-                dmax = d
+    dmax = _largest_displacement(s_x, x_ref, v, omg, F, mass, s_body, s_off, dt, predict)
     mmax = 0.0
     for m in range(nmesh):
         e0 = mesh_off[m, 0] - mesh_off_ref[m, 0]
@@ -793,78 +812,141 @@ def _contact_energy(delta, R, E, g):
     return u
 
 
-@njit(cache=True)
-def _watch(fpar, ipar, Es, gam, x, v, L, q, inertia, mass, s_body, s_rad, s_mat, s_x, nbr_ptr, nbr_j, h_flag,
-           pl_p, pl_n, pl_mat, pl_flag, tri, tri_mesh, mesh_mat, mesh_off, mc_ptr, mc_tri, mc_flag, info, ke_ref,
-           w_in):
-    """Stability checks; returns ``(status, ke, store)`` (store: elastic + cohesive energy bound of the pairs)."""
+@njit(cache=True, parallel=True)
+def _watch_scan(fpar, Es, gam, x, v, L, q, inertia, mass, s_rad, s_mat, s_x, nbr_ptr, nbr_j, h_flag,
+                pl_p, pl_n, pl_mat, pl_flag, tri, tri_mesh, mesh_mat, mesh_off, mc_ptr, mc_tri, mc_flag):
+    """The watch's scans, per block of SCAN_BLOCK bodies / spheres in parallel: ``(bad_body, ke, escape, pair_i,
+    pair_j, pair_ratio, wall_i, wall_code, wall_ratio, store)``, each per block (index arrays -1 where none): the
+    first non-finite body, the kinetic energy, the first sphere outside the bounds, the first pair and the first
+    plane (code -1) or mesh (-2) contact beyond the overlap limit, in the serial loops' order, and the energy bound
+    of the active contacts."""
     lo = fpar[F_LO:F_LO + 3]
     hi = fpar[F_HI:F_HI + 3]
     watch = fpar[F_WATCH]
     nb = x.shape[0]
     ns = s_x.shape[0]
-    ke = 0.0
-    for b in range(nb):
-        for d in range(3):
-            if not (math.isfinite(x[b, d]) and math.isfinite(v[b, d]) and math.isfinite(L[b, d])):
-                return NAN, 0.0, 0.0
-        w0, w1, w2 = omega_of(q, L, inertia, b)
-        ke += 0.5 * mass[b] * (v[b, 0] ** 2 + v[b, 1] ** 2 + v[b, 2] ** 2)
-        ke += 0.5 * (w0 * L[b, 0] + w1 * L[b, 1] + w2 * L[b, 2])
-    for s in range(ns):
-        for d in range(3):
-            if s_x[s, d] < lo[d] or s_x[s, d] > hi[d]:
-                info[1] = s
-                info[3] = s_x[s, 0]
-                info[4] = s_x[s, 1]
-                info[5] = s_x[s, 2]
-                return ESCAPE, ke, 0.0
-    store = 0.0
-    for i in range(ns):
-        for k in range(nbr_ptr[i], nbr_ptr[i + 1]):
-            if h_flag[k] == 0:
-                continue
-            j = nbr_j[k]
-            d = math.sqrt((s_x[i, 0] - s_x[j, 0]) ** 2 + (s_x[i, 1] - s_x[j, 1]) ** 2 + (s_x[i, 2] - s_x[j, 2]) ** 2)
-            delta = s_rad[i] + s_rad[j] - d
-            rmin = min(s_rad[i], s_rad[j])
-            if delta > watch * rmin:
-                info[0] = delta / rmin
-                info[1] = i
-                info[2] = j
-                return OVERLAP, ke, 0.0
-            R = s_rad[i] * s_rad[j] / (s_rad[i] + s_rad[j])
-            store += _contact_energy(delta, R, Es[s_mat[i], s_mat[j]], gam[s_mat[i], s_mat[j]])
     npl = pl_p.shape[0]
-    for i in range(ns):
-        for p in range(npl):
-            if pl_flag[i * npl + p] == 0:
+    nbb = (nb + SCAN_BLOCK - 1) // SCAN_BLOCK
+    nbs = (ns + SCAN_BLOCK - 1) // SCAN_BLOCK
+    bad_body = np.full(nbb + 1, -1, np.int64)
+    ke = np.zeros(nbb + 1)
+    for blk in prange(nbb):
+        e = 0.0
+        for b in range(blk * SCAN_BLOCK, min(nb, (blk + 1) * SCAN_BLOCK)):
+            finite = True
+            for d in range(3):
+                if not (math.isfinite(x[b, d]) and math.isfinite(v[b, d]) and math.isfinite(L[b, d])):
+                    finite = False
+            if not finite:
+                if bad_body[blk] < 0:
+                    bad_body[blk] = b
                 continue
-            dist = ((s_x[i, 0] - pl_p[p, 0]) * pl_n[p, 0] + (s_x[i, 1] - pl_p[p, 1]) * pl_n[p, 1]
-                    + (s_x[i, 2] - pl_p[p, 2]) * pl_n[p, 2])
-            if s_rad[i] - dist > watch * s_rad[i]:
-                info[0] = (s_rad[i] - dist) / s_rad[i]
-                info[1] = i
-                info[2] = -1
-                return OVERLAP, ke, 0.0
-            store += _contact_energy(s_rad[i] - dist, s_rad[i], Es[s_mat[i], pl_mat[p]], gam[s_mat[i], pl_mat[p]])
-        for k in range(mc_ptr[i], mc_ptr[i + 1]):
-            if mc_flag[k] == 0:
-                continue
-            t = mc_tri[k]
-            m = tri_mesh[t]
-            px = s_x[i, 0] - mesh_off[m, 0]
-            py = s_x[i, 1] - mesh_off[m, 1]
-            pz = s_x[i, 2] - mesh_off[m, 2]
-            cx, cy, cz, reg = closest_point(px, py, pz, tri, t)
-            dist = math.sqrt((px - cx) ** 2 + (py - cy) ** 2 + (pz - cz) ** 2)
-            if s_rad[i] - dist > watch * s_rad[i]:
-                info[0] = (s_rad[i] - dist) / s_rad[i]
-                info[1] = i
-                info[2] = -2
-                return OVERLAP, ke, 0.0
-            mm = mesh_mat[m]
-            store += _contact_energy(s_rad[i] - dist, s_rad[i], Es[s_mat[i], mm], gam[s_mat[i], mm])
+            w0, w1, w2 = omega_of(q, L, inertia, b)
+            e += 0.5 * mass[b] * (v[b, 0] ** 2 + v[b, 1] ** 2 + v[b, 2] ** 2)
+            e += 0.5 * (w0 * L[b, 0] + w1 * L[b, 1] + w2 * L[b, 2])
+        ke[blk] = e
+    escape = np.full(nbs + 1, -1, np.int64)
+    pair_i = np.full(nbs + 1, -1, np.int64)
+    pair_j = np.full(nbs + 1, -1, np.int64)
+    pair_ratio = np.zeros(nbs + 1)
+    wall_i = np.full(nbs + 1, -1, np.int64)
+    wall_code = np.zeros(nbs + 1, np.int64)
+    wall_ratio = np.zeros(nbs + 1)
+    store = np.zeros(nbs + 1)
+    for blk in prange(nbs):
+        st = 0.0
+        for i in range(blk * SCAN_BLOCK, min(ns, (blk + 1) * SCAN_BLOCK)):
+            if escape[blk] < 0:
+                for d in range(3):
+                    if s_x[i, d] < lo[d] or s_x[i, d] > hi[d]:
+                        escape[blk] = i
+            ri = s_rad[i]
+            for k in range(nbr_ptr[i], nbr_ptr[i + 1]):
+                if h_flag[k] == 0:
+                    continue
+                j = nbr_j[k]
+                dd = math.sqrt((s_x[i, 0] - s_x[j, 0]) ** 2 + (s_x[i, 1] - s_x[j, 1]) ** 2
+                               + (s_x[i, 2] - s_x[j, 2]) ** 2)
+                delta = ri + s_rad[j] - dd
+                rmin = min(ri, s_rad[j])
+                if delta > watch * rmin and pair_i[blk] < 0:
+                    pair_i[blk] = i
+                    pair_j[blk] = j
+                    pair_ratio[blk] = delta / rmin
+                R = ri * s_rad[j] / (ri + s_rad[j])
+                st += _contact_energy(delta, R, Es[s_mat[i], s_mat[j]], gam[s_mat[i], s_mat[j]])
+            for p in range(npl):
+                if pl_flag[i * npl + p] == 0:
+                    continue
+                dist = ((s_x[i, 0] - pl_p[p, 0]) * pl_n[p, 0] + (s_x[i, 1] - pl_p[p, 1]) * pl_n[p, 1]
+                        + (s_x[i, 2] - pl_p[p, 2]) * pl_n[p, 2])
+                if ri - dist > watch * ri and wall_i[blk] < 0:
+                    wall_i[blk] = i
+                    wall_code[blk] = -1
+                    wall_ratio[blk] = (ri - dist) / ri
+                st += _contact_energy(ri - dist, ri, Es[s_mat[i], pl_mat[p]], gam[s_mat[i], pl_mat[p]])
+            for k in range(mc_ptr[i], mc_ptr[i + 1]):
+                if mc_flag[k] == 0:
+                    continue
+                t = mc_tri[k]
+                m = tri_mesh[t]
+                px = s_x[i, 0] - mesh_off[m, 0]
+                py = s_x[i, 1] - mesh_off[m, 1]
+                pz = s_x[i, 2] - mesh_off[m, 2]
+                cx, cy, cz, reg = closest_point(px, py, pz, tri, t)
+                dist = math.sqrt((px - cx) ** 2 + (py - cy) ** 2 + (pz - cz) ** 2)
+                if ri - dist > watch * ri and wall_i[blk] < 0:
+                    wall_i[blk] = i
+                    wall_code[blk] = -2
+                    wall_ratio[blk] = (ri - dist) / ri
+                mm = mesh_mat[m]
+                st += _contact_energy(ri - dist, ri, Es[s_mat[i], mm], gam[s_mat[i], mm])
+        store[blk] = st
+    return bad_body, ke, escape, pair_i, pair_j, pair_ratio, wall_i, wall_code, wall_ratio, store
+
+
+@njit(cache=True)
+def _watch(fpar, ipar, Es, gam, x, v, L, q, inertia, mass, s_body, s_rad, s_mat, s_x, nbr_ptr, nbr_j, h_flag,
+           pl_p, pl_n, pl_mat, pl_flag, tri, tri_mesh, mesh_mat, mesh_off, mc_ptr, mc_tri, mc_flag, info, ke_ref,
+           w_in):
+    """Stability checks; returns ``(status, ke, store)`` (store: elastic + cohesive energy bound of the contacts).
+
+    In order: a non-finite body state (NAN), a sphere outside the bounds (ESCAPE), a pair overlap beyond the limit,
+    then a plane or mesh one (OVERLAP), the kinetic energy above its budget (ENERGY); each reports its first case
+    in sphere order. The scans run in parallel (_watch_scan); the sums add the blocks in a fixed order."""
+    bad_body, ke_b, escape, pair_i, pair_j, pair_ratio, wall_i, wall_code, wall_ratio, store_b = _watch_scan(
+        fpar, Es, gam, x, v, L, q, inertia, mass, s_rad, s_mat, s_x, nbr_ptr, nbr_j, h_flag,
+        pl_p, pl_n, pl_mat, pl_flag, tri, tri_mesh, mesh_mat, mesh_off, mc_ptr, mc_tri, mc_flag)
+    for blk in range(bad_body.shape[0] - 1):
+        if bad_body[blk] >= 0:
+            return NAN, 0.0, 0.0
+    ke = 0.0
+    for blk in range(ke_b.shape[0] - 1):
+        ke += ke_b[blk]
+    nbs = escape.shape[0] - 1
+    for blk in range(nbs):
+        if escape[blk] >= 0:
+            s = escape[blk]
+            info[1] = s
+            info[3] = s_x[s, 0]
+            info[4] = s_x[s, 1]
+            info[5] = s_x[s, 2]
+            return ESCAPE, ke, 0.0
+    for blk in range(nbs):
+        if pair_i[blk] >= 0:
+            info[0] = pair_ratio[blk]
+            info[1] = pair_i[blk]
+            info[2] = pair_j[blk]
+            return OVERLAP, ke, 0.0
+    for blk in range(nbs):
+        if wall_i[blk] >= 0:
+            info[0] = wall_ratio[blk]
+            info[1] = wall_i[blk]
+            info[2] = wall_code[blk]
+            return OVERLAP, ke, 0.0
+    store = 0.0
+    for blk in range(nbs):
+        store += store_b[blk]
     if ke_ref >= 0.0 and ke > fpar[F_EFAC] * (ke_ref + max(w_in, 0.0)) + 1e-300:
         info[0] = ke
         info[1] = ke_ref

@@ -25,10 +25,10 @@ ROOT = Path(__file__).resolve().parents[1]
 
 CHILD = r"""
 import json, os, sys, time
+from dem_run import bench  # first: dem_run keeps numba off TBB, which set_num_threads would fix for good
 import numba
 threads = int(sys.argv[3])
 numba.set_num_threads(threads)
-from dem_run import bench
 from dem_run.kernels import sources_digest
 sc = bench.get_scene(sys.argv[4])
 bed = bench.load_bed(sc)
@@ -45,7 +45,8 @@ for _ in range(reps):
     c0 = clock()
     eng.run(steps)
     ms.append((clock() - c0) / steps * 1e3)
-print(json.dumps(dict(digest=sources_digest(), ms=ms, spheres=eng.n_spheres)))
+out = dict(digest=sources_digest(), ms=ms, spheres=eng.n_spheres, layer=numba.threading_layer())
+print(json.dumps(out))
 """
 
 
@@ -76,7 +77,8 @@ def main(argv=None) -> int:
             res = run_tree(t.resolve(), a.steps, a.reps, a.threads, a.scene, a.spheres)
             best[str(t)].append(min(res["ms"]))
             unit = "CPU" if a.threads == 1 else "wall"
-            print(f"round {r + 1} {t} [{res['digest']}]: ms {unit}/step " + " ".join(f"{m:.2f}" for m in res["ms"])
+            print(f"round {r + 1} {t} [{res['digest']}, {res.get('layer')}]: ms {unit}/step "
+                  + " ".join(f"{m:.2f}" for m in res["ms"])
                   + f"  best {min(res['ms']):.2f} = {res['spheres'] / min(res['ms']) * 1e3:.3g} "
                   + f"particle-steps/{unit}-s",
                   flush=True)

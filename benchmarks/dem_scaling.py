@@ -47,6 +47,7 @@ def point(base, bed, n, threads, budget):
                 per_cpu_s=b.n_spheres * steps / cpu if cpu > 0 else None,
                 ns_per_particle_step=1e9 * r.wall_s / (b.n_spheres * steps),
                 cpu_ns_per_particle_step=1e9 * cpu / (b.n_spheres * steps), state_mb=r.state_mb,
+                threading_layer=r.extra.get("threading_layer"),
                 source=b.source, load=list(os.getloadavg()))
 
 

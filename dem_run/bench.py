@@ -598,6 +598,7 @@ def measure_dem(scene: Scene, threads: int | None, steps: int | None = None, bed
                      extra=dict(pairs_in_list=int(eng.nbr_ptr[-1]), kinetic_energy_J=eng.kinetic_energy(),
                                 order=order, since_start_s=ready, cpu_s=cpu, relax_steps=int(relax),
                                 sort_interval=int(getattr(eng.cfg, "sort_interval", 0)), skin_m=eng.skin,
+                                threading_layer=numba.threading_layer(),
                                 cpu_share=cpu / wall / max(nthreads, 1) if wall > 0 else None))
 
 
@@ -850,6 +851,7 @@ def profile_engine(eng, steps: int) -> dict:
                 per_cpu_s=nsph * steps / total_cpu if total_cpu > 0 else None, rebuilds=rebuilds,
                 pairs_in_list=int(ns["nbr_ptr"][-1]), active_contacts=active,
                 mesh_candidates=int(ns["mc_ptr"][-1]), cpu_s=total_cpu, threads=int(numba.get_num_threads()),
+                threading_layer=numba.threading_layer(),
                 phases_wall_s_per_step={k: v / steps for k, v in acc.items()},
                 phases_cpu_s_per_step={k: v / steps for k, v in cpu.items()},
                 phases_cpu_fraction={k: v / total_cpu for k, v in cpu.items()},

@@ -70,6 +70,27 @@ def restitution_beta(e):
     return le / np.sqrt(le * le + np.pi**2)
 
 
+_TBB_WARNED = []
+
+
+def _warn_if_tbb(numba) -> None:
+    """Log once when numba runs the kernels on TBB although the user chose no layer: it happens when numba's
+    thread count was set before ``dem_run`` was imported (see ``dem_run.prefer_non_tbb_threading``)."""
+    import os
+
+    if _TBB_WARNED or "NUMBA_THREADING_LAYER" in os.environ:
+        return
+    try:
+        layer = numba.threading_layer()
+    except ValueError:
+        return
+    if layer == "tbb":
+        _TBB_WARNED.append(True)
+        log.warning(
+            "dem-run: numba runs the kernels on TBB (its parallel regions are slow here and it can hang at exit "
+            "after an interrupt); import dem_run before setting numba's threads, or set NUMBA_THREADING_LAYER=omp")
+
+
 @dataclass
 class PairTable:
     """Per-material and per-material-pair contact parameters (symmetric (nm, nm) arrays, SI units).
@@ -457,6 +478,7 @@ class Engine:
             import numba
 
             numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+            _warn_if_tbb(numba)
 
     # ------------------------------------------------------------------ running
     def run(self, n_steps: int) -> None:

@@ -168,6 +168,20 @@ def test_kernels_prefer_a_threading_layer_that_exits_after_an_interrupt():
 
     import dem_run.kernels  # noqa: F401
 
-    if "NUMBA_THREADING_LAYER" in os.environ or "NUMBA_THREADING_LAYER_PRIORITY" in os.environ:
+    if "NUMBA_THREADING_LAYER" in os.environ or os.environ.get("NUMBA_THREADING_LAYER_PRIORITY",
+                                                               "omp workqueue tbb") != "omp workqueue tbb":
         pytest.skip("the user chose a threading layer")
     assert config.THREADING_LAYER_PRIORITY[-1] == "tbb" and config.THREADING_LAYER_PRIORITY[0] == "omp"
+
+
+def test_importing_dem_run_first_keeps_tbb_out_of_a_script_that_sets_threads_early():
+    """A script that imports dem_run, then sets numba's thread count before any engine exists, still gets a layer
+    other than TBB (numba fixes the layer at set_num_threads)."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_THREADING_LAYER")}
+    code = ("import dem_run, numba\nnumba.set_num_threads(1)\nprint(numba.threading_layer())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    assert out.stdout.strip() in ("omp", "workqueue")

@@ -22,6 +22,7 @@ With oneTBB 2021–2022, a process whose run was interrupted (Ctrl-C, SIGTERM) t
 SIGTERM, the process printed its error and spun), which would leave a batch job or a killed ``make`` hanging.
 So, unless the user chose a layer (``NUMBA_THREADING_LAYER`` / ``NUMBA_THREADING_LAYER_PRIORITY``), the kernels
 ask for OpenMP first, then numba's own workqueue, and TBB last; the same interrupted run then exits in ~3 s.
+The preference is set when ``dem_run`` is imported (``dem_run.prefer_non_tbb_threading``).
 """
 
 import hashlib
@@ -40,15 +41,6 @@ def sources_digest() -> str:
     return h.hexdigest()[:16]
 
 
-def _prefer_non_tbb_threading():
-    from numba.core import config
-
-    if "NUMBA_THREADING_LAYER" in os.environ or "NUMBA_THREADING_LAYER_PRIORITY" in os.environ:
-        return
-    if config.THREADING_LAYER == "default":
-        config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
-
-
 def _import_with_versioned_cache():
     from numba.core import config
 
@@ -61,5 +53,4 @@ def _import_with_versioned_cache():
         config.CACHE_DIR = base
 
 
-_prefer_non_tbb_threading()
 _import_with_versioned_cache()

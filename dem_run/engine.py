@@ -70,6 +70,10 @@ def restitution_beta(e):
     return le / np.sqrt(le * le + np.pi**2)
 
 
+# partner ids, pair ids and contact flags of the lists: 4 bytes, not 8 (the pair pass streams them every step;
+# ids stay below 2**31 for any system that fits in memory)
+LIST_INT = np.int32
+
 _TBB_WARNED = []
 
 
@@ -397,7 +401,7 @@ class Engine:
         # plane contact history, row i * n_planes + k for sphere i and plane k
         self.pl_xi = np.zeros((ns * n, 3))
         self.pl_a = np.zeros(ns * n)
-        self.pl_flag = np.zeros(ns * n, np.int64)
+        self.pl_flag = np.zeros(ns * n, LIST_INT)
         self.pl_force = np.zeros((n, 3))
 
     def _init_meshes(self, meshes):
@@ -454,12 +458,12 @@ class Engine:
     def _alloc_lists(self, cap_pairs, cap_mesh):
         ns = len(self.s_rad)
         self.nbr_ptr = np.zeros(ns + 1, np.int64)
-        self.nbr_j = np.zeros(cap_pairs, np.int64)
+        self.nbr_j = np.zeros(cap_pairs, LIST_INT)
         self.h_xi = np.zeros((cap_pairs, 3))
         self.h_a = np.zeros(cap_pairs)
-        self.h_flag = np.zeros(cap_pairs, np.int64)
+        self.h_flag = np.zeros(cap_pairs, LIST_INT)
         self.rev_ptr = np.zeros(ns + 1, np.int64)
-        self.rev_pair = np.zeros(cap_pairs, np.int64)
+        self.rev_pair = np.zeros(cap_pairs, LIST_INT)
         # columns: force on i (3), contact point (3), mu_r F_N; "relative" rolling adds the pair torque (3)
         self.p_out = np.zeros((cap_pairs, 7 if self.cfg.rolling == "edem" else 10))
         self.mc_ptr = np.zeros(ns + 1, np.int64)

@@ -244,13 +244,13 @@ def _rebuild(fpar, s_x, s_rad, s_body, nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_pt
     lo, cs, nc = neighbors.grid_for(s_x, 2.0 * rmax + extra, ns)
     cell_of, cell_start, cell_items = neighbors.bin_spheres(s_x, lo, cs, nc)
     new_ptr = np.empty(ns + 1, np.int64)
-    new_j = np.empty(nbr_j.shape[0], np.int64)
+    new_j = np.empty(nbr_j.shape[0], nbr_j.dtype)
     n = neighbors.build_pairs(s_x, s_rad, s_body, cell_of, cell_start, cell_items, nc, extra, new_ptr, new_j)
     if n < 0:
         return OVERFLOW_PAIRS
     new_xi = np.empty((n, 3))
     new_a = np.empty(n)
-    new_f = np.empty(n, np.int64)
+    new_f = np.empty(n, h_flag.dtype)
     neighbors.merge_history(nbr_ptr, nbr_j, h_xi, h_a, h_flag, new_ptr, new_j, new_xi, new_a, new_f)
     nt = tri.shape[0]
     if nt > 0:

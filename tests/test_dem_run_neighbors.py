@@ -234,3 +234,40 @@ def test_pair_blocks_partition_rows_with_equal_work():
         assert max(work) <= share + heaviest and (nblk == 1 or min(work) >= share - heaviest - 1)
         blk = block_of_rows(ptr, nrow, nblk)
         assert np.array_equal(blk, np.repeat(np.arange(nblk), np.diff(starts)))
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_reverse_index_matches_a_plain_transpose(threads):
+    """build_reverse (parallel chunks, offsets over j-segments) against a Python transpose of the cross-block pairs:
+    for every j, the pair ids k whose row lies in another pair block, ascending; at 1 and 2 threads."""
+    import numba
+
+    from dem_run.kernels.neighbors import block_of_rows, build_reverse
+
+    rng = np.random.default_rng(8)
+    nrow, block = 5000, 256
+    counts = np.minimum(rng.integers(0, 9, nrow), nrow - 1 - np.arange(nrow))  # j > i, and a few empty rows
+    counts[-40:-20] = 0
+    rows = [np.sort(rng.choice(np.arange(i + 1, min(nrow, i + 601)), c, replace=False)) for i, c in enumerate(counts)]
+    key = np.concatenate(rows).astype(np.int32)
+    ptr = np.zeros(nrow + 1, np.int64)
+    ptr[1:] = np.cumsum(counts)
+    nblk = (nrow + block - 1) // block
+    blk = block_of_rows(ptr, nrow, nblk)
+    expect = [[] for _ in range(nrow)]
+    for i in range(nrow):
+        for k in range(ptr[i], ptr[i + 1]):
+            if blk[i] != blk[key[k]]:
+                expect[key[k]].append(k)
+    rev_ptr = np.full(nrow + 1, -7, np.int64)
+    rev_pair = np.full(len(key), -7, np.int32)
+    prev = numba.get_num_threads()
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        build_reverse(ptr, key, nrow, rev_ptr, rev_pair, block)
+    finally:
+        numba.set_num_threads(prev)
+    total = sum(len(e) for e in expect)
+    assert total > 1000 and rev_ptr[0] == 0 and rev_ptr[nrow] == total
+    for j in range(nrow):
+        assert list(rev_pair[rev_ptr[j]:rev_ptr[j + 1]]) == expect[j]

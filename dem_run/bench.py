@@ -646,7 +646,12 @@ def measure_peer(scene: Scene, procs: int, work=None, steps: int | None = None) 
         restart = _bed_paths(work, base.name)["restart"]
         var = dict(restart=restart, Lx=lx, Ly=ly, nsteps=steps, coh=coh, rf=rf, tag=f"bench-{scene.name}")
         text, rss, share = run_liggghts("bench_bed.in", var, procs, log_path)
-    loops = [t for t in parse_loop_times(text) if t[2] == steps]
+    return _peer_result(text, steps, rss, share, log_path)
+
+
+def _peer_result(text: str, steps: int, rss: float, share, log_path: Path) -> PeerResult:
+    """The PeerResult of a LIGGGHTS log: its last "Loop time" line for ``steps`` steps."""
+    loops = [t for t in parse_loop_times(text) if t[2] == int(steps)]
     if not loops:
         raise SimulationError(f"bench: no 'Loop time ... for {steps} steps' line in {log_path}")
     loop_s, np_, st, atoms = loops[-1]
@@ -698,13 +703,7 @@ def measure_peer_bed(bed: Bed, procs: int, steps: int, relax: int = 100, contact
         text, rss, share = run_liggghts("bench_data.in", var, procs, log_path)
     finally:
         data.unlink(missing_ok=True)
-    loops = [t for t in parse_loop_times(text) if t[2] == int(steps)]
-    if not loops:
-        raise SimulationError(f"bench: no 'Loop time ... for {steps} steps' line in {log_path}")
-    loop_s, np_, st, atoms = loops[-1]
-    return PeerResult(name="liggghts", processes=np_, particles=atoms, steps=st, loop_s=loop_s,
-                      particle_steps_per_s=atoms * st / loop_s if loop_s > 0 else float("nan"), peak_rss_mb=rss,
-                      log=str(log_path), cpu_share=share)
+    return _peer_result(text, steps, rss, share, log_path)
 
 
 def result_json(dem: DemResult | dict, peer: PeerResult | None) -> dict:

@@ -104,6 +104,30 @@ def test_watch_overlap():
         eng.run(10)
 
 
+@pytest.mark.parametrize("threads", [1, 2])
+def test_watch_reports_the_first_overlap_in_sphere_order_across_blocks(threads):
+    """The watch scans blocks of SCAN_BLOCK spheres in parallel; with overlaps beyond the limit in two later blocks
+    (0.3 r at spheres 5000/5001, 0.5 r at 8000/8001) it reports the first in sphere order, at any thread count."""
+    from dem_run.kernels.integrate import SCAN_BLOCK
+
+    g = np.stack(np.meshgrid(np.arange(30), np.arange(30), np.arange(10), indexing="ij"), -1).reshape(-1, 3)
+    pos = g * 5e-3
+    assert len(pos) > 2 * SCAN_BLOCK
+    pos[5001] = pos[5000] + (1.7e-3, 0, 0)
+    pos[8001] = pos[8000] + (1.5e-3, 0, 0)
+    cfg = EngineConfig(dt=1e-7, domain_lo=(-1, -1, -1), domain_hi=(1, 1, 1), check_interval=1, sort_interval=0)
+    eng = Engine(cfg, SOILP, body_pos=pos, body_scale=np.full(len(pos), 1e-3))
+    import numba
+
+    prev = numba.get_num_threads()
+    eng.set_threads(threads)
+    try:
+        with pytest.raises(SimulationError, match=r"overlap reached 0\.3"):
+            eng.run(5)
+    finally:
+        numba.set_num_threads(prev)
+
+
 def test_watch_stops_explicit_euler_blow_up():
     """A bound JKR pair integrated by forward Euler with dt = T_R gains energy every cycle until it is ejected: the
     watch stops the run with a message naming the cause and the fix, before any NaN reaches the caller."""

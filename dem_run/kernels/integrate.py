@@ -905,6 +905,15 @@ def _watch_scan(fpar, Es, gam, x, v, L, q, inertia, mass, s_rad, s_mat, s_x, nbr
     return bad_body, ke, escape, pair_i, pair_j, pair_ratio, wall_i, wall_code, wall_ratio, store
 
 
+@njit(cache=True, inline="always")
+def _first_found(per_block):
+    """The first block whose entry of a _watch_scan index array is set (>= 0), or -1 (the last entry is spare)."""
+    for blk in range(per_block.shape[0] - 1):
+        if per_block[blk] >= 0:
+            return blk
+    return -1
+
+
 @njit(cache=True)
 def _watch(fpar, ipar, Es, gam, x, v, L, q, inertia, mass, s_body, s_rad, s_mat, s_x, nbr_ptr, nbr_j, h_flag,
            pl_p, pl_n, pl_mat, pl_flag, tri, tri_mesh, mesh_mat, mesh_off, mc_ptr, mc_tri, mc_flag, info, ke_ref,
@@ -917,35 +926,28 @@ def _watch(fpar, ipar, Es, gam, x, v, L, q, inertia, mass, s_body, s_rad, s_mat,
     bad_body, ke_b, escape, pair_i, pair_j, pair_ratio, wall_i, wall_code, wall_ratio, store_b = _watch_scan(
         fpar, Es, gam, x, v, L, q, inertia, mass, s_rad, s_mat, s_x, nbr_ptr, nbr_j, h_flag,
         pl_p, pl_n, pl_mat, pl_flag, tri, tri_mesh, mesh_mat, mesh_off, mc_ptr, mc_tri, mc_flag)
-    for blk in range(bad_body.shape[0] - 1):
-        if bad_body[blk] >= 0:
-            return NAN, 0.0, 0.0
+    if _first_found(bad_body) >= 0:
+        return NAN, 0.0, 0.0
     ke = 0.0
     for blk in range(ke_b.shape[0] - 1):
         ke += ke_b[blk]
-    nbs = escape.shape[0] - 1
-    for blk in range(nbs):
-        if escape[blk] >= 0:
-            s = escape[blk]
-            info[1] = s
-            info[3] = s_x[s, 0]
-            info[4] = s_x[s, 1]
-            info[5] = s_x[s, 2]
-            return ESCAPE, ke, 0.0
-    for blk in range(nbs):
-        if pair_i[blk] >= 0:
-            info[0] = pair_ratio[blk]
-            info[1] = pair_i[blk]
-            info[2] = pair_j[blk]
-            return OVERLAP, ke, 0.0
-    for blk in range(nbs):
-        if wall_i[blk] >= 0:
-            info[0] = wall_ratio[blk]
-            info[1] = wall_i[blk]
-            info[2] = wall_code[blk]
+    blk = _first_found(escape)
+    if blk >= 0:
+        s = escape[blk]
+        info[1] = s
+        info[3] = s_x[s, 0]
+        info[4] = s_x[s, 1]
+        info[5] = s_x[s, 2]
+        return ESCAPE, ke, 0.0
+    for first, second, ratio in ((pair_i, pair_j, pair_ratio), (wall_i, wall_code, wall_ratio)):
+        blk = _first_found(first)
+        if blk >= 0:
+            info[0] = ratio[blk]
+            info[1] = first[blk]
+            info[2] = second[blk]
             return OVERLAP, ke, 0.0
     store = 0.0
-    for blk in range(nbs):
+    for blk in range(store_b.shape[0] - 1):
         store += store_b[blk]
     if ke_ref >= 0.0 and ke > fpar[F_EFAC] * (ke_ref + max(w_in, 0.0)) + 1e-300:
         info[0] = ke

@@ -11,7 +11,7 @@ def prefer_non_tbb_threading() -> None:
     call or ``numba.set_num_threads``, and a script that sets the thread count before it builds an engine would
     otherwise get TBB where Debian's LIGGGHTS package installed one. TBB hangs at exit after an interrupt
     (dem_run.kernels), and its parallel regions cost ~5-120 us each here against ~1 us with OpenMP (a step has
-    four), which made 2-thread figures of small beds up to a third slower (docs/dem_performance.md).
+    five), which made a 2-thread step of the 20k bed ~20 % slower (docs/dem_performance.md).
     """
     if "NUMBA_THREADING_LAYER" in os.environ or "NUMBA_THREADING_LAYER_PRIORITY" in os.environ:
         return

@@ -756,7 +756,7 @@ def _largest_displacement(s_x, x_ref, v, omg, F, mass, s_body, s_off, dt, predic
         lo = blk * SCAN_BLOCK
         hi = min(ns, (blk + 1) * SCAN_BLOCK)
         if not predict:
-            # the largest squared displacement, one square root at the end (a loop LLVM vectorises)
+            # the largest squared displacement, one square root at the end
             for s in range(lo, hi):
                 d2 = ((s_x[s, 0] - x_ref[s, 0]) ** 2 + (s_x[s, 1] - x_ref[s, 1]) ** 2
                       + (s_x[s, 2] - x_ref[s, 2]) ** 2)

@@ -828,10 +828,12 @@ def profile_engine(eng, steps: int) -> dict:
         return (time.process_time() - t0) / reps
 
     empty = np.zeros(nsph + 1, np.int64)
-    noplanes = dict(pl_p=np.zeros((0, 3)), pl_n=np.zeros((0, 3)), pl_v=np.zeros((0, 3)),
-                    pl_mat=np.zeros(0, np.int64), pl_xi=np.zeros((0, 3)), pl_a=np.zeros(0),
-                    pl_flag=np.zeros(0, np.int64), pl_part=np.zeros((0, 3)), pl_force=np.zeros((0, 3)))
+    # empty arrays of the engine's own dtypes: another dtype would compile (or load) a second specialisation
+    # inside the timing
+    noplanes = {k: np.zeros((0,) + ns[k].shape[1:], ns[k].dtype)
+                for k in ("pl_p", "pl_n", "pl_v", "pl_mat", "pl_xi", "pl_a", "pl_flag", "pl_part", "pl_force")}
     _kernel_call(ki.compute_forces, ns, nbr_ptr=empty, rev_ptr=empty)  # compile/load outside the timing
+    _kernel_call(ki.compute_forces, ns, **noplanes)
     f_full = timed()
     f_nopairs = timed(nbr_ptr=empty, rev_ptr=empty)
     f_noplanes = timed(**noplanes)

@@ -45,7 +45,7 @@ from dem_run.kernels.contact import (
     jkr_delta_c,
     pair_table,
 )
-from dem_run.kernels.mesh import closest_point, contact_kept
+from dem_run.kernels.mesh import contact_kept, sphere_on_triangle
 
 N_FPAR = 16
 F_DT, F_GX, F_SKIN, F_MARGIN, F_LO, F_HI, F_WATCH, F_EFAC, F_TIME = 0, 1, 4, 5, 6, 9, 12, 13, 14
@@ -302,15 +302,22 @@ def add_wall_rolling(s_ext, i, roll, omg, b, n0, n1, n2, magnitude):
 
 
 @njit(cache=True, inline="always")
+def cross(a0, a1, a2, f0, f1, f2):
+    """a x f: the torque of force f at arm a."""
+    return a1 * f2 - a2 * f1, a2 * f0 - a0 * f2, a0 * f1 - a1 * f0
+
+
+@njit(cache=True, inline="always")
 def add_wall_contact(s_ext, i, fx, fy, fz, a0, a1, a2, roll, omg, b, n0, n1, n2, magnitude):
     """A plane's or mesh's force on sphere i into its row of s_ext: the force, its torque about the body's COM
     (arm a), and the rolling torque of the given magnitude (add_wall_rolling)."""
+    t0, t1, t2 = cross(a0, a1, a2, fx, fy, fz)
     s_ext[i, 0] += fx
     s_ext[i, 1] += fy
     s_ext[i, 2] += fz
-    s_ext[i, 3] += a1 * fz - a2 * fy
-    s_ext[i, 4] += a2 * fx - a0 * fz
-    s_ext[i, 5] += a0 * fy - a1 * fx
+    s_ext[i, 3] += t0
+    s_ext[i, 4] += t1
+    s_ext[i, 5] += t2
     add_wall_rolling(s_ext, i, roll, omg, b, n0, n1, n2, magnitude)
 
 
@@ -383,10 +390,7 @@ def compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
                     mc_out[k, c] = 0.0
                 t = mc_tri[k]
                 m = tri_mesh[t]
-                px = s_x[i, 0] - mesh_off[m, 0]
-                py = s_x[i, 1] - mesh_off[m, 1]
-                pz = s_x[i, 2] - mesh_off[m, 2]
-                cx, cy, cz, reg = closest_point(px, py, pz, tri, t)
+                px, py, pz, cx, cy, cz, reg = sphere_on_triangle(s_x, i, mesh_off, tri_mesh, tri, t)
                 e0, e1, e2 = px - cx, py - cy, pz - cz
                 dist = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
                 keep = dist > 0.0 and (r - dist >= -margin or mc_flag[k] != 0)
@@ -626,12 +630,13 @@ def compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
             m = tri_mesh[mc_tri[k]]
             fx, fy, fz = -mc_out[k, 0], -mc_out[k, 1], -mc_out[k, 2]
             cx, cy, cz = mc_out[k, 3], mc_out[k, 4], mc_out[k, 5]
+            t0, t1, t2 = cross(cx, cy, cz, fx, fy, fz)
             mesh_force[m, 0] += fx
             mesh_force[m, 1] += fy
             mesh_force[m, 2] += fz
-            mesh_torque[m, 0] += cy * fz - cz * fy
-            mesh_torque[m, 1] += cz * fx - cx * fz
-            mesh_torque[m, 2] += cx * fy - cy * fx
+            mesh_torque[m, 0] += t0
+            mesh_torque[m, 1] += t1
+            mesh_torque[m, 2] += t2
 
 
 @njit(cache=True, parallel=True)
@@ -890,10 +895,7 @@ def _watch_scan(fpar, Es, gam, x, v, L, q, inertia, mass, s_rad, s_mat, s_x, nbr
                     continue
                 t = mc_tri[k]
                 m = tri_mesh[t]
-                px = s_x[i, 0] - mesh_off[m, 0]
-                py = s_x[i, 1] - mesh_off[m, 1]
-                pz = s_x[i, 2] - mesh_off[m, 2]
-                cx, cy, cz, reg = closest_point(px, py, pz, tri, t)
+                px, py, pz, cx, cy, cz, reg = sphere_on_triangle(s_x, i, mesh_off, tri_mesh, tri, t)
                 dist = math.sqrt((px - cx) ** 2 + (py - cy) ** 2 + (pz - cz) ** 2)
                 if ri - dist > watch * ri and wall_i[blk] < 0:
                     wall_i[blk] = i

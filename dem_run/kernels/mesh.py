@@ -63,6 +63,18 @@ def closest_point(px, py, pz, tri, t):
     return ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w, 0
 
 
+
+@njit(cache=True, inline="always")
+def sphere_on_triangle(s_x, i, mesh_off, tri_mesh, tri, t):
+    """Sphere i's centre in the frame of triangle t's mesh (p = x_i - mesh offset) and its closest point on t:
+    ``(px, py, pz, cx, cy, cz, region)``; what the mesh pass, the candidate scan and the watch all start from."""
+    m = tri_mesh[t]
+    px = s_x[i, 0] - mesh_off[m, 0]
+    py = s_x[i, 1] - mesh_off[m, 1]
+    pz = s_x[i, 2] - mesh_off[m, 2]
+    cx, cy, cz, reg = closest_point(px, py, pz, tri, t)
+    return px, py, pz, cx, cy, cz, reg
+
 @njit(cache=True)
 def contact_kept(px, py, pz, tri, t, region, cx, cy, cz, tri_nbr, tri_vid, vt_ptr, vt_tri, tol2):
     """Whether the contact of point p (in the mesh's vertex frame) with triangle t survives the region rule."""

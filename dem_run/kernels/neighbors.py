@@ -15,7 +15,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from dem_run.kernels.mesh import closest_point
+from dem_run.kernels.mesh import sphere_on_triangle
 
 # scratch slots per sphere in the one-scan pair build (a settled bed of r 1.5-3 mm has ~4 partners j > i per
 # sphere at a 1.5 mm skin, at most ~15); more only costs that sphere a second scan
@@ -304,11 +304,7 @@ def _scan_tris(i, s_x, s_rad, cell_of, tcell_start, tcell_items, tri, tri_mesh, 
     n = 0
     for kk in range(tcell_start[c], tcell_start[c + 1]):
         t = tcell_items[kk]
-        m = tri_mesh[t]
-        px = s_x[i, 0] - mesh_off[m, 0]
-        py = s_x[i, 1] - mesh_off[m, 1]
-        pz = s_x[i, 2] - mesh_off[m, 2]
-        cx, cy, cz, reg = closest_point(px, py, pz, tri, t)
+        px, py, pz, cx, cy, cz, reg = sphere_on_triangle(s_x, i, mesh_off, tri_mesh, tri, t)
         rc = s_rad[i] + extra
         if (px - cx) ** 2 + (py - cy) ** 2 + (pz - cz) ** 2 < rc * rc:
             if write:

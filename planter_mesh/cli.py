@@ -25,7 +25,8 @@ _MM = click.FloatRange(min=0, min_open=True)
 @click.option("--conventional", is_flag=True, help="the conventional prototype: straight sides (a cone)")
 @opts.path_out_opt(help="the body as binary STL [mm] (written atomically)")
 @click.option("--valves", type=click.Path(file_okay=False), metavar="DIR",
-              help="also write the two valves: DIR/<stem>_valve_a.stl (x>0) and _valve_b.stl (x<0)")
+              help="also write the two valves, DIR/<stem>_valve_a.stl (x>0) and _valve_b.stl (x<0), and their "
+                   "hinges and largest opening angle, DIR/valves.json")
 @click.option("--info", type=click.Path(dir_okay=False), metavar="JSON",
               help="write mass, volume, area, bbox, triangles, wall thickness, plug seat, hash")
 @click.option("--preview", type=click.Path(dir_okay=False), metavar="PNG",
@@ -98,9 +99,15 @@ def cli(input, params, design, run_id, conventional, out, valves, info, preview,
                     plug.bottom_z_mm, plug.top_z_mm, plug.waist_half_width_mm, plug.waist_z_mm)
 
     outputs = {"body": out}
+    moving = None
+    if valves or info:
+        from planter_mesh.valves import hinged_valves
+
+        moving = hinged_valves(planter.valves, planter.shape.geometry.height_mm)
     if valves:
         stem = Path(out).stem
         outputs.update({f"valve_{k}": str(Path(valves) / f"{stem}_valve_{k}.stl") for k in planter.valves})
+        outputs["valves"] = str(Path(valves) / formats.VALVES_FILE)
     if preview:
         outputs["preview"] = preview
     png = None
@@ -116,13 +123,16 @@ def cli(input, params, design, run_id, conventional, out, valves, info, preview,
         Path(valves).mkdir(parents=True, exist_ok=True)
         for k, mesh in planter.valves.items():
             formats.write_stl(outputs[f"valve_{k}"], mesh.vertices, mesh.faces, digest)
+        names = {k: Path(outputs[f"valve_{k}"]).name for k in planter.valves}
+        formats.write_valves(outputs["valves"], formats.valves_record(moving, planter, digest, names),
+                             provenance.make(tool="planter-mesh", inputs=read, params_sha256=digest))
     if png is not None:
         from beakplanter.atomic import atomic_open
 
         with atomic_open(preview, "wb") as fh:
             fh.write(png)
     if info:
-        record = formats.info_from_planter(planter, profile, digest, outputs)
+        record = formats.info_from_planter(planter, profile, digest, outputs, moving)
         formats.write_info(info, record, provenance.make(tool="planter-mesh", inputs=read, params_sha256=digest))
         outputs["info"] = info
     opts.emit_summary(outputs=list(outputs.values()), metrics={

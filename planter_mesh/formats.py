@@ -7,6 +7,12 @@ outward-wound triangles.
 
 Info JSON: what ``--info`` writes (mass, volume, surface area, bounding box, triangle counts, measured wall
 thickness, plug seat, parameter hash, provenance); read it back with :func:`read_info`.
+
+Valves JSON (schema ``planter_mesh.valves/1``): what ``--valves DIR`` writes as ``DIR/valves.json`` beside the two
+valve STLs: for each valve its STL (a name in DIR), its hinge point and axis (mm, planter frame; a positive turn
+about the axis opens it), the direction its tip moves as it opens, volume and mass; the largest opening angle the
+geometry allows and what limits it; and the parameter hash of the planter they belong to (the hash in the body
+STL's header). Read it back with :func:`read_valves`, which checks that the STLs are there.
 """
 
 from __future__ import annotations
@@ -25,6 +31,8 @@ from beakplanter.errors import InputError
 from beakplanter.provenance import check_schema
 
 INFO_SCHEMA = "planter_mesh.info/1"
+VALVES_SCHEMA = "planter_mesh.valves/1"
+VALVES_FILE = "valves.json"
 STL_HEADER_PREFIX = "planter-mesh"
 
 _STL_RECORD = np.dtype([("normal", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
@@ -137,7 +145,7 @@ class PlanterInfo:
         return self.profile == "conventional"
 
 
-def info_from_planter(planter, profile, params_hash: str, outputs: dict | None = None) -> PlanterInfo:
+def info_from_planter(planter, profile, params_hash: str, outputs: dict | None = None, moving=None) -> PlanterInfo:
     shape = planter.shape
     lo, hi = planter.bbox_min_mm, planter.bbox_max_mm
     rec = design_record(profile, shape.geometry, planter.resolution)
@@ -147,6 +155,11 @@ def info_from_planter(planter, profile, params_hash: str, outputs: dict | None =
         vol = planter.valve_volumes_mm3[name]
         valves[name] = {"side": "x>0" if name == "a" else "x<0", "volume_mm3": vol, "mass_kg": vol * rho,
                         "triangles": mesh.n_triangles}
+        if moving is not None:
+            h = moving.hinges[name]
+            valves[name].update(hinge_point_mm=list(h.point_mm), hinge_axis=list(h.axis),
+                                opens_toward=list(h.opens_toward), max_open_angle_deg=moving.max_open_angle_deg,
+                                opening_limited_by=moving.limited_by)
     return PlanterInfo(
         params_sha256=params_hash, profile=rec["profile"], geometry=rec["geometry"], resolution=rec["resolution"],
         mass_kg=planter.mass_kg, volume_mm3=planter.volume_mm3, surface_area_mm2=planter.surface_area_mm2,
@@ -197,3 +210,93 @@ def read_info(path: str | os.PathLike) -> PlanterInfo:
         raise InputError(f"{path}: missing field(s) {', '.join(missing)}; rewrite it with 'planter-mesh --info'")
     return PlanterInfo(**{f: doc[f] for f in names}, outputs=doc.get("outputs", {}),
                        provenance=doc.get("provenance", {}))
+
+
+@dataclass
+class ValveRecord:
+    stl: str  # a file name in the valves folder
+    hinge_point_mm: list
+    hinge_axis: list
+    opens_toward: list
+    volume_mm3: float
+    mass_kg: float
+
+
+@dataclass
+class ValvesFile:
+    folder: str
+    params_sha256: str
+    max_open_angle_deg: float
+    limited_by: str
+    valves: dict  # name -> ValveRecord
+    provenance: dict = field(default_factory=dict)
+
+    def stl_path(self, name: str) -> str:
+        return os.path.join(self.folder, self.valves[name].stl)
+
+
+def valves_record(moving, planter, params_hash: str, stl_names: dict) -> dict:
+    """The document ``write_valves`` stores, from :func:`planter_mesh.valves.hinged_valves`'s result."""
+    rho = planter.shape.geometry.density_kg_m3 * 1e-9
+    valves = {}
+    for name, h in moving.hinges.items():
+        vol = planter.valve_volumes_mm3[name]
+        valves[name] = {"stl": stl_names[name], "hinge_point_mm": list(h.point_mm), "hinge_axis": list(h.axis),
+                        "opens_toward": list(h.opens_toward), "volume_mm3": vol, "mass_kg": vol * rho}
+    return {"params_sha256": params_hash, "max_open_angle_deg": moving.max_open_angle_deg,
+            "limited_by": moving.limited_by, "valves": valves}
+
+
+def write_valves(path: str | os.PathLike, record: dict, provenance: dict) -> None:
+    doc = {"schema": VALVES_SCHEMA, **record, "provenance": provenance}
+    with atomic_open(path, "w") as fh:
+        json.dump(_clean(doc), fh, indent=2, allow_nan=False)
+        fh.write("\n")
+
+
+def read_valves(folder: str | os.PathLike) -> ValvesFile:
+    """Read ``FOLDER/valves.json`` (``planter-mesh --valves FOLDER``); refuses a folder without it, other schemas,
+    missing fields, bad hinges and valve STLs that are not there."""
+    folder = os.fspath(folder)
+    path = os.path.join(folder, VALVES_FILE)
+    if not os.path.isdir(folder):
+        raise InputError(f"{folder}: no such valves folder; make it with 'planter-mesh ... --valves {folder}'")
+    if not os.path.isfile(path):
+        raise InputError(f"{folder}: no {VALVES_FILE} in the valves folder; write it with 'planter-mesh ... "
+                         f"--valves {folder}'")
+    try:
+        with open(path, encoding="utf-8") as fh:
+            doc = json.load(fh)
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: not a JSON file ({type(exc).__name__}); rewrite it with 'planter-mesh --valves'"
+                         ) from None
+    if not isinstance(doc, dict):
+        raise InputError(f"{path}: expected a JSON object with schema {VALVES_SCHEMA!r}")
+    check_schema(doc.get("schema"), VALVES_SCHEMA, path)
+    missing = [k for k in ("params_sha256", "max_open_angle_deg", "limited_by", "valves") if k not in doc]
+    if missing or not isinstance(doc.get("valves"), dict) or not doc["valves"]:
+        raise InputError(f"{path}: missing field(s) {', '.join(missing) or 'valves'}; rewrite it with "
+                         f"'planter-mesh --valves'")
+    valves = {}
+    for name, v in doc["valves"].items():
+        try:
+            rec = ValveRecord(**{k: v[k] for k in ValveRecord.__dataclass_fields__})
+        except (KeyError, TypeError):
+            raise InputError(f"{path}: valve {name!r} is incomplete; rewrite it with 'planter-mesh --valves'"
+                             ) from None
+        axis = np.asarray(rec.hinge_axis, float)
+        point = np.asarray(rec.hinge_point_mm, float)
+        if axis.shape != (3,) or point.shape != (3,) or not (np.all(np.isfinite(axis)) and np.all(np.isfinite(point))):
+            raise InputError(f"{path}: valve {name!r}: hinge_point_mm and hinge_axis need three finite numbers")
+        if not np.linalg.norm(axis) > 0:
+            raise InputError(f"{path}: valve {name!r}: the hinge axis has zero length; rewrite it with "
+                             f"'planter-mesh --valves'")
+        if os.path.basename(rec.stl) != rec.stl or not os.path.isfile(os.path.join(folder, rec.stl)):
+            raise InputError(f"{path}: valve {name!r}: its STL {rec.stl!r} is not in {folder}; rewrite the folder "
+                             f"with 'planter-mesh --valves'")
+        valves[name] = rec
+    angle = doc["max_open_angle_deg"]
+    if not isinstance(angle, (int, float)) or not 0 < angle <= 180:
+        raise InputError(f"{path}: max_open_angle_deg = {angle!r}: expected a number in (0, 180]")
+    return ValvesFile(folder=folder, params_sha256=str(doc["params_sha256"]), max_open_angle_deg=float(angle),
+                      limited_by=str(doc["limited_by"]), valves=valves, provenance=doc.get("provenance", {}))

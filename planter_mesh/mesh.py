@@ -304,8 +304,9 @@ def _from_manifold(m) -> SurfaceMesh:
                        np.asarray(out.tri_verts, dtype=np.int64).copy())
 
 
-def check_closed(mesh: SurfaceMesh, what: str) -> dict:
-    """Watertight, consistently wound, outward (positive volume), one shell of genus 0; raises otherwise.
+def check_closed(mesh: SurfaceMesh, what: str, euler_number: int = 2) -> dict:
+    """Watertight, consistently wound, outward (positive volume), one shell of the given Euler number (2: genus 0;
+    the collar ring is a torus, 0); raises otherwise.
 
     Every directed edge must occur exactly once and its reverse exactly once: then each edge joins exactly
     two faces that traverse it in opposite directions (closed, consistently oriented). Plain numpy, so the
@@ -330,7 +331,7 @@ def check_closed(mesh: SurfaceMesh, what: str) -> dict:
         raise GeometryError(f"internal: the {what} mesh is not watertight or not consistently wound; not written")
     if report["volume_mm3"] <= 0:
         raise GeometryError(f"internal: the {what} mesh is inside out; not written")
-    if report["euler_number"] != 2:
+    if report["euler_number"] != euler_number:
         raise GeometryError(f"internal: the {what} mesh is not one closed shell (Euler number "
                             f"{report['euler_number']}); not written")
     return report

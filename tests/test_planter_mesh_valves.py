@@ -1,0 +1,103 @@
+"""planter-mesh --valves: valves.json with the hinges on the shared shaft at the rim, the opening limit found from
+the meshes (checked here by an independent trimesh intersection), and the reader's refusals."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import trimesh
+
+from beakplanter.errors import InputError
+from planter_mesh import formats
+from planter_mesh.cli import cli
+from planter_mesh.valves import HingeSpec, rotation_matrix, turned
+from tests.helpers import invoke
+
+
+def run(*args):
+    return invoke(cli, "planter-mesh", [str(a) for a in args])
+
+
+@pytest.fixture(scope="module")
+def conventional(tmp_path_factory):
+    d = tmp_path_factory.mktemp("valves")
+    code, _, err = run("--conventional", "-o", d / "p.stl", "--valves", d / "v", "--info", d / "i.json")
+    assert code == 0, err
+    return d
+
+
+def test_valves_json_describes_hinges_on_the_shaft(conventional):
+    vf = formats.read_valves(conventional / "v")
+    assert set(vf.valves) == {"a", "b"}
+    assert vf.params_sha256.startswith(formats.read_stl(conventional / "p.stl").params_hash)
+    a, b = vf.valves["a"], vf.valves["b"]
+    # one shaft, in the split plane at the rim, along y
+    assert a.hinge_point_mm == b.hinge_point_mm == [0.0, 0.0, 250.0]
+    assert a.hinge_axis == [0.0, -1.0, 0.0] and b.hinge_axis == [0.0, 1.0, 0.0]
+    assert a.opens_toward == [1.0, 0.0, 0.0] and b.opens_toward == [-1.0, 0.0, 0.0]
+    assert vf.provenance["tool"] == "planter-mesh"
+    info = json.loads((conventional / "i.json").read_text())
+    assert info["valves"]["a"]["hinge_axis"] == [0.0, -1.0, 0.0]
+    assert info["valves"]["a"]["max_open_angle_deg"] == vf.max_open_angle_deg
+
+
+def test_positive_turn_opens_each_valve(conventional):
+    """A positive turn about the recorded axis moves each valve's tip the way it opens, by 250 sin(theta) mm."""
+    vf = formats.read_valves(conventional / "v")
+    for name in ("a", "b"):
+        rec = vf.valves[name]
+        h = HingeSpec(tuple(rec.hinge_point_mm), tuple(rec.hinge_axis), tuple(rec.opens_toward))
+        tip = np.array([[0.0, 0.0, 0.0]])
+        moved = turned(tip, h, 10.0)[0] - tip[0]
+        assert moved @ np.asarray(rec.opens_toward) == pytest.approx(250 * math.sin(math.radians(10)), rel=1e-12)
+        r = rotation_matrix(rec.hinge_axis, 0.3)
+        np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-15)
+
+
+def _overlap_volume(vf, angle):
+    meshes = []
+    for name in ("a", "b"):
+        m = trimesh.load(vf.stl_path(name), force="mesh")
+        rec = vf.valves[name]
+        h = HingeSpec(tuple(rec.hinge_point_mm), tuple(rec.hinge_axis), tuple(rec.opens_toward))
+        meshes.append(trimesh.Trimesh(turned(m.vertices, h, angle), m.faces))
+    return trimesh.boolean.intersection(meshes, engine="manifold").volume
+
+
+def test_opening_limit_is_where_the_valves_meet(conventional):
+    """Independently of the scan: 1 degree below the limit the turned valves do not overlap, 1 degree above they
+    do (trimesh's boolean on the written STLs)."""
+    vf = formats.read_valves(conventional / "v")
+    assert vf.limited_by == "valves"
+    assert 85.0 < vf.max_open_angle_deg < 95.0
+    assert _overlap_volume(vf, vf.max_open_angle_deg - 1.0) < 1e-3
+    assert _overlap_volume(vf, vf.max_open_angle_deg + 1.0) > 1.0
+
+
+def test_read_valves_refusals(tmp_path, conventional):
+    with pytest.raises(InputError, match="no valves.json"):
+        formats.read_valves(tmp_path)
+    with pytest.raises(InputError, match="no such valves folder"):
+        formats.read_valves(tmp_path / "nothere")
+    d = tmp_path / "v"
+    d.mkdir()
+    doc = json.loads((conventional / "v" / "valves.json").read_text())
+    (d / "valves.json").write_text(json.dumps(doc))
+    with pytest.raises(InputError, match="is not in"):
+        formats.read_valves(d)  # the STLs are not beside it
+    for name in ("a", "b"):
+        (d / doc["valves"][name]["stl"]).write_bytes((conventional / "v" / doc["valves"][name]["stl"]).read_bytes())
+    assert formats.read_valves(d).max_open_angle_deg == doc["max_open_angle_deg"]
+    bad = json.loads(json.dumps(doc))
+    bad["valves"]["a"]["hinge_axis"] = [0, 0, 0]
+    (d / "valves.json").write_text(json.dumps(bad))
+    with pytest.raises(InputError, match="zero length"):
+        formats.read_valves(d)
+    bad = dict(doc, schema="planter_mesh.valves/9")
+    (d / "valves.json").write_text(json.dumps(bad))
+    with pytest.raises(InputError, match="valves/9"):
+        formats.read_valves(d)
+    (d / "valves.json").write_text("{not json")
+    with pytest.raises(InputError, match="not a JSON file"):
+        formats.read_valves(d)

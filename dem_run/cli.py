@@ -169,7 +169,10 @@ def bed(scene, out, seed, threads, overrides, force):
 @click.option("--retry-unstable", type=click.IntRange(0, 4), default=0, show_default=True,
               help="if the stability watch stops the run, run it again from the bed at half the dt_fraction, "
                    "at most this many times (the halved step is recorded as a --set override)")
-def penetrate(bed_file, planter, out, seed, run_id, offset_seed, threads, overrides, retry_unstable):
+@click.option("--valves", "valves_dir", type=click.Path(file_okay=False), default=None, metavar="DIR",
+              help="the planter's two valves and their hinges (planter-mesh --valves DIR): they open at depth "
+                   "with --set penetration.valves=open-at-depth")
+def penetrate(bed_file, planter, out, seed, run_id, offset_seed, threads, overrides, retry_unstable, valves_dir):
     """Drive PLANTER.stl (mm) into BED.h5: down to depth, dwell, withdraw, hold.
 
     --set may change only [solver], [penetration] and [output] (the rest made the bed).
@@ -178,7 +181,8 @@ def penetrate(bed_file, planter, out, seed, run_id, offset_seed, threads, overri
 
     prov = provenance.make(tool="dem-run", seed=seed, inputs=[bed_file, planter])
     res = pn.penetrate(bed_file, planter, out, seed=seed, offset_seed=offset_seed, run_id=run_id, threads=threads,
-                       overrides=overrides, provenance=prov, progress=_progress(), retry_unstable=retry_unstable)
+                       overrides=overrides, provenance=prov, progress=_progress(), retry_unstable=retry_unstable,
+                       valves_dir=valves_dir)
     _done(res, "wrote")
     opts.emit_summary(outputs=[out], metrics=_summary(res))
 

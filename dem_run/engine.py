@@ -31,6 +31,9 @@ Conventions:
   The mesh translates by the integral of its velocity profile: velocity linear between knots (times in engine
   time, seconds), held constant before the first and after the last knot; a step change is two knots at the same
   time. Vertices are the mesh's pose at offset (0, 0, 0); ``mesh_offset(k)`` is the current translation.
+  A sixth element, a :class:`Hinge`, makes the mesh turn about an axis that translates with it: its angular speed
+  follows the same knots; ``mesh_angle(k)`` is how far it has turned, ``mesh_hinge_torque(k)`` the torque about the
+  hinge. A surface point p then moves at v + w x (p - hinge); the lists' skin covers its fastest vertex.
 * Forces reported on walls and meshes are the forces *on the geometry* (minus the sum of the contact forces on the
   particles), rolling torque excluded (as EDEM does by default). ``mesh_torque(k)`` is about the mesh origin
   (vertex-frame origin moved by the current offset).
@@ -228,6 +231,31 @@ class EngineConfig:
             raise InputError("solver: sort_interval must be >= 0 (0: never re-order)")
 
 
+@dataclass(frozen=True)
+class Hinge:
+    """A mesh's hinge: it turns about the axis through ``point`` (same frame and units as its vertices, [m]) along
+    ``axis`` at ``angular_velocity`` [rad/s] about it (right-hand rule), one value per knot of the mesh's motion
+    times (linear between knots, constant outside, as the translation). The axis translates with the mesh."""
+
+    point: tuple
+    axis: tuple
+    angular_velocity: tuple = (0.0,)
+
+    def checked(self, k, tri_verts) -> tuple[np.ndarray, np.ndarray, float]:
+        """``(point, unit axis, farthest vertex distance from the axis)``; InputError on a bad axis or point."""
+        p = np.asarray(self.point, float).reshape(-1)
+        a = np.asarray(self.axis, float).reshape(-1)
+        if p.shape != (3,) or a.shape != (3,) or not (np.all(np.isfinite(p)) and np.all(np.isfinite(a))):
+            raise InputError(f"engine: mesh {k} hinge point and axis need three finite numbers each")
+        na = float(np.linalg.norm(a))
+        if not na > 0.0:
+            raise InputError(f"engine: mesh {k} hinge axis has zero length; give a direction such as [0, 1, 0]")
+        a = a / na
+        rel = np.asarray(tri_verts, float).reshape(-1, 3) - p
+        radial = rel - np.outer(rel @ a, a)
+        return p, a, float(np.sqrt(np.max(np.sum(radial * radial, axis=1))))
+
+
 def mesh_topology(tri, tri_mesh):
     """Adjacency of a triangle soup: ``(tri_nbr (nt, 3), vt_ptr, vt_tri, tri_vid (nt, 3))``.
 
@@ -405,11 +433,14 @@ class Engine:
         self.pl_force = np.zeros((n, 3))
 
     def _init_meshes(self, meshes):
+        from dem_run.kernels import integrate
+
         meshes = list(meshes)
         self.n_meshes = len(meshes)
-        tris, tmesh, mats, pt, pv, pptr = [], [], [], [], [], [0]
+        tris, tmesh, mats, pt, pv, pw, pptr, hinges = [], [], [], [], [], [], [0], []
         for k, m in enumerate(meshes):
-            verts, tri, mat, times, vels = m
+            verts, tri, mat, times, vels = m[:5]
+            hinge = m[5] if len(m) > 5 else None
             verts = np.asarray(verts, float).reshape(-1, 3)
             tri = np.asarray(tri, np.int64).reshape(-1, 3)
             if len(tri) == 0:
@@ -424,17 +455,21 @@ class Engine:
             t, vv = self._check_motion(k, times, vels)
             pt.append(t)
             pv.append(vv)
+            pw.append(self._check_spin(k, t, None if hinge is None else hinge.angular_velocity))
             pptr.append(pptr[-1] + len(t))
+            hinges.append(None if hinge is None else hinge.checked(k, verts[tri]))
         if meshes:
             self.tri = np.ascontiguousarray(np.concatenate(tris))
             self.tri_mesh = np.concatenate(tmesh)
             self.prof_t = np.concatenate(pt)
             self.prof_v = np.ascontiguousarray(np.concatenate(pv))
+            self.prof_w = np.ascontiguousarray(np.concatenate(pw))
         else:
             self.tri = np.zeros((0, 3, 3))
             self.tri_mesh = np.zeros(0, np.int64)
             self.prof_t = np.zeros(0)
             self.prof_v = np.zeros((0, 3))
+            self.prof_w = np.zeros((0, 3))
         self.prof_ptr = np.asarray(pptr, np.int64)
         self.mesh_mat = np.asarray(mats, np.int64)
         self.tri_nbr, self.vt_ptr, self.vt_tri, self.tri_vid = mesh_topology(self.tri, self.tri_mesh)
@@ -443,6 +478,40 @@ class Engine:
         self.mesh_vel = np.zeros((nmesh, 3))
         self.mesh_force_arr = np.zeros((nmesh, 3))
         self.mesh_torque_arr = np.zeros((nmesh, 3))
+        # hinged meshes: their triangles are re-set from these reference triangles at every turn (none: empty)
+        self.mesh_rot = np.zeros((nmesh, integrate.N_ROT))
+        for k, h in enumerate(hinges):
+            if h is not None:
+                point, axis, rmax = h
+                self.mesh_rot[k, integrate.ROT_AX:integrate.ROT_AX + 3] = axis
+                self.mesh_rot[k, integrate.ROT_HX:integrate.ROT_HX + 3] = point
+                self.mesh_rot[k, integrate.ROT_RMAX] = rmax
+                self.mesh_rot[k, integrate.ROT_ON] = 1.0
+        self.tri0 = self.tri.copy() if any(h is not None for h in hinges) else np.zeros((0, 3, 3))
+
+    @staticmethod
+    def _check_spin(k, times, spin):
+        """Angular-speed knots of mesh k as the (n, 3) array the kernels read (the speed in column 0)."""
+        w = np.zeros((len(times), 3))
+        if spin is not None:
+            s = np.atleast_1d(np.asarray(spin, float))
+            if len(s) == 1 and len(times) > 1:
+                s = np.full(len(times), s[0])
+            if len(s) != len(times):
+                raise InputError(f"engine: mesh {k} has {len(times)} motion times but {len(s)} angular velocities; "
+                                 "give one per time")
+            if not np.all(np.isfinite(s)):
+                raise InputError(f"engine: mesh {k} angular velocities must be finite")
+            w[:, 0] = s
+        return w
+
+    def _turn_meshes(self):
+        """Re-set the triangles of every hinged mesh from its reference and its angle."""
+        from dem_run.kernels import integrate
+
+        for k in range(self.n_meshes):
+            if self.mesh_rot[k, integrate.ROT_ON] != 0.0:
+                integrate.rotate_mesh(self.tri0, self.tri, self.tri_mesh, self.mesh_rot, k)
 
     def _check_motion(self, k, times, vels):
         t = np.atleast_1d(np.asarray(times, float))
@@ -703,7 +772,7 @@ class Engine:
                 self.tri, self.tri_mesh, self.tri_nbr, self.vt_ptr, self.vt_tri, self.tri_vid, self.mesh_mat,
                 self.prof_ptr, self.prof_t, self.prof_v, self.mesh_off, self.mesh_vel, self.mesh_off_ref,
                 self.mc_ptr, self.mc_tri, self.mc_xi, self.mc_a, self.mc_flag, self.mc_out,
-                self.mesh_force_arr, self.mesh_torque_arr)
+                self.mesh_force_arr, self.mesh_torque_arr, self.prof_w, self.mesh_rot, self.tri0)
 
     # ------------------------------------------------------------------ queries
     @property
@@ -763,6 +832,55 @@ class Engine:
         """Torque on mesh k about its moving origin at the last step [N m] (rolling torque excluded)."""
         return self.mesh_torque_arr[self._mesh_index(k)].copy()
 
+    def is_hinged(self, k) -> bool:
+        """Whether mesh k turns about a hinge."""
+        from dem_run.kernels import integrate
+
+        return bool(self.mesh_rot[self._mesh_index(k), integrate.ROT_ON] != 0.0)
+
+    def mesh_hinge(self, k) -> tuple[np.ndarray, np.ndarray]:
+        """Mesh k's hinge: a point on the axis now (world, it translates with the mesh) [m] and the unit axis."""
+        from dem_run.kernels import integrate
+
+        k = self._mesh_index(k)
+        r = self.mesh_rot[k]
+        point = r[integrate.ROT_HX:integrate.ROT_HX + 3] + self.mesh_off[k]
+        return point, r[integrate.ROT_AX:integrate.ROT_AX + 3].copy()
+
+    def mesh_angle(self, k) -> float:
+        """How far mesh k has turned about its hinge [rad] (0 for a mesh without one)."""
+        from dem_run.kernels import integrate
+
+        return float(self.mesh_rot[self._mesh_index(k), integrate.ROT_ANG])
+
+    def mesh_angular_velocity(self, k) -> float:
+        """Signed angular speed of mesh k about its hinge axis at the last step [rad/s]."""
+        from dem_run.kernels import integrate
+
+        return float(self.mesh_rot[self._mesh_index(k), integrate.ROT_W])
+
+    def mesh_hinge_torque(self, k) -> np.ndarray:
+        """Torque of the particles on mesh k about its hinge point at the last step [N m] (rolling excluded); for
+        a mesh without a hinge, about its moving origin (as :meth:`mesh_torque`)."""
+        from dem_run.kernels import integrate
+
+        k = self._mesh_index(k)
+        h = self.mesh_rot[k, integrate.ROT_HX:integrate.ROT_HX + 3]
+        return self.mesh_torque_arr[k] - np.cross(h, self.mesh_force_arr[k])
+
+    def mesh_contacts(self, k) -> tuple[np.ndarray, np.ndarray]:
+        """Mesh k's contacts at the last step: ``(points (nc, 3) world [m], forces on the mesh (nc, 3) [N])``."""
+        k = self._mesh_index(k)
+        n = int(self.mc_ptr[-1])
+        out = self.mc_out[:n]
+        sel = (out[:, 6] != 0.0) & (self.tri_mesh[self.mc_tri[:n]] == k)
+        return out[sel, 3:6] + self.mesh_off[k], -out[sel, 0:3]
+
+    def mesh_triangles(self, k) -> np.ndarray:
+        """Mesh k's triangles where they are now (world) [m], (nt, 3, 3)."""
+        k = self._mesh_index(k)
+        return self.tri[self.tri_mesh == k] + self.mesh_off[k][None, None, :]
+
     def mesh_offset(self, k) -> np.ndarray:
         """Current translation of mesh k from its vertex coordinates [m]."""
         return self.mesh_off[self._mesh_index(k)].copy()
@@ -816,17 +934,23 @@ class Engine:
         return -(ac * ac / rstar - np.sqrt(4 * np.pi * g * ac / E))
 
     # ------------------------------------------------------------------ changing the scene
-    def set_mesh_motion(self, k, times, velocities) -> None:
-        """Replace mesh k's velocity profile (times in engine time [s]); the mesh keeps its current offset."""
+    def set_mesh_motion(self, k, times, velocities, angular_velocities=None) -> None:
+        """Replace mesh k's velocity profile (times in engine time [s]) and, for a hinged mesh, its angular speed
+        about the hinge at the same times [rad/s] (None: it does not turn); the mesh keeps its offset and angle."""
         k = self._mesh_index(k)
         t, vv = self._check_motion(k, times, velocities)
-        pt, pv = [], []
+        if angular_velocities is not None and not self.is_hinged(k):
+            raise InputError(f"engine: mesh {k} has no hinge; give it one to turn it")
+        ww = self._check_spin(k, t, angular_velocities)
+        pt, pv, pw = [], [], []
         for j in range(self.n_meshes):
             a, b = self.prof_ptr[j], self.prof_ptr[j + 1]
             pt.append(t if j == k else self.prof_t[a:b])
             pv.append(vv if j == k else self.prof_v[a:b])
+            pw.append(ww if j == k else self.prof_w[a:b])
         self.prof_t = np.concatenate(pt)
         self.prof_v = np.ascontiguousarray(np.concatenate(pv))
+        self.prof_w = np.ascontiguousarray(np.concatenate(pw))
         self.prof_ptr = np.concatenate([[0], np.cumsum([len(a) for a in pt])]).astype(np.int64)
 
     def set_plane(self, k, point, normal, velocity=(0.0, 0.0, 0.0)) -> None:
@@ -843,7 +967,9 @@ class Engine:
     # ------------------------------------------------------------------ checkpoints
     _STATE_KEYS = ("x", "q", "v", "L", "F", "T", "Mroll", "pl_p", "pl_n", "pl_v", "pl_xi", "pl_a", "pl_flag",
                    "pl_force", "mesh_off", "mesh_vel", "mesh_force_arr", "mesh_torque_arr", "prof_ptr", "prof_t",
-                   "prof_v")
+                   "prof_v", "prof_w", "mesh_rot")
+    #: profile arrays whose length follows the motion given, not the system
+    _PROFILE_KEYS = ("prof_ptr", "prof_t", "prof_v", "prof_w")
 
     def get_state(self) -> dict:
         """Everything needed to resume bit-identically: body state, contact history, walls, meshes, clock."""
@@ -866,15 +992,21 @@ class Engine:
                     # bring this engine's constants into the checkpoint's internal order first
                     self._reorder(self._inv_body[target])
                 self._last_sort = int(np.asarray(d.get("last_sort", [-1]))[0])
+            d = dict(d)
+            if "prof_w" not in d:  # a state written before meshes could turn: nothing turns
+                d["prof_w"] = np.zeros((len(np.asarray(d["prof_t"])), 3))
+            if "mesh_rot" not in d:
+                d["mesh_rot"] = self.mesh_rot
             for k in self._STATE_KEYS:
                 a = np.asarray(d[k])
                 cur = getattr(self, k)
-                if k not in ("prof_ptr", "prof_t", "prof_v") and a.shape != cur.shape:
+                if k not in self._PROFILE_KEYS and a.shape != cur.shape:
                     raise InputError(f"engine state: {k} has shape {a.shape}, this system needs {cur.shape}")
                 setattr(self, k, np.ascontiguousarray(a.astype(cur.dtype, copy=True)))
             self._history_restore({k: np.asarray(d[k]) for k in ("nbr_ptr", "nbr_j", "h_xi", "h_a", "h_flag",
                                                                   "mc_ptr", "mc_tri", "mc_xi", "mc_a", "mc_flag",
                                                                   "x_ref", "mesh_off_ref")})
+            self._turn_meshes()
             self.time = float(d["clock"][0])
             self.step = int(d["clock"][1])
             self._need_build = bool(d["flags"][0])

@@ -19,6 +19,7 @@ from __future__ import annotations
 import csv
 import json
 import logging
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -139,9 +140,38 @@ def compute(path) -> tuple[Metrics, ForceDepth, h5md.RunData]:
         friction_limit=scene["solver"]["friction_limit"],
         coarse_grain=scene["particles"]["coarse_grain"],
     )
+    valves = valve_summary(data, k)
+    if valves is not None:
+        extra["valves"] = valves
     run_id = p.get("run_id")
     m = Metrics(peak, depth_at_peak, adhered, None if run_id in (None, "") else str(run_id), extra=extra)
     return m, fd, data
+
+
+def valve_summary(data: h5md.RunData, symmetry: float = 1.0) -> dict | None:
+    """What the valves did (None for a rigid planter): whether they opened, how far, the largest torque of the
+    soil about each hinge axis (the load the pull rod carries) and the work the linkage did against the soil,
+    sum over valves of -(torque . axis) d(angle), by the trapezoid rule over the force samples. In the half model
+    the mirrored valve carries the same torque; the work is that of both valves."""
+    v = data.parameters.get("valves")
+    if not v:
+        return None
+    peak, angle, work = {}, 0.0, 0.0
+    for name, h in v["hinges"].items():
+        axis = np.asarray(h["axis"], float)
+        _, _, torque = data.observables[f"{name}_torque"]
+        _, _, ang = data.observables[f"{name}_angle"]
+        tau = np.asarray(torque, float) @ axis
+        ang = np.asarray(ang, float).reshape(-1)
+        peak[name] = float(np.max(np.abs(tau))) if len(tau) else 0.0
+        angle = max(angle, float(np.max(ang)) if len(ang) else 0.0)
+        if len(ang) > 1:
+            work += float(-np.sum(0.5 * (tau[1:] + tau[:-1]) * np.diff(ang)))
+    if symmetry != 1.0 and len(peak) == 1:
+        (name, value), = peak.items()
+        peak["valve_b" if name == "valve_a" else "valve_a"] = value
+    return {"mode": v["mode"], "opened": bool(angle > 0.0), "max_open_angle_deg": math.degrees(angle),
+            "peak_hinge_torque_N_m": peak, "actuator_work_J": work * symmetry}
 
 
 def _mean_diameter(scene: dict) -> float:

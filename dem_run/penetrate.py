@@ -38,7 +38,7 @@ log = logging.getLogger(__name__)
 PLANTER = "planter"
 #: engine-state entries that belong to the meshes: a bed has none, so the penetration engine keeps its own
 MESH_KEYS = ("mesh_off", "mesh_vel", "mesh_force_arr", "mesh_torque_arr", "prof_ptr", "prof_t", "prof_v",
-             "mc_ptr", "mc_tri", "mc_xi", "mc_a", "mc_flag", "mesh_off_ref")
+             "prof_w", "mesh_rot", "mc_ptr", "mc_tri", "mc_xi", "mc_a", "mc_flag", "mesh_off_ref")
 
 
 def load_stl(path, check_planter: bool = True) -> tuple[np.ndarray, np.ndarray]:
@@ -106,20 +106,77 @@ def half_mesh(verts: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return np.asarray(out_v), np.asarray(out_t, np.int64)
 
 
-def stroke(spec, surface_z: float) -> dict:
-    """Velocity knots of the stroke (engine time), start tip height and the phase times."""
+def stroke(spec, surface_z: float, valves_open: bool = False) -> dict:
+    """Velocity knots of the stroke (engine time), start tip height and the phase times.
+
+    With ``valves_open`` the valves open at ``valve_open_depth_mm`` over ``valve_open_time_s`` and close as
+    ``valve_close`` says; the withdrawal waits until they are open (and, with "before-withdrawal", closed again).
+    ``angular`` is then each valve's opening speed about its hinge at every knot [rad/s].
+    """
     v = spec.speed_m_s
     gap = spec.start_gap_mm * 1e-3
     depth = spec.depth_mm * 1e-3
     up = spec.withdraw_above_mm * 1e-3
     t1 = (gap + depth) / v
-    t2 = t1 + spec.dwell_s
+    if not valves_open:
+        t2 = t1 + spec.dwell_s
+        t3 = t2 + (depth + up) / v
+        t4 = t3 + spec.hold_s
+        times = [0.0, t1, t1, t2, t2, t3, t3]
+        vels = [[0, 0, -v], [0, 0, -v], [0, 0, 0], [0, 0, 0], [0, 0, v], [0, 0, v], [0, 0, 0]]
+        return dict(times=times, velocities=vels, tip_start_z=surface_z + gap, surface_z=surface_z,
+                    t_reach_depth=t1, t_withdraw=t2, t_withdrawn=t3, t_end=t4)
+    open_depth = depth if spec.valve_open_depth_mm < 0 else spec.valve_open_depth_mm * 1e-3
+    if open_depth > depth:
+        raise InputError(f"penetration.valve_open_depth_mm = {spec.valve_open_depth_mm:g} is below the stroke's "
+                         f"depth_mm = {spec.depth_mm:g}; open at or above the full depth")
+    T = spec.valve_open_time_s
+    w = math.radians(spec.valve_open_angle_deg) / T
+    t_open = (gap + open_depth) / v
+    t_opened = t_open + T
+    t_close = None
+    if spec.valve_close == "before-withdrawal":
+        t_close = t_opened
+        t2 = max(t1 + spec.dwell_s, t_close + T)
+    else:
+        t2 = max(t1 + spec.dwell_s, t_opened)
+        if spec.valve_close == "during-withdrawal":
+            t_close = t2
     t3 = t2 + (depth + up) / v
     t4 = t3 + spec.hold_s
-    times = [0.0, t1, t1, t2, t2, t3, t3]
-    vels = [[0, 0, -v], [0, 0, -v], [0, 0, 0], [0, 0, 0], [0, 0, v], [0, 0, v], [0, 0, 0]]
-    return dict(times=times, velocities=vels, tip_start_z=surface_z + gap, surface_z=surface_z,
-                t_reach_depth=t1, t_withdraw=t2, t_withdrawn=t3, t_end=t4)
+    if t_close is not None:
+        t4 = max(t4, t_close + T)
+    moves = [(0.0, -v), (t1, 0.0), (t2, v), (t3, 0.0)]
+    spins = [(0.0, 0.0), (t_open, w), (t_opened, 0.0)]
+    if t_close is not None:
+        spins += [(t_close, -w), (t_close + T, 0.0)]
+    times, vz, ang = step_knots(moves, spins)
+    return dict(times=times, velocities=[[0.0, 0.0, z] for z in vz], angular=ang, tip_start_z=surface_z + gap,
+                surface_z=surface_z, t_reach_depth=t1, t_withdraw=t2, t_withdrawn=t3, t_end=t4,
+                t_valves_open=t_open, t_valves_opened=t_opened, t_valves_close=t_close,
+                valve_open_angle_rad=math.radians(spec.valve_open_angle_deg))
+
+
+def step_knots(*schedules) -> tuple:
+    """Knots (times, then one value list per schedule) of piecewise-constant schedules given as ``[(t, value from
+    t on), ...]``: two knots at every change, so that the engine's linear interpolation between knots keeps each
+    value constant between changes."""
+    def value(sched, t, inclusive):
+        cur = sched[0][1]
+        for te, val in sched:
+            if te < t or (inclusive and te == t):
+                cur = val
+        return cur
+
+    events = sorted({te for sched in schedules for te, _ in sched} | {0.0})
+    times = [0.0]
+    values = [[value(s, 0.0, True)] for s in schedules]
+    for te in events[1:]:
+        for side in (False, True):
+            times.append(te)
+            for k, s in enumerate(schedules):
+                values[k].append(value(s, te, side))
+    return (times, *values)
 
 
 def draw_offset(spec, scene, seed: int, use: bool, run_id: str | None = None) -> np.ndarray:
@@ -143,14 +200,38 @@ def draw_offset(spec, scene, seed: int, use: bool, run_id: str | None = None) ->
 class PenetrationProtocol(rn.FixedDuration):
     kind = "penetrate"
 
-    def __init__(self, n_steps: int, layer_m: float):
+    def __init__(self, n_steps: int, layer_m: float, n_parts: int = 1):
         super().__init__(n_steps)
         self.layer_m = layer_m
+        #: the planter's meshes are the first n_parts (one rigid body, or its valves); with more than one, the
+        #: planter's force, torque and offset are also recorded as their sum (what the metrics read)
+        self.n_parts = int(n_parts)
+
+    def observables(self, setup):
+        obs = super().observables(setup)
+        if self.n_parts > 1:
+            obs += [h5md.Observable(f"{PLANTER}_force", (3,), "N"),
+                    h5md.Observable(f"{PLANTER}_torque", (3,), "N m"),
+                    h5md.Observable(f"{PLANTER}_offset", (3,), "m")]
+        return obs
+
+    def sample(self, eng, setup):
+        out = super().sample(eng, setup)
+        if self.n_parts > 1:
+            out[f"{PLANTER}_force"] = sum(eng.mesh_force(k) for k in range(self.n_parts))
+            out[f"{PLANTER}_torque"] = sum(eng.mesh_torque(k) for k in range(self.n_parts))
+            out[f"{PLANTER}_offset"] = eng.mesh_offset(0)
+        return out
+
+    def _touching(self, eng, extra_range=0.0):
+        ids = [np.asarray(eng.bodies_touching_mesh(k, extra_range=extra_range), np.int64)
+               for k in range(self.n_parts)]
+        return ids[0] if len(ids) == 1 else np.unique(np.concatenate(ids))
 
     def finish(self, eng, rf, setup):
         b = eng.bodies()
-        contact = np.asarray(eng.bodies_touching_mesh(0), np.int64)
-        layer = np.asarray(eng.bodies_touching_mesh(0, extra_range=self.layer_m), np.int64)
+        contact = self._touching(eng)
+        layer = self._touching(eng, extra_range=self.layer_m)
         cluster = connected_to(eng, contact)
         m = b["mass"]
         masses = {k: float(m[ids].sum() * 1e3) for k, ids in
@@ -196,13 +277,39 @@ def stroke_scene(scene: sc.Scene, overrides=()) -> sc.Scene:
     return sc.from_dict(d, scene.source)
 
 
-def _build(bed_path, planter_path, seed: int, offset_seed: bool, threads, run_id=None, overrides=()):
+def read_valves(valves_dir, planter_path, spec) -> tuple:
+    """The valves of ``planter_path`` from ``valves_dir``: ``(ValvesFile, {name: (vertices [m], triangles)})``.
+
+    Refuses valves written for another planter (the parameter hash in ``valves.json`` against the one in the
+    planter STL's header) and an opening angle beyond the geometric limit recorded there.
+    """
+    from planter_mesh import formats as pm
+
+    vf = pm.read_valves(valves_dir)
+    own = pm.read_stl(planter_path).params_hash
+    if own is None or not vf.params_sha256.startswith(own):
+        raise InputError(f"{valves_dir}: these valves belong to another planter (params-sha256 "
+                         f"{vf.params_sha256[:16]}, {planter_path} has {own or 'none'}); write both with one "
+                         f"'planter-mesh ... -o {planter_path} --valves {valves_dir}'")
+    if spec.valves == "open-at-depth" and spec.valve_open_angle_deg > vf.max_open_angle_deg:
+        raise InputError(f"penetration.valve_open_angle_deg = {spec.valve_open_angle_deg:g} is beyond the "
+                         f"{vf.max_open_angle_deg:g} deg the valves allow (limited by {vf.limited_by}, "
+                         f"{valves_dir}/valves.json); open them less")
+    return vf, {name: load_stl(vf.stl_path(name), check_planter=False) for name in vf.valves}
+
+
+def _build(bed_path, planter_path, seed: int, offset_seed: bool, threads, run_id=None, overrides=(),
+           valves_dir=None):
     verts, tris = load_stl(planter_path)
     scene, summary, arrays, bed_data = bd.read_bed(bed_path)
     scene = stroke_scene(scene, overrides)
     spec = scene.penetration
+    if valves_dir is None and spec.valves != "closed":
+        raise InputError(f"penetration.valves = {spec.valves!r} needs the planter's valves: give --valves DIR "
+                         f"(write it with 'planter-mesh ... --valves DIR')")
+    valve_parts = read_valves(valves_dir, planter_path, spec) if valves_dir is not None else None
     surface = float(summary["surface_z_m"])
-    st = stroke(spec, surface)
+    st = stroke(spec, surface, valves_open=spec.valves == "open-at-depth")
     if scene.bin.half_model:
         verts, tris = half_mesh(verts, tris)
     tip = verts[np.argmin(verts[:, 2])]
@@ -216,8 +323,23 @@ def _build(bed_path, planter_path, seed: int, offset_seed: bool, threads, run_id
     park = surface + up + depth + 6 * scene.particles.radius_range_m[1] + 0.02
     setup = rn.bin_setup(scene, top_z=park, extra_top=float(verts[:, 2].max() + place[2]) + up + depth)
     pa = setup.pairs
-    setup.meshes = [(verts + place, tris, pa.index(spec.material), np.asarray(st["times"]),
-                     np.asarray(st["velocities"], float), PLANTER)]
+    mat = pa.index(spec.material)
+    if valve_parts is None:
+        setup.meshes = [(verts + place, tris, mat, np.asarray(st["times"]), np.asarray(st["velocities"], float),
+                         PLANTER)]
+    else:
+        from dem_run.engine import Hinge
+
+        vf, parts = valve_parts
+        spin = st.get("angular", [0.0] * len(st["times"]))
+        for name, (vv, vt) in parts.items():
+            if scene.bin.half_model and float(vv[:, 0].max()) <= 0.0:
+                continue  # the half model keeps the x >= 0 valve; the symmetry wall mirrors the other
+            rec = vf.valves[name]
+            hinge = Hinge(point=tuple(np.asarray(rec.hinge_point_mm, float) * 1e-3 + place),
+                          axis=tuple(rec.hinge_axis), angular_velocity=tuple(spin))
+            setup.meshes.append((vv + place, vt, mat, np.asarray(st["times"]), np.asarray(st["velocities"], float),
+                                 f"valve_{name}", hinge))
     bodies = {k[len("body/"):]: v for k, v in arrays.items() if k.startswith("body/")}
     eng = rn.make_engine(setup, bodies, threads)
     state = {k[len("state/"):]: v for k, v in arrays.items() if k.startswith("state/")}
@@ -234,19 +356,26 @@ def _build(bed_path, planter_path, seed: int, offset_seed: bool, threads, run_id
     eng.set_plane(plate, (0.0, 0.0, park), (0.0, 0.0, -1.0), (0.0, 0.0, 0.0))
     n_steps = int(math.ceil(st["t_end"] / setup.rayleigh.dt_s))
     layer = spec.layer_mm * 1e-3 if spec.layer_mm >= 0 else scene.particles.mean_diameter_m
-    proto = PenetrationProtocol(n_steps, layer)
+    proto = PenetrationProtocol(n_steps, layer, n_parts=len(setup.meshes))
     params = rn.run_parameters(setup, seed, stroke=st, planter_offset_m=list(map(float, off)),
                                planter_place_m=list(map(float, place)), offset_seed=bool(offset_seed),
                                replicate="offset" if offset_seed else "none",
                                symmetry_factor=2.0 if scene.bin.half_model else 1.0,
                                bed_summary=summary, layer_m=layer, bed_key=bed_data.attrs.get("bed_key"),
                                bed_seed=bed_data.provenance.get("seed"))
+    if valve_parts is not None:
+        vf = valve_parts[0]
+        params["valves"] = {"mode": spec.valves, "folder": str(valves_dir), "max_open_angle_deg": vf.max_open_angle_deg,
+                            "open_angle_deg": spec.valve_open_angle_deg if spec.valves != "closed" else 0.0,
+                            "close": spec.valve_close,
+                            "hinges": {m[5]: {"point_m": list(map(float, m[6].point)), "axis": list(m[6].axis)}
+                                       for m in setup.meshes}}
     return setup, eng, proto, params, verts, tris, place
 
 
 def penetrate(bed_path: str, planter_path: str, out: str, *, seed: int = 0, offset_seed: bool | None = None,
               run_id: str | None = None, threads: int | None = None, overrides=(), provenance: dict, progress=None,
-              retry_unstable: int = 0):
+              retry_unstable: int = 0, valves_dir: str | None = None):
     """Run the stroke. The planter is offset (replicate noise) when ``offset_seed`` is true, or when it is None
     (the default) and a ``run_id`` is given; ``offset_seed=False`` keeps it centred.
 
@@ -260,7 +389,7 @@ def penetrate(bed_path: str, planter_path: str, out: str, *, seed: int = 0, offs
     for retry in range(1, int(retry_unstable) + 1):
         try:
             return _penetrate_once(bed_path, planter_path, out, seed, offset_seed, run_id, threads, overrides,
-                                   provenance, progress)
+                                   provenance, progress, valves_dir)
         except SimulationError as err:
             half = stroke_scene(bd.read_bed(bed_path)[0], overrides).solver.dt_fraction / 2.0
             log.warning("%s; running again from the bed at solver.dt_fraction = %g (retry %d of %d)",
@@ -268,13 +397,13 @@ def penetrate(bed_path: str, planter_path: str, out: str, *, seed: int = 0, offs
             overrides = [o for o in overrides if not o.replace(" ", "").startswith("solver.dt_fraction=")]
             overrides.append(f"solver.dt_fraction={half!r}")
     return _penetrate_once(bed_path, planter_path, out, seed, offset_seed, run_id, threads, overrides, provenance,
-                           progress)
+                           progress, valves_dir)
 
 
 def _penetrate_once(bed_path, planter_path, out, seed, offset_seed, run_id, threads, overrides, provenance,
-                    progress):
+                    progress, valves_dir=None):
     setup, eng, proto, params, verts, tris, place = _build(bed_path, planter_path, seed, offset_seed, threads,
-                                                           run_id, overrides)
+                                                           run_id, overrides, valves_dir)
     params["run_id"] = run_id
     params["overrides"] = overrides
     params["bed_file"] = str(bed_path)
@@ -283,6 +412,9 @@ def _penetrate_once(bed_path, planter_path, out, seed, offset_seed, run_id, thre
               str(Path(planter_path).resolve()), "seed": seed, "offset_seed": offset_seed, "run_id": run_id,
               "overrides": overrides,
               "bed_sha256": sha256_file(bed_path), "planter_sha256": sha256_file(planter_path)}
+    if valves_dir is not None:
+        resume["valves"] = str(Path(valves_dir).resolve())
+        resume["valves_sha256"] = _valves_digest(valves_dir)
 
     def extra(rf):
         rf.set_attrs("/", resume_json=resume, run_id="" if run_id is None else run_id)
@@ -292,15 +424,31 @@ def _penetrate_once(bed_path, planter_path, out, seed, offset_seed, run_id, thre
                       parameters=params, progress=progress, write_extra=extra)
 
 
+def _valves_digest(valves_dir) -> str:
+    """SHA-256 over valves.json and the valve STLs it names (in name order)."""
+    import hashlib
+
+    from planter_mesh import formats as pm
+
+    vf = pm.read_valves(valves_dir)
+    h = hashlib.sha256(sha256_file(Path(valves_dir) / pm.VALVES_FILE).encode())
+    for name in sorted(vf.valves):
+        h.update(sha256_file(vf.stl_path(name)).encode())
+    return h.hexdigest()
+
+
 def resume_penetrate(out, info: dict, *, threads=None, progress=None):
     import h5py
 
     for key, path in (("bed_sha256", info["bed"]), ("planter_sha256", info["planter"])):
         if not Path(path).is_file() or sha256_file(path) != info[key]:
             raise InputError(f"{path}: changed or missing since the run started; start the penetration again")
+    valves_dir = info.get("valves")
+    if valves_dir is not None and _valves_digest(valves_dir) != info["valves_sha256"]:
+        raise InputError(f"{valves_dir}: the valves changed since the run started; start the penetration again")
     setup, eng, proto, _, _, _, _ = _build(info["bed"], info["planter"], int(info["seed"]),
                                            bool(info["offset_seed"]), threads, info.get("run_id"),
-                                           info.get("overrides", ()))
+                                           info.get("overrides", ()), valves_dir)
     with h5py.File(rn.work_path(out), "r") as f:
         prov = json.loads(f["parameters"].attrs["provenance_json"])
     return rn.execute(out, schema=h5md.RUN_SCHEMA, setup=setup, eng=eng, protocol=proto, provenance=prov,

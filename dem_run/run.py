@@ -54,7 +54,7 @@ class Setup:
     planes: list  # [(point, normal, material index, name)]
     box_lo: np.ndarray
     box_hi: np.ndarray
-    meshes: list = field(default_factory=list)  # [(vertices, triangles, material, times, vels, name)]
+    meshes: list = field(default_factory=list)  # [(vertices, triangles, material, times, vels, name[, hinge])]
     solid_volume: np.ndarray | None = None  # per clump [m^3], where known
 
     @property
@@ -251,7 +251,12 @@ def make_engine(setup: Setup, bodies: dict, threads: int | None = None):
                   templates=[clumps.template(n) for n in TEMPLATE_NAMES],
                   body_material=np.full(nb, soil, np.int64),
                   planes=[(p[0], p[1], p[2]) for p in setup.planes],
-                  meshes=[m[:5] for m in setup.meshes])
+                  meshes=[engine_mesh(m) for m in setup.meshes])
+
+
+def engine_mesh(m: tuple) -> tuple:
+    """The engine's mesh tuple of a Setup mesh: the first five entries, and the hinge where it has one."""
+    return tuple(m[:5]) + ((m[6],) if len(m) > 6 and m[6] is not None else ())
 
 
 def static_arrays(eng) -> dict:
@@ -282,6 +287,8 @@ class Protocol:
         for m in setup.meshes:
             obs += [h5md.Observable(f"{m[5]}_force", (3,), "N"), h5md.Observable(f"{m[5]}_torque", (3,), "N m"),
                     h5md.Observable(f"{m[5]}_offset", (3,), "m")]
+            if len(m) > 6 and m[6] is not None:  # a hinged mesh: its torque is about the hinge, and its angle
+                obs.append(h5md.Observable(f"{m[5]}_angle", (), "rad"))
         return obs
 
     def sample(self, eng, setup: Setup) -> dict:
@@ -290,8 +297,12 @@ class Protocol:
             out[f"{name}_force"] = eng.wall_force(k)
         for k, m in enumerate(setup.meshes):
             out[f"{m[5]}_force"] = eng.mesh_force(k)
-            out[f"{m[5]}_torque"] = eng.mesh_torque(k)
             out[f"{m[5]}_offset"] = eng.mesh_offset(k)
+            if eng.is_hinged(k):
+                out[f"{m[5]}_torque"] = eng.mesh_hinge_torque(k)
+                out[f"{m[5]}_angle"] = eng.mesh_angle(k)
+            else:
+                out[f"{m[5]}_torque"] = eng.mesh_torque(k)
         return out
 
     def next_steps(self, eng, chunk: int) -> int:  # pragma: no cover - abstract
@@ -528,8 +539,14 @@ def load_meshes(scene: sc.Scene, pa: mt.PairArrays) -> list:
             path = base / m.file
         verts, tris = load_stl(path, check_planter=False)
         verts = verts + np.asarray(m.position_mm) * 1e-3
+        hinge = None
+        if m.hinge_axis:
+            from dem_run.engine import Hinge
+
+            hinge = Hinge(point=tuple(1e-3 * np.asarray(m.hinge_point_mm, float)), axis=tuple(m.hinge_axis),
+                          angular_velocity=tuple(m.angular_velocity_rad_s))
         meshes.append((verts, tris, pa.index(m.material), np.asarray(m.motion_times_s),
-                       np.asarray(m.motion_velocity_m_s), f"mesh_{i}"))
+                       np.asarray(m.motion_velocity_m_s), f"mesh_{i}", hinge))
     return meshes
 
 

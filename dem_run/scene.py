@@ -35,6 +35,8 @@ ROLLING_MODELS = ("edem", "relative")
 SIZE_BASES = ("component", "diameter")
 ADHESION = ("contact", "layer", "cluster")
 REPLICATE = ("bed", "offset")
+VALVE_MODES = ("closed", "open-at-depth")
+VALVE_CLOSE = ("before-withdrawal", "during-withdrawal", "never")
 
 
 def _opt(default, lo=None, hi=None, lo_open=False, hi_open=False, choices=None, doc=""):
@@ -118,6 +120,14 @@ class PenetrationSpec:
     layer_mm: float = _opt(-1.0, doc="'layer' adhesion distance [mm]; < 0 means one mean particle diameter")
     adhesion: str = _opt("contact", choices=ADHESION, doc="which adhered-mass definition is the response Y2")
     replicate: str = _opt("offset", choices=REPLICATE, doc="replicates differ by bed seed or by planter offset")
+    valves: str = _opt("closed", choices=VALVE_MODES,
+                       doc="with --valves: the bill stays closed, or its valves open at depth")
+    valve_open_depth_mm: float = _opt(-1.0, doc="tip depth at which the valves start to open [mm]; < 0: the full "
+                                                "depth")
+    valve_open_angle_deg: float = _opt(8.0, lo=0, lo_open=True, hi=180,
+                                       doc="how far each valve turns about its hinge [deg]")
+    valve_open_time_s: float = _opt(0.1, lo=0, lo_open=True, doc="time to open (and to close) the valves [s]")
+    valve_close: str = _opt("during-withdrawal", choices=VALVE_CLOSE, doc="when the valves close again")
 
 
 @dataclass(frozen=True)
@@ -159,6 +169,10 @@ class MeshSpec:
     motion_times_s: tuple = _opt((0.0,), doc="velocity knots [s]: linear between knots, constant outside; "
                                              "a step change is two knots at the same time")
     motion_velocity_m_s: tuple = _opt(((0.0, 0.0, 0.0),), doc="velocity at each knot [m/s]")
+    hinge_point_mm: tuple = _opt((0.0, 0.0, 0.0), doc="a point on the hinge axis at t = 0, after position_mm (mm)")
+    hinge_axis: tuple = _opt((), doc="hinge direction (normalised when read); empty: the mesh only translates")
+    angular_velocity_rad_s: tuple = _opt((0.0,), doc="signed angular speed about the hinge axis at each motion "
+                                                     "knot [rad/s] (right-hand rule)")
 
 
 @dataclass(frozen=True)
@@ -473,6 +487,17 @@ def _cross_checks(s: Scene) -> None:
                              f"time")
         if list(m.motion_times_s) != sorted(m.motion_times_s):
             raise InputError(f"{src}: meshes[{i}].motion_times_s must increase")
+        if m.hinge_axis:
+            if len(m.hinge_axis) != 3 or len(m.hinge_point_mm) != 3:
+                raise InputError(f"{src}: meshes[{i}]: hinge_point_mm and hinge_axis need three numbers each")
+            if math.hypot(*m.hinge_axis) == 0:
+                raise InputError(f"{src}: meshes[{i}].hinge_axis has zero length; give a direction such as "
+                                 f"[0, 1, 0]")
+            if len(m.angular_velocity_rad_s) not in (1, len(m.motion_times_s)):
+                raise InputError(f"{src}: meshes[{i}].angular_velocity_rad_s needs one value per motion_times_s "
+                                 f"knot ({len(m.motion_times_s)})")
+        elif tuple(m.angular_velocity_rad_s) != (0.0,):
+            raise InputError(f"{src}: meshes[{i}].angular_velocity_rad_s is given without hinge_axis; add the hinge")
     dt = _wrap(s.rayleigh, src).dt_s  # dt_fraction against the stability limit
     if s.output.frame_interval_s < dt:
         raise InputError(f"{src}: output.frame_interval_s = {s.output.frame_interval_s}: shorter than the time "

@@ -54,6 +54,13 @@ I_CONTACT, I_FLIMIT, I_INTEG, I_NSTEPS, I_CHECK, I_BUILD, I_FVALID, I_NMESH, I_R
 
 OK, NAN, OVERLAP, ESCAPE, ENERGY, OVERFLOW_PAIRS, OVERFLOW_MESH = 0, 1, 2, 3, 4, 5, 6
 
+# columns of ``mesh_rot`` (one row per mesh): a hinged mesh turns about the axis through ROT_HX (mesh frame, so the
+# axis translates with the mesh) along the unit vector ROT_AX, by the angle ROT_ANG (ROT_ANG_REF at the last list
+# build), at the angular speed ROT_W; ROT_RMAX is its farthest vertex from the axis, ROT_ON is 1 for a hinged mesh.
+# A mesh without a hinge has a row of zeros and costs one comparison per step and per mesh contact.
+ROT_AX, ROT_HX, ROT_ANG, ROT_ANG_REF, ROT_W, ROT_RMAX, ROT_ON = 0, 3, 6, 7, 8, 9, 10
+N_ROT = 11
+
 # mean spheres per task of the pair pass: pairs inside a block accumulate in place; in Morton order most pairs do
 # (bed20k: see docs/dem_performance.md), and 1024 still gives ~100 tasks for 100,000 spheres
 PAIR_BLOCK = 1024
@@ -211,6 +218,31 @@ def profile_displacement(prof_ptr, prof_t, prof_v, m, ta, tb):
     return d0, d1, d2
 
 
+@njit(cache=True)
+def rotate_mesh(tri0, tri, tri_mesh, mesh_rot, m):
+    """Set mesh m's triangles to its reference triangles turned by ROT_ANG about its hinge (Rodrigues' formula,
+    from the reference each time, so the result depends on the angle alone: a resumed run sets the same
+    coordinates)."""
+    k0, k1, k2 = mesh_rot[m, ROT_AX], mesh_rot[m, ROT_AX + 1], mesh_rot[m, ROT_AX + 2]
+    h0, h1, h2 = mesh_rot[m, ROT_HX], mesh_rot[m, ROT_HX + 1], mesh_rot[m, ROT_HX + 2]
+    c = math.cos(mesh_rot[m, ROT_ANG])
+    s = math.sin(mesh_rot[m, ROT_ANG])
+    u = 1.0 - c
+    r00, r01, r02 = c + u * k0 * k0, u * k0 * k1 - s * k2, u * k0 * k2 + s * k1
+    r10, r11, r12 = u * k1 * k0 + s * k2, c + u * k1 * k1, u * k1 * k2 - s * k0
+    r20, r21, r22 = u * k2 * k0 - s * k1, u * k2 * k1 + s * k0, c + u * k2 * k2
+    for t in range(tri0.shape[0]):
+        if tri_mesh[t] != m:
+            continue
+        for v in range(3):
+            p0 = tri0[t, v, 0] - h0
+            p1 = tri0[t, v, 1] - h1
+            p2 = tri0[t, v, 2] - h2
+            tri[t, v, 0] = h0 + r00 * p0 + r01 * p1 + r02 * p2
+            tri[t, v, 1] = h1 + r10 * p0 + r11 * p1 + r12 * p2
+            tri[t, v, 2] = h2 + r20 * p0 + r21 * p1 + r22 * p2
+
+
 @njit(cache=True, parallel=True)
 def _install_list(new_ptr, new_j, new_xi, new_a, new_f, n, nbr_ptr, nbr_j, h_xi, h_a, h_flag, s_x, x_ref):
     """Copy the rebuilt list and its histories into the engine's buffers, and the positions into x_ref, in
@@ -232,7 +264,7 @@ def _install_list(new_ptr, new_j, new_xi, new_a, new_f, n, nbr_ptr, nbr_j, h_xi,
 
 @njit(cache=True)
 def _rebuild(fpar, s_x, s_rad, s_body, nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, x_ref,
-             tri, tri_mesh, mesh_off, mesh_off_ref, mc_ptr, mc_tri, mc_xi, mc_a, mc_flag):
+             tri, tri_mesh, mesh_off, mesh_off_ref, mesh_rot, mc_ptr, mc_tri, mc_xi, mc_a, mc_flag):
     """Rebuild both lists around the current positions, carrying the history over; returns a status."""
     ns = s_x.shape[0]
     skin = fpar[F_SKIN]
@@ -273,6 +305,8 @@ def _rebuild(fpar, s_x, s_rad, s_body, nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_pt
     _install_list(new_ptr, new_j, new_xi, new_a, new_f, n, nbr_ptr, nbr_j, h_xi, h_a, h_flag, s_x, x_ref)
     neighbors.build_reverse(nbr_ptr, nbr_j, ns, rev_ptr, rev_pair, PAIR_BLOCK)
     mesh_off_ref[:] = mesh_off
+    for mm in range(mesh_rot.shape[0]):
+        mesh_rot[mm, ROT_ANG_REF] = mesh_rot[mm, ROT_ANG]
     return OK
 
 
@@ -321,12 +355,21 @@ def add_wall_contact(s_ext, i, fx, fy, fz, a0, a1, a2, roll, omg, b, n0, n1, n2,
     add_wall_rolling(s_ext, i, roll, omg, b, n0, n1, n2, magnitude)
 
 
+@njit(cache=True, inline="always")
+def hinge_torque_along_axis(mesh_force, mesh_torque, mesh_rot, m):
+    """The torque on mesh m about its hinge axis: (T - h x F) . axis, T being the torque about the mesh origin."""
+    h0, h1, h2 = mesh_rot[m, ROT_HX], mesh_rot[m, ROT_HX + 1], mesh_rot[m, ROT_HX + 2]
+    c0, c1, c2 = cross(h0, h1, h2, mesh_force[m, 0], mesh_force[m, 1], mesh_force[m, 2])
+    return ((mesh_torque[m, 0] - c0) * mesh_rot[m, ROT_AX] + (mesh_torque[m, 1] - c1) * mesh_rot[m, ROT_AX + 1]
+            + (mesh_torque[m, 2] - c2) * mesh_rot[m, ROT_AX + 2])
+
+
 @njit(cache=True, parallel=True)
 def compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
                    body_first, s_body, s_rad, s_mat, s_x, s_ext,
                    nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
                    pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_part, pl_force,
-                   tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat, mesh_off, mesh_vel,
+                   tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat, mesh_off, mesh_vel, mesh_rot,
                    mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque):
     """All contact forces for the current positions; fills F, T (about each COM), Mroll and the wall totals."""
     dt = fpar[F_DT]
@@ -446,9 +489,18 @@ def compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
                 a0 = cx + mesh_off[m, 0] - x[b, 0]
                 a1 = cy + mesh_off[m, 1] - x[b, 1]
                 a2 = cz + mesh_off[m, 2] - x[b, 2]
-                vr0 = v[b, 0] + omg[b, 1] * a2 - omg[b, 2] * a1 - mesh_vel[m, 0]
-                vr1 = v[b, 1] + omg[b, 2] * a0 - omg[b, 0] * a2 - mesh_vel[m, 1]
-                vr2 = v[b, 2] + omg[b, 0] * a1 - omg[b, 1] * a0 - mesh_vel[m, 2]
+                mv0, mv1, mv2 = mesh_vel[m, 0], mesh_vel[m, 1], mesh_vel[m, 2]
+                wm = mesh_rot[m, ROT_W]
+                if wm != 0.0:
+                    # a turning mesh's surface moves at v + w x (c - hinge) (docs/dem_engine.md, hinged meshes)
+                    w0, w1, w2 = wm * mesh_rot[m, ROT_AX], wm * mesh_rot[m, ROT_AX + 1], wm * mesh_rot[m, ROT_AX + 2]
+                    l0, l1, l2 = cx - mesh_rot[m, ROT_HX], cy - mesh_rot[m, ROT_HX + 1], cz - mesh_rot[m, ROT_HX + 2]
+                    mv0 += w1 * l2 - w2 * l1
+                    mv1 += w2 * l0 - w0 * l2
+                    mv2 += w0 * l1 - w1 * l0
+                vr0 = v[b, 0] + omg[b, 1] * a2 - omg[b, 2] * a1 - mv0
+                vr1 = v[b, 1] + omg[b, 2] * a0 - omg[b, 0] * a2 - mv1
+                vr2 = v[b, 2] + omg[b, 0] * a1 - omg[b, 1] * a0 - mv2
                 mm = mesh_mat[m]
                 fx, fy, fz, fN, act = contact_force_k(model, flim, dt, n0, n1, n2, delta, vr0, vr1, vr2, r, mass[b],
                                                     mt[mi, mm, MT_E], mt[mi, mm, MT_G], mt[mi, mm, MT_GAMMA],
@@ -734,18 +786,25 @@ def advance_euler(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, dt, qtmp, body
 
 
 @njit(cache=True)
-def _advance_meshes(prof_ptr, prof_t, prof_v, mesh_off, mesh_vel, nmesh, t, dt):
+def _advance_meshes(prof_ptr, prof_t, prof_v, prof_w, mesh_off, mesh_rot, tri0, tri, tri_mesh, nmesh, t, dt):
     for m in range(nmesh):
         d0, d1, d2 = profile_displacement(prof_ptr, prof_t, prof_v, m, t, t + dt)
         mesh_off[m, 0] += d0
         mesh_off[m, 1] += d1
         mesh_off[m, 2] += d2
+        if mesh_rot[m, ROT_ON] != 0.0:
+            da, _, _ = profile_displacement(prof_ptr, prof_t, prof_w, m, t, t + dt)
+            if da != 0.0:
+                mesh_rot[m, ROT_ANG] += da
+                rotate_mesh(tri0, tri, tri_mesh, mesh_rot, m)
 
 
 @njit(cache=True)
-def _set_mesh_vel(prof_ptr, prof_t, prof_v, mesh_vel, nmesh, t):
+def _set_mesh_vel(prof_ptr, prof_t, prof_v, prof_w, mesh_vel, mesh_rot, nmesh, t):
     for m in range(nmesh):
         mesh_vel[m, 0], mesh_vel[m, 1], mesh_vel[m, 2] = profile_velocity(prof_ptr, prof_t, prof_v, m, t)
+        if mesh_rot[m, ROT_ON] != 0.0:
+            mesh_rot[m, ROT_W] = profile_velocity(prof_ptr, prof_t, prof_w, m, t)[0]
 
 
 @njit(cache=True, parallel=True)
@@ -787,8 +846,8 @@ def _largest_displacement(s_x, x_ref, v, omg, F, mass, s_body, s_off, dt, predic
 
 
 @njit(cache=True)
-def _need_rebuild(s_x, x_ref, v, omg, F, mass, s_body, s_off, s_rad, mesh_off, mesh_off_ref, prof_ptr, prof_t,
-                  prof_v, nmesh, t, dt, skin, predict):
+def _need_rebuild(s_x, x_ref, v, omg, F, mass, s_body, s_off, s_rad, mesh_off, mesh_off_ref, mesh_rot, prof_ptr,
+                  prof_t, prof_v, prof_w, nmesh, t, dt, skin, predict):
     """Whether the lists must be rebuilt now so that they stay valid for this step's force evaluation.
 
     With ``predict`` (velocity Verlet, forces after the drift) the bound includes this step's motion."""
@@ -803,7 +862,14 @@ def _need_rebuild(s_x, x_ref, v, omg, F, mass, s_body, s_off, s_rad, mesh_off, m
             e0 += d0
             e1 += d1
             e2 += d2
-        mmax = max(mmax, math.sqrt(e0 * e0 + e1 * e1 + e2 * e2))
+        e = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        if mesh_rot[m, ROT_ON] != 0.0:
+            # a turn by da moves no vertex farther than rmax |da| (the chord is shorter than the arc)
+            da = mesh_rot[m, ROT_ANG] - mesh_rot[m, ROT_ANG_REF]
+            if predict:
+                da += profile_displacement(prof_ptr, prof_t, prof_w, m, t, t + dt)[0]
+            e += abs(da) * mesh_rot[m, ROT_RMAX]
+        mmax = max(mmax, e)
     return dmax + mmax > 0.5 * skin
 
 
@@ -974,7 +1040,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
               pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_force,
               tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat,
               prof_ptr, prof_t, prof_v, mesh_off, mesh_vel, mesh_off_ref,
-              mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque):
+              mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque, prof_w, mesh_rot, tri0):
     """Advance up to ipar[I_NSTEPS] steps; returns ``(status, steps_done, info (8,))``; clock[0] is the time."""
     info = np.zeros(8)
     dt = fpar[F_DT]
@@ -997,10 +1063,10 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
     inv_inertia = 1.0 / inertia
     sphere_positions(x, q, s_body, s_off, s_x)
     omega_into(q, L, inv_inertia, omg)
-    _set_mesh_vel(prof_ptr, prof_t, prof_v, mesh_vel, nmesh, t)
+    _set_mesh_vel(prof_ptr, prof_t, prof_v, prof_w, mesh_vel, mesh_rot, nmesh, t)
     if ipar[I_BUILD] != 0:
         st = _rebuild(fpar, s_x, s_rad, s_body, nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, x_ref,
-                      tri, tri_mesh, mesh_off, mesh_off_ref, mc_ptr, mc_tri, mc_xi, mc_a, mc_flag)
+                      tri, tri_mesh, mesh_off, mesh_off_ref, mesh_rot, mc_ptr, mc_tri, mc_xi, mc_a, mc_flag)
         if st != OK:
             return st, 0, info
     if integ == 1 and ipar[I_FVALID] == 0:
@@ -1008,7 +1074,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
                        body_first, s_body, s_rad, s_mat, s_x, s_ext,
                        nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
                        pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_part, pl_force,
-                       tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat, mesh_off, mesh_vel,
+                       tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat, mesh_off, mesh_vel, mesh_rot,
                        mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque)
     ke_ref = -1.0
     pe_ref = _potential(x, mass, fpar)
@@ -1016,29 +1082,29 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
     store = 0.0
     done = 0
     for _step in range(nsteps):
-        if _need_rebuild(s_x, x_ref, v, omg, F, mass, s_body, s_off, s_rad, mesh_off, mesh_off_ref, prof_ptr,
-                         prof_t, prof_v, nmesh, t, dt, skin, integ == 1):
+        if _need_rebuild(s_x, x_ref, v, omg, F, mass, s_body, s_off, s_rad, mesh_off, mesh_off_ref, mesh_rot,
+                         prof_ptr, prof_t, prof_v, prof_w, nmesh, t, dt, skin, integ == 1):
             st = _rebuild(fpar, s_x, s_rad, s_body, nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, x_ref,
-                          tri, tri_mesh, mesh_off, mesh_off_ref, mc_ptr, mc_tri, mc_xi, mc_a, mc_flag)
+                          tri, tri_mesh, mesh_off, mesh_off_ref, mesh_rot, mc_ptr, mc_tri, mc_xi, mc_a, mc_flag)
             if st != OK:
                 clock[0] = t
                 return st, done, info
         if integ == 1:
             kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, 0.5 * dt)
             drift(x, q, v, L, inv_inertia, dt, True, qtmp)
-            _advance_meshes(prof_ptr, prof_t, prof_v, mesh_off, mesh_vel, nmesh, t, dt)
+            _advance_meshes(prof_ptr, prof_t, prof_v, prof_w, mesh_off, mesh_rot, tri0, tri, tri_mesh, nmesh, t, dt)
             for p in range(npl):
                 for c in range(3):
                     pl_p[p, c] += pl_v[p, c] * dt
             t += dt
-            _set_mesh_vel(prof_ptr, prof_t, prof_v, mesh_vel, nmesh, t)
+            _set_mesh_vel(prof_ptr, prof_t, prof_v, prof_w, mesh_vel, mesh_rot, nmesh, t)
             sphere_positions(x, q, s_body, s_off, s_x)
             omega_into(q, L, inv_inertia, omg)
             compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
                            body_first, s_body, s_rad, s_mat, s_x, s_ext,
                            nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
                            pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_part, pl_force,
-                           tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat, mesh_off, mesh_vel,
+                           tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat, mesh_off, mesh_vel, mesh_rot,
                            mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque)
             kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, 0.5 * dt)
         else:
@@ -1046,7 +1112,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
                            body_first, s_body, s_rad, s_mat, s_x, s_ext,
                            nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
                            pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_part, pl_force,
-                           tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat, mesh_off, mesh_vel,
+                           tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat, mesh_off, mesh_vel, mesh_rot,
                            mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque)
             if integ == 0:
                 advance_euler(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, dt, qtmp, body_first, s_off, s_x,
@@ -1056,18 +1122,20 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
                 kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, dt)
                 sphere_positions(x, q, s_body, s_off, s_x)
                 omega_into(q, L, inv_inertia, omg)
-            _advance_meshes(prof_ptr, prof_t, prof_v, mesh_off, mesh_vel, nmesh, t, dt)
+            _advance_meshes(prof_ptr, prof_t, prof_v, prof_w, mesh_off, mesh_rot, tri0, tri, tri_mesh, nmesh, t, dt)
             for p in range(npl):
                 for c in range(3):
                     pl_p[p, c] += pl_v[p, c] * dt
             t += dt
-            _set_mesh_vel(prof_ptr, prof_t, prof_v, mesh_vel, nmesh, t)
+            _set_mesh_vel(prof_ptr, prof_t, prof_v, prof_w, mesh_vel, mesh_rot, nmesh, t)
         # work done on the particles by moving walls and meshes (the watch's energy budget)
         for p in range(npl):
             w_in -= (pl_force[p, 0] * pl_v[p, 0] + pl_force[p, 1] * pl_v[p, 1] + pl_force[p, 2] * pl_v[p, 2]) * dt
         for m in range(nmesh):
             w_in -= (mesh_force[m, 0] * mesh_vel[m, 0] + mesh_force[m, 1] * mesh_vel[m, 1]
                      + mesh_force[m, 2] * mesh_vel[m, 2]) * dt
+            if mesh_rot[m, ROT_W] != 0.0:
+                w_in -= hinge_torque_along_axis(mesh_force, mesh_torque, mesh_rot, m) * mesh_rot[m, ROT_W] * dt
         done += 1
         if done % check == 0 or done == nsteps:
             pe = _potential(x, mass, fpar)

@@ -1,6 +1,6 @@
 """Lateral-view bird photo -> normalised upper-beak contour (paper: "Bionic Design", eq. 1).
 
-Pipeline (rules follow research/geometry.md §2.2, where each was tested on synthetic photos):
+Pipeline (the rules of docs/beakfit.md "Contour extraction", each tested on synthetic photos):
 
 1. **Silhouette.** Greyscale, Gaussian blur σ = 1.2 px, Otsu threshold. The foreground is the class that
    occupies less of the image border. Keep the largest connected component (holes such as the eye

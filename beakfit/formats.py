@@ -35,7 +35,7 @@ TABLE1: dict[str, tuple[float, float, float, float, float, float]] = {
     "S4": (0.9486, 0.8856, 0.4189, 0.3559, 0.2378, 0.1322),  # Common Ostrich
 }
 #: The goodness of fit the paper reports for each row (R², RMSE). They are not mutually consistent for
-#: 100 points (research/geometry.md §1); kept for reporting only, never as a target.
+#: 100 points (docs/beakfit.md "Paper vs physics"); kept for reporting only, never as a target.
 TABLE1_REPORTED: dict[str, tuple[float, float]] = {
     "S1": (0.9854, 0.0241), "S2": (0.9908, 0.0192), "S3": (0.9727, 0.0336), "S4": (0.9506, 0.0445),
 }

@@ -1,6 +1,6 @@
 """Robust fitting of f(x) = Σ a_i exp(-((x - b_i)/c_i)²) (the paper's eq. 2) to a normalised contour.
 
-A single least-squares run from one start fails often on this model (research/geometry.md §1.2-1.3):
+A single least-squares run from one start fails often on this model (docs/beakfit.md "Fitting"):
 the terms swap, amplitudes go negative, a width collapses onto one point (c -> 0 spike), a centre runs
 off the data, or LM stops at its evaluation limit. :func:`fit_gauss` therefore
 

@@ -31,7 +31,7 @@ import numpy as np
 from beakfit import gauss
 from beakfit.formats import TABLE1
 
-#: Beak height/length H/L of the four birds (research/geometry.md §2.3); other curves use DEFAULT_ASPECT.
+#: Beak height/length H/L of the four birds (docs/beakfit.md "Embedded data"); other curves use DEFAULT_ASPECT.
 ASPECT = {"S1": 0.14, "S2": 0.28, "S3": 0.10, "S4": 0.16}
 DEFAULT_ASPECT = 0.18
 #: Beak length in pixels at scale 1 in a 1200x800 frame.

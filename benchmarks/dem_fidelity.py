@@ -13,7 +13,7 @@ Every configuration is a set of scene overrides on the ``default`` preset (``--b
 * ``pen`` overrides apply only to the penetration, on the *same* bed (dt fraction, integrator, friction limit,
   contact model): the bed's scene is patched while ``dem_run.penetrate`` reads it, so the comparison is not
   blurred by a different bed realisation;
-* ``coarse_grain`` changes the particle radius scale s (γ·s, research/dem-physics.md §4.1) and scales the clump
+* ``coarse_grain`` changes the particle radius scale s (γ·s, docs/physics.md §2) and scales the clump
   count by (s_default/s)³ so that the bed keeps the same solid volume per bin area;
 * ``max_edge`` is the planter mesh resolution (``planter-mesh --max-edge``); ``offset_seed`` a replicate by a
   sideways planter offset on the same bed; ``bed_seed`` a replicate by a new bed.

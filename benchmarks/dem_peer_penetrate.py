@@ -1,9 +1,9 @@
-"""dem-run against LIGGGHTS on the same cone-penetration scene (issue 6, cross-checks).
+"""dem-run against LIGGGHTS on the same cone-penetration scene (a cross-check of the two codes).
 
-The scene of ``shared/peers/REPORT.md`` §6: the 100 mm x 100 mm cone (``shared/peers/meshes/cone_d100_h100.stl``,
+The peers' reference penetration: the 100 mm x 100 mm cone (``benchmarks/peers/meshes/cone_d100_h100.stl``,
 tip down) pushed at 0.1 m/s from 5 mm above the surface to 70 mm below it, into the ``pen20k`` bed (20,000
 spheres, r in 6 bins of 1.625-2.875 mm, 140 x 140 mm steel box), dt = 6.47855e-5 s. Only the downward stroke is
-run: the peak is at full depth (REPORT.md: 21.7 N at 69.7 mm) and the withdrawal would triple the cost.
+run: the peak is at full depth (LIGGGHTS: 21.7 N at 69.7 mm) and the withdrawal would triple the cost.
 
 Same bed: LIGGGHTS settles ``pen20k`` once (``benchmarks/peers/liggghts/settle.in`` through
 ``dem_run.bench.settle_with_liggghts``, cached); its restart starts the LIGGGHTS stroke and its dump (positions,
@@ -44,9 +44,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-CONE = Path(os.environ.get("DEM_PEER_CONE", ROOT.parent / "shared" / "peers" / "meshes" / "cone_d100_h100.stl"))
-if not CONE.exists():
-    CONE = Path("/work/shared/peers/meshes/cone_d100_h100.stl")
+CONE = Path(os.environ.get("DEM_PEER_CONE", ROOT / "benchmarks" / "peers" / "meshes" / "cone_d100_h100.stl"))
 OUT_JSON = ROOT / "benchmarks" / "out" / "dem_peer_penetrate.json"
 OUT_PNG = ROOT / "benchmarks" / "dem_peer_penetrate.png"
 SCHEMA = "benchmarks.dem_peer_penetrate/1"
@@ -65,7 +63,7 @@ WATCH_OVERLAP = 0.6
 #: radius (REPORT.md section 3, c = 3), so the cohesive pair has the same pull-off in both codes
 K_SS, K_SW = 220719.0, 206060.0
 
-DOWN_DECK = """# written by benchmarks/dem_peer_penetrate.py: shared/peers/liggghts/penetrate.in, downward stroke only
+DOWN_DECK = """# written by benchmarks/dem_peer_penetrate.py: the peers' penetrate.in, downward stroke only
 atom_style    granular
 atom_modify   map array
 boundary      f f f

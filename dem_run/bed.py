@@ -1,4 +1,4 @@
-"""``dem-run bed``: fill, settle, compact, lift and relax a soil bin (PHYSICS.md "The penetration experiment").
+"""``dem-run bed``: fill, settle, compact, lift and relax a soil bin (docs/physics.md §13).
 
 1. Fill: random non-overlapping insertion of the clumps into a column over the bin (``dem_run.run``); while the
    column falls, speeds are capped at ``bed.fill_max_speed_m_s`` (a gentle deposition; see ``_cap_speed``).

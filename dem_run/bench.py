@@ -1,10 +1,10 @@
-"""Side-by-side throughput of dem-run and LIGGGHTS on the same scenes (issue 10).
+"""Side-by-side throughput of dem-run and LIGGGHTS on the same scenes.
 
-Scenes are named after the peer decks in ``benchmarks/peers/liggghts`` (copies of ``shared/peers``):
+Scenes are named after the peer decks in ``benchmarks/peers/liggghts`` (``benchmarks/peers/README.md``):
 
 * ``bed20k`` / ``bed50k``: a settled bed of 20,000 / 50,000 spheres (radius 1.5-3.0 mm in LIGGGHTS' 6 equal-number
   bins) in a 0.30 x 0.20 m steel bin, 2000 steps. dem-run: EDEM Hertz-Mindlin + JKR + rolling friction (Table 3);
-  LIGGGHTS: hertz + history + sjkr + cdt with the pull-off-matched k of ``shared/peers/REPORT.md``.
+  LIGGGHTS: hertz + history + sjkr + cdt with the pull-off-matched k of ``benchmarks/peers/README.md``.
 * ``bed20k-plain``: the same bed, Hertz-Mindlin only (no cohesion, no rolling friction) in both codes.
 * ``clumps7k``: 7000 rigid rods of three spheres (r = 2 mm, 2 mm apart) settling from their insertion, 4000 steps.
 * ``tiny``: 600 spheres for tests (no peer deck: dem-run only).
@@ -75,7 +75,7 @@ class Scene:
     rolling_model: str = "edem"  # EngineConfig.rolling
     bed: str | None = None  # the bed (scene name) it loads; None: its own
     peer: str | None = "liggghts"
-    settle_steps: int = 12000  # LIGGGHTS: 4000 + 8000 as in shared/peers/run.sh; also the dem-run fallback
+    settle_steps: int = 12000  # LIGGGHTS: 4000 + 8000 as in the peers' settle runs; also the dem-run fallback
     fill: float = 0.30
 
     @property

@@ -4,7 +4,7 @@ A template is a rigid arrangement of component spheres in units of the component
 from the centre of mass, expressed in the principal frame, and ``radii`` (k,). A body of template T and scale r
 (its component radius in metres) has mass ``rho * T.volume * r**3`` and principal inertia
 ``rho * T.inertia * r**5``. The volume and inertia are those of the *union* of the spheres (overlaps counted
-once, PHYSICS.md "Particles"), computed by exact chord integration along z on a fine (x, y) midpoint grid: the
+once, docs/physics.md §9), computed by exact chord integration along z on a fine (x, y) midpoint grid: the
 chord of the union through each column is the union of the spheres' chords, so only the 2-D quadrature is
 approximate (relative error ~1e-5 at the default resolution, far inside V18's 0.2 %).
 """
@@ -18,7 +18,7 @@ import numpy as np
 
 from beakplanter.errors import InputError
 
-#: PHYSICS.md templates: single; double = two equal spheres 1.0 r apart; triple = triangle of side 1.0 r
+#: docs/physics.md §9 templates: single; double = two equal spheres 1.0 r apart; triple = triangle of side 1.0 r
 TEMPLATE_NAMES = ("single", "double", "triple")
 
 
@@ -124,7 +124,7 @@ def make_template(name: str, centres, radii, n_grid: int = 1200) -> Template:
 
 @functools.cache
 def template(name: str) -> Template:
-    """The named template of PHYSICS.md: ``single``, ``double`` (1.0 r apart) or ``triple`` (triangle of side 1.0 r)."""
+    """The named template of docs/physics.md §9: ``single``, ``double`` (1.0 r apart), ``triple`` (side 1.0 r)."""
     if name == "single":
         return Template("single", np.zeros((1, 3)), np.ones(1), 4.0 / 3.0 * np.pi, np.full(3, 8.0 * np.pi / 15.0))
     if name == "double":

@@ -1,7 +1,7 @@
 """The DEM engine: rigid multi-sphere clumps, kinematic planes and triangle meshes, EDEM Hertz–Mindlin + JKR.
 
 This is the public, array-in/array-out API the scene runner (``dem_run.run``) drives. SI units throughout
-(m, kg, s, N). The equations are those of ``shared/PHYSICS.md`` as documented in ``docs/dem_engine.md``; the
+(m, kg, s, N). The equations are those of ``docs/physics.md`` (API: ``docs/dem_engine.md``); the
 numerical work happens in the ``@njit`` kernels of ``dem_run.kernels``; this module validates input, lays the
 state out as struct-of-arrays, and calls one kernel that runs many steps.
 
@@ -59,7 +59,7 @@ _OK, _NAN, _OVERLAP, _ESCAPE, _ENERGY, _OVERFLOW_PAIRS, _OVERFLOW_MESH = 0, 1, 2
 
 
 def rayleigh_step(radius: float, density: float, shear_modulus: float, poisson: float) -> float:
-    """EDEM's Rayleigh time step T_R = pi R sqrt(rho/G) / (0.1631 nu + 0.8766) [s] (PHYSICS.md)."""
+    """EDEM's Rayleigh time step T_R = pi R sqrt(rho/G) / (0.1631 nu + 0.8766) [s] (docs/physics.md §10)."""
     return math.pi * radius * math.sqrt(density / shear_modulus) / (0.1631 * poisson + 0.8766)
 
 

@@ -20,7 +20,7 @@ METRICS_SCHEMA = "dem_run.metrics/1"
 class Metrics:
     """The response figures of one penetration run (``dem_run.metrics/1``).
 
-    ``adhered_mass_g`` holds the three adhesion definitions of PHYSICS.md: ``contact`` (default response),
+    ``adhered_mass_g`` holds the three adhesion definitions of docs/physics.md §15: ``contact`` (default response),
     ``layer`` and ``cluster``. ``run_id`` is the DOE run this simulation belongs to (None when not part of a
     design). Everything else the run reports is kept in ``extra``.
     """

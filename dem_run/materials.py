@@ -1,13 +1,13 @@
 """Materials and pair interactions (the paper's Table 3) and the quantities derived from them.
 
 The paper gives shear moduli, so Young's modulus is derived: E = 2G(1+ν). Equivalent moduli follow
-PHYSICS.md: 1/E* = Σ(1−ν²)/E, 1/G* = Σ(2−ν)/G. The damping coefficient β = ln e / √(ln²e + π²) is the one
+docs/physics.md §2: 1/E* = Σ(1−ν²)/E, 1/G* = Σ(2−ν)/G. The damping coefficient β = ln e / √(ln²e + π²) is the one
 the EDEM Hertz–Mindlin damping uses (negative for e < 1, zero for e = 1).
 
 The Rayleigh step is EDEM's: T_R = πR√(ρ/G)/(0.1631ν + 0.8766), evaluated for the smallest component-sphere
 radius (EDEM uses component radii for multi-sphere particles) and the softest material that has particles.
 
-Coarse-graining (research/dem-physics.md §4.1): particles scaled by s keep ρ and E; the surface energy is
+Coarse-graining (docs/physics.md §2): particles scaled by s keep ρ and E; the surface energy is
 scaled γ·s so that the cohesive strength (∝ F_c/R² with F_c ∝ γR) stays the same. :func:`coarse_grain`
 returns the interactions with that scaling applied.
 """
@@ -128,7 +128,7 @@ def time_step(radius: float, material: Material, dt_fraction: float, max_fractio
     """dt = ``dt_fraction`` × T_R for the smallest component radius; refuses fractions above ``max_fraction``.
 
     A fraction above 1 T_R is past the single-contact stability bound of semi-implicit Euler for the
-    overlaps a bed sees (research/dem-physics.md §4.4: 1.04 T_R at δ/r = 0.1), so it is refused unless a
+    overlaps a bed sees (docs/physics.md §10: 1.04 T_R at δ/r = 0.1), so it is refused unless a
     caller (the stability study) raises ``max_fraction``.
     """
     if not (math.isfinite(dt_fraction) and dt_fraction > 0):
@@ -141,7 +141,7 @@ def time_step(radius: float, material: Material, dt_fraction: float, max_fractio
 
 
 def coarse_grain(interactions: list[Interaction], scale: float) -> list[Interaction]:
-    """Interactions for particles scaled by ``scale`` (γ·s, research/dem-physics.md §4.1; e, μ, μ_r unchanged)."""
+    """Interactions for particles scaled by ``scale`` (γ·s, docs/physics.md §2; e, μ, μ_r unchanged)."""
     _check_positive(scale, "particles.coarse_grain")
     return [replace(it, surface_energy=it.surface_energy * scale) for it in interactions]
 

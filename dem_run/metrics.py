@@ -4,8 +4,8 @@
   model. Peak = its maximum during the downward stroke; ``peak_resistance_smoothed_N`` is the peak after a
   centred moving average over ``penetration.moving_average_mm`` of tip travel.
 * Depth: bed surface (median of the column tops, ``dem_run.bed.surface_height``) minus tip height.
-* Adhered mass: the three definitions of PHYSICS.md, found at the end of the run (``/adhesion``), × 2 for a half
-  model; ``contact`` is the response.
+* Adhered mass: the three definitions of docs/physics.md §15, found at the end of the run (``/adhesion``), × 2
+  for a half model; ``contact`` is the response.
 * Energy: work done by the planter on the soil, Σ −F·Δx over the samples of the whole stroke.
 * Cost: ``wall_time_s`` is the whole stroke; ``compute_time_s`` and the rates leave out the first chunk, which
   carries the numba compile or cache load (seconds to minutes) rather than simulation.

@@ -1,17 +1,17 @@
-"""``dem-run penetrate``: the planter stroke of PHYSICS.md into a prepared bed, with the planter as a kinematic mesh.
+"""``dem-run penetrate``: the planter stroke (docs/physics.md §14) into a prepared bed, the planter a kinematic mesh.
 
 The planter STL (millimetres, tip at the origin, body along +z; the cross-stage contract) is placed with its tip
 ``penetration.start_gap_mm`` above the bed surface, moved down at ``speed_m_s`` to ``depth_mm`` below the surface,
 held for ``dwell_s``, withdrawn at the same speed to ``withdraw_above_mm`` above the original surface and held for
 ``hold_s``. Forces, torque and position of the planter are sampled every ``output.force_interval_steps``.
 
-At the end the adhered soil is found three ways (PHYSICS.md): ``contact`` (bodies within the JKR range of the
+At the end the adhered soil is found three ways (docs/physics.md §15): ``contact`` (bodies within the JKR range of the
 planter), ``layer`` (within one mean particle diameter, or ``layer_mm``) and ``cluster`` (everything connected to
 the ``contact`` set through particle contacts). Ids and masses go to ``/adhesion`` for ``dem-run metrics``.
 
 Replicates: the planter is shifted sideways by a random offset of up to ``offset_max_mm`` (one mean particle
 diameter by default) drawn from an RNG seeded by ``--seed`` and ``--run-id``: the same bed, a different realisation,
-much cheaper than a new bed (PHYSICS.md step 5). This happens whenever a run id is given (the DOE runs: all share
+much cheaper than a new bed (docs/physics.md §14). This happens whenever a run id is given (the DOE runs: all share
 one bed and one seed, and the BBD centre points still differ) or ``--offset-seed`` is given; ``--no-offset`` keeps
 the planter centred.
 """

@@ -6,10 +6,10 @@ range; an unknown key or a value out of range is refused with a message naming t
 ``interactions[soil,steel].restitution``). A preset name (``paper``, ``default``, ``test``) is accepted wherever a
 scene file is: :func:`load` resolves it to ``dem_run/presets/<name>.toml``.
 
-Particle sizes: ``size_basis = "component"`` (default, PHYSICS.md) reads ``size_min_mm``/``size_max_mm`` as the
+Particle sizes: ``size_basis = "component"`` (default, docs/physics.md §9) reads ``size_min_mm``/``size_max_mm`` as the
 range of the component-sphere *radius*; ``"diameter"`` reads them as diameters (r = size/2). The radius is drawn
 uniformly in that range, then multiplied by ``coarse_grain`` (s), which also multiplies every surface energy
-(γ·s, research/dem-physics.md §4.1) and hence the time step (dt ∝ s).
+(γ·s, docs/physics.md §2) and hence the time step (dt ∝ s).
 """
 
 from __future__ import annotations
@@ -192,7 +192,7 @@ class Scene:
         return mt.pair_arrays(mats, self.effective_interactions() + list(extra_interactions))
 
     def rayleigh(self) -> mt.RayleighReport:
-        """dt from the smallest component radius of the particle material (PHYSICS.md)."""
+        """dt from the smallest component radius of the particle material (docs/physics.md §10)."""
         r_min = self.particles.radius_range_m[0]
         return mt.time_step(r_min, self.material(self.particles.material), self.solver.dt_fraction,
                             self.solver.max_dt_fraction)

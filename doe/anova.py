@@ -1,6 +1,6 @@
 """Least-squares response-surface models with Design-Expert's ANOVA.
 
-Conventions (each checked against the paper's Table 8 and eqs. 3-4 in the tests; research/doe.md):
+Conventions (each checked against the paper's Table 8 and eqs. 3-4 in the tests; docs/doe.md):
 
 - the model is fitted in coded units (-1..+1); terms are named ``a2``, ``a2:c2``, ``a2^2``, ``Intercept``;
 - per-term sums of squares are Type III (partial): SSE(model without the term) - SSE(full model), which is

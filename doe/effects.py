@@ -1,6 +1,6 @@
 """Main effects of a two-level screening design (Table 5) and the factor selection for the next design.
 
-Conventions that reproduce the paper's Table 5 (research/doe.md):
+Conventions that reproduce the paper's Table 5 (docs/doe.md):
 
 - effect = mean(y at +1) - mean(y at -1);
 - contribution % = effect^2 / sum(effect^2 over the design's factors) x 100 (= SS_factor / sum SS_factors):

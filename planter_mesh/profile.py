@@ -4,7 +4,7 @@ The planter frame (contract shared with dem-run): millimetres, tip at the origin
 rim at ``height_mm``; x is across the valve split plane (half-width ``width_x_mm / 2``), y along the hinge
 (half-width ``width_y_mm / 2``). Every horizontal section is an ellipse with semi-axes X(z), Y(z).
 
-Profile mapping (research/geometry.md §3, followed as proposed):
+Profile mapping (docs/planter_mesh.md "Profile mapping"):
 
 - zeta = z / bill_length is the beak's normalised tip-to-base coordinate x*;
 - r(zeta) = (f(zeta) - f(0)) / (f_peak - f(0)) up to the peak of f on [0, 1] (so the tip closes exactly and

@@ -1,4 +1,4 @@
-"""Validation cases V1-V17 and V20 of research/dem-validation-cases.md, run through the engine.
+"""Validation cases V1-V17 and V20 of docs/physics.md §16, run through the engine.
 
 Impacts are stepped one step per call while in contact so that the peak force, peak overlap and contact duration
 are sampled every step. Slow variants (finer dt, more cases) are marked ``slow``; each has a fast variant.

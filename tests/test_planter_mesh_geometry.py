@@ -1,8 +1,8 @@
 """planter-mesh geometry: closed meshes, volumes, bounding box, valves, wall thickness, plug seat, resolution.
 
 The reference quantities here are computed independently of planter_mesh: the profile mapping of
-research/geometry.md §3 is re-implemented below, the conical shell's cavity is integrated from its rulings, the wall is
-measured by brute-force search over the exact outer surface and the plug is lowered step by step.
+docs/planter_mesh.md ("Profile mapping") is re-implemented below, the conical shell's cavity is integrated from its
+rulings, the wall is measured by brute-force search over the exact outer surface and the plug is lowered step by step.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from planter_mesh.mesh import Resolution, make_planter
 from planter_mesh.profile import Geometry, Profile, analyse
 
 # The paper's Table 1 (term 1 = base-side rise) and its optimum: a2, b2, c2 at the desirability corner
-# (research/doe.md), a1, b1, c1 fixed at the centre of Table 2.
+# (docs/optimize.md), a1, b1, c1 fixed at the centre of Table 2.
 DESIGNS = {
     "S1": (0.9851, 0.9078, 0.4116, 0.30348, 0.2880, 0.1851),
     "S2": (0.9894, 0.9900, 0.3577, 0.3574, 0.3532, 0.1847),

@@ -5,7 +5,7 @@ Usage (the Makefile calls it):
     python workflow/report.py headline BUILD_DIR/verify.json
 
 Every number in our columns is read from this run's files through the stages' own readers; the "paper" columns
-are the values printed in paper/000_fb58c28e78d9a363.txt, quoted for comparison only. A missing input is an
+are the values printed in the paper, quoted for comparison only. A missing input is an
 error (exit 1), never a placeholder.
 """
 
@@ -97,7 +97,8 @@ def build_report(b: Path, preset: str, seed: int) -> str:
     lines: list[str] = [f"# beakplanter workflow report — preset `{preset}`, seed {seed}", ""]
     lines += [f"Made by beakplanter {__version__} on {_dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat()} "
               f"from the files in `{b}`. Our columns come from this run; the paper columns quote "
-              f"`paper/000_fb58c28e78d9a363.txt` for comparison. Differences are expected: the soil bin, particle "
+              f"the paper (\"Optimal design and simulation-based validation of a tobacco planter based on multiple "
+              f"bird-beak characteristic curves\") for comparison. Differences are expected: the soil bin, particle "
               f"count, speed and depth of the paper are partly unknown, and the `{preset}` preset is a measured "
               f"trade of accuracy for speed (see docs/dem_run.md).", ""]
 

@@ -3,7 +3,7 @@
 Scalar ``@njit`` functions only; model ids: 0 = "edem-jkr", 1 = "hertz-mindlin", 2 = "jkr-hysteretic";
 friction limits: 0 = "edem", 1 = "thornton", 2 = "hertz" (the names live in ``dem_run.engine``).
 
-Normal law (PHYSICS.md): contact radius a on the stable (largest) branch of delta = a^2/R - sqrt(4 pi gamma a/E),
+Normal law (docs/physics.md §3): contact radius a on the stable branch of delta = a^2/R - sqrt(4 pi gamma a/E),
 F = 4 E a^3/(3 R) - 4 sqrt(pi gamma E a^3); gamma = 0 is Hertz (a = sqrt(R delta)). The root is found by Halley's
 iteration (Newton's where Halley's would jump far) warm-started from the previous step's a: delta(a) is convex, so
 Newton from any point right of the root decreases monotonically to it, and one step from a point left of it (but on

@@ -1,7 +1,7 @@
 """Sphere–triangle geometry: closest point with its Voronoi region, and the de-duplication rule.
 
 Region codes of ``closest_point``: 0 = face interior, 1/2/3 = edge (v0v1, v1v2, v2v0), 4/5/6 = vertex v0/v1/v2.
-A sphere's contact with triangle t is kept when (PHYSICS.md "Geometry": a sphere touching two facets of a flat
+A sphere's contact with triangle t is kept when (docs/physics.md §7: a sphere touching two facets of a flat
 surface feels one contact):
 * the closest point is on t's face; or
 * it is on an edge and the triangle across that edge has the same closest point (the point is a local minimum of

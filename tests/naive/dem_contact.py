@@ -1,6 +1,6 @@
 """Slow, obvious references for the dem-run contact kernels (pure Python/numpy, no numba).
 
-Written from PHYSICS.md directly, without sharing code with ``dem_run.kernels``: bisection for the JKR contact
+Written from docs/physics.md §3-§5, without sharing code with ``dem_run.kernels``: bisection for the JKR contact
 radius, vector algebra for the tangential spring, O(N^2) loops over all pairs, closest point on a triangle by
 projection and clamping onto the edges.
 """
@@ -44,7 +44,7 @@ def jkr_radius_bisect(delta, R, E, g, tol=1e-15):
 
 
 def normal_ref(model, delta, R, E, g, touched):
-    """(active, a, F_el, F_rep, touched) as PHYSICS.md states it."""
+    """(active, a, F_el, F_rep, touched) as docs/physics.md §3 states it."""
     if model == 1 or g <= 0:
         if delta <= 0:
             return False, 0.0, 0.0, 0.0, 0

@@ -7,7 +7,7 @@ an asymmetric mandible (m = 0.8), roll 70° and 80°.
 
 Per photo, against ``expected_fit`` (the gauss2 fit of the exact normalised curve): median and max
 |Δparameter| over a1..c2, max |f_fit - f_expected| on [0, 1] ("curve error"), tip/base error [px], axis
-error [°]. Targets (issue 3): median parameter error <= 0.01 and curve error <= 0.02. Both the default
+error [°]. Targets: median parameter error <= 0.01 and curve error <= 0.02. Both the default
 pipeline and the plain one (no sub-pixel edge, no tip repair) run on every photo.
 
     .venv/bin/python benchmarks/beakfit_accuracy.py [--quick] [-o benchmarks/out/beakfit_accuracy.png]

@@ -1,6 +1,6 @@
-"""dem-run vs LIGGGHTS, side by side on the same beds (issue 10): throughput, peak memory, JIT, profile.
+"""dem-run vs LIGGGHTS, side by side on the same beds: throughput, peak memory, JIT, profile.
 
-    .venv/bin/python benchmarks/dem_bench.py --all            # everything the lead runs on a quiet machine
+    .venv/bin/python benchmarks/dem_bench.py --all            # everything, on a quiet machine
     .venv/bin/python benchmarks/dem_bench.py --scene bed20k --repeats 1 --steps 200   # a quick look
 
 For each scene (bed20k, bed50k, bed20k-plain, clumps7k) and each repeat, back to back: dem-run with 1 and 2

@@ -1,4 +1,4 @@
-"""Fidelity study of the soil-bin experiment (issue 6): how much model the penetration scene needs.
+"""Fidelity study of the soil-bin experiment: how much model the penetration scene needs.
 
 Runs configurations one choice at a time around a base scene and, on the conventional planter and the biomimetic
 design of the issue (a2, b2, c2 = 0.3048, 0.3532, 0.1861, the design-box corner nearest the paper's optimum

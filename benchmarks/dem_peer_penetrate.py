@@ -16,7 +16,7 @@ Pairs:
 
 * ``plain``: dem-run ``hertz-mindlin`` (γ = 0) against LIGGGHTS ``cohesion off``: the closest like-for-like.
 * ``cohesive``: dem-run EDEM JKR (γ_ss = 4.982, γ_sw = 2.027 J/m², pull-off 3πγR*) against LIGGGHTS ``sjkr`` with
-  k chosen so that its largest attraction equals that pull-off (REPORT.md §3, c = 3: k_ss = 220,719, k_sw =
+  k chosen so that its largest attraction equals that pull-off (the peers' mapping with c = 3: k_ss = 220,719, k_sw =
   206,060 J/m³). SJKR attracts only while overlapping (no neck, no tension at δ < 0, no hysteresis) and k really
   depends on R* (matched at the mean radius): only the maximum attraction is the same.
 
@@ -60,7 +60,7 @@ SAMPLE = 10  # steps between force samples (LIGGGHTS: fix print 10)
 #: deforming, not an instability, and LIGGGHTS has no such stop, so the watch sits higher here than in the bench
 WATCH_OVERLAP = 0.6
 #: SJKR energy densities [J/m^3] whose largest attraction equals the EDEM-JKR pull-off 3 pi gamma R* at the mean
-#: radius (REPORT.md section 3, c = 3), so the cohesive pair has the same pull-off in both codes
+#: radius (the peers' mapping with c = 3), so the cohesive pair has the same pull-off in both codes
 K_SS, K_SW = 220719.0, 206060.0
 
 DOWN_DECK = """# written by benchmarks/dem_peer_penetrate.py: the peers' penetrate.in, downward stroke only
@@ -149,7 +149,7 @@ def settled_bed(work: Path) -> tuple[Path, Path, float, dict]:
 
 
 def binned(depth_m: np.ndarray, force: np.ndarray, edges_mm=(5, 10, 25, 30, 45, 50, 65, 70)) -> dict:
-    """Mean force in the 5 mm bins around 10, 30, 50 and 65-70 mm (REPORT.md's table)."""
+    """Mean force in the 5 mm bins around 10, 30, 50 and 65-70 mm (the peers' table)."""
     d = depth_m * 1e3
     out = {}
     for lo, hi in zip(edges_mm[::2], edges_mm[1::2], strict=True):

@@ -1,4 +1,4 @@
-"""dem-run throughput against particle count (5k-200k) and against threads, as a PNG (issue 10).
+"""dem-run throughput against particle count (5k-200k) and against threads, as a PNG.
 
     .venv/bin/python benchmarks/dem_scaling.py                  # 5k..200k at 1 and 2 threads, chart + JSON
     .venv/bin/python benchmarks/dem_scaling.py --sizes 5000,20000 --budget 2e6   # quick look

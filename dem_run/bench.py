@@ -742,7 +742,7 @@ def profile_engine(eng, steps: int) -> dict:
     kick + drift, sphere positions + angular velocities, stability watch), timing each in wall and CPU seconds;
     then splits the force pass into sphere pairs / walls / the rest by re-running it with the pair list or the
     planes removed, and prices JKR against Hertz-Mindlin. Kernel arguments are matched by name, but the sequence of
-    calls mirrors D1's private functions and must follow them if the step loop changes.
+    calls mirrors the step loop's private functions and must follow them if the step loop changes.
     """
     import inspect
 

@@ -19,7 +19,7 @@ the cavity, which the plug check reports.
 The cavity is the inward normal offset of the outer surface by the wall thickness t: each outer point
 moves by t along its unit normal, and where two smooth parts of the outer surface overlap after the move
 (a kink such as the cone-to-collar corner) the point nearer the axis is kept, which is the erosion of the
-body by a ball of radius t. The cavity sections are therefore not ellipses (geometry.md §3 used ellipses
+body by a ball of radius t. The cavity sections are therefore not ellipses (ellipses
 with offset semi-axes, which are only exact in the principal planes and thin the wall by up to 0.08 mm for
 eccentric sections). In the principal planes the offset is the meridian offset of X(z) and of Y(z)
 (:func:`_offset_branch`), used for the ring spacing, the floor and the plug. Near the tip, where the body is
@@ -63,7 +63,7 @@ class GeometryError(InputError):
 
 @dataclass(frozen=True)
 class Geometry:
-    """Planter dimensions (mm) and material; the defaults are the paper's (geometry.md §3 for the bill length)."""
+    """Planter dimensions (mm) and material; the defaults are the paper's (docs/planter_mesh.md: the bill length)."""
 
     width_x_mm: float = 110.0
     width_y_mm: float = 100.0

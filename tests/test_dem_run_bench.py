@@ -1,4 +1,4 @@
-"""dem-run bench: the JSON of issue 10, the LIGGGHTS dump -> Engine converters, the peer-less path.
+"""dem-run bench: its JSON record, the LIGGGHTS dump -> Engine converters, the peer-less path.
 
 No timings are asserted: only shapes, conversions and the behaviour without LIGGGHTS.
 """

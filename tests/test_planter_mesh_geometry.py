@@ -43,7 +43,7 @@ def planter(name: str, res: Resolution | None = None):
 
 
 def ref_halfwidth(name: str, z: np.ndarray) -> np.ndarray:
-    """Normalised outer half-width R(z), written from the geometry.md formula, not from planter_mesh."""
+    """Normalised outer half-width R(z), written from the docs/planter_mesh.md formula, not from planter_mesh."""
     z = np.asarray(z, float)
     hb = GEOM.bill_length_mm
     if name == "conventional":
@@ -149,7 +149,7 @@ def test_conventional_volume_matches_the_analytic_conical_shell():
 
 
 def test_optimum_mass_is_the_papers_676_g():
-    # The paper's CAD model: 0.676 kg. The default bill length (238 mm) was chosen for that (geometry.md §3).
+    # The paper's CAD model: 0.676 kg. The default bill length (238 mm) was chosen for that (docs/planter_mesh.md).
     assert planter("optimum").mass_kg == pytest.approx(0.676, rel=0.01)
 
 
@@ -221,7 +221,7 @@ def test_plug_seat_conventional_is_analytic():
 
 @pytest.mark.parametrize("name,bottom", [("S2", 97.3), ("S4", 64.4)])
 def test_dip_profiles_make_a_waist_that_holds_the_plug_up(name, bottom):
-    # geometry.md §3: S2 stops the plug at z 97-137 mm, S4 at 64-104 mm.
+    # docs/planter_mesh.md: S2 stops the plug at z 97-137 mm, S4 at 64-104 mm.
     s = analyse(_profile(name), GEOM)
     assert s.plug.blocked_by_waist
     assert s.plug.waist_half_width_mm < 15

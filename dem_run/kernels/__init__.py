@@ -18,7 +18,7 @@ trajectory; docs/dem_performance.md).
 
 Threading layer: numba prefers TBB when a libtbb is on the system (Debian's LIGGGHTS package pulls one in).
 With oneTBB 2021–2022, a process whose run was interrupted (Ctrl-C, SIGTERM) then hangs for ever in
-``tbb::finalize`` at interpreter exit (numba issue 10556; reproduced here: `dem-run bed default --threads 2`,
+``tbb::finalize`` at interpreter exit (numba/numba#10556; reproduced here: `dem-run bed default --threads 2`,
 SIGTERM, the process printed its error and spun), which would leave a batch job or a killed ``make`` hanging.
 So, unless the user chose a layer (``NUMBA_THREADING_LAYER`` / ``NUMBA_THREADING_LAYER_PRIORITY``), the kernels
 ask for OpenMP first, then numba's own workqueue, and TBB last; the same interrupted run then exits in ~3 s.

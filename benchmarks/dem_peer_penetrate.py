@@ -1,9 +1,9 @@
-"""dem-run against LIGGGHTS on the same cone-penetration scene (issue 6, cross-checks).
+"""dem-run against LIGGGHTS on the same cone-penetration scene (a cross-check of the two codes).
 
-The scene of ``shared/peers/REPORT.md`` §6: the 100 mm x 100 mm cone (``shared/peers/meshes/cone_d100_h100.stl``,
+The peers' reference penetration: the 100 mm x 100 mm cone (``benchmarks/peers/meshes/cone_d100_h100.stl``,
 tip down) pushed at 0.1 m/s from 5 mm above the surface to 70 mm below it, into the ``pen20k`` bed (20,000
 spheres, r in 6 bins of 1.625-2.875 mm, 140 x 140 mm steel box), dt = 6.47855e-5 s. Only the downward stroke is
-run: the peak is at full depth (REPORT.md: 21.7 N at 69.7 mm) and the withdrawal would triple the cost.
+run: the peak is at full depth (LIGGGHTS: 21.7 N at 69.7 mm) and the withdrawal would triple the cost.
 
 Same bed: LIGGGHTS settles ``pen20k`` once (``benchmarks/peers/liggghts/settle.in`` through
 ``dem_run.bench.settle_with_liggghts``, cached); its restart starts the LIGGGHTS stroke and its dump (positions,
@@ -16,7 +16,7 @@ Pairs:
 
 * ``plain``: dem-run ``hertz-mindlin`` (γ = 0) against LIGGGHTS ``cohesion off``: the closest like-for-like.
 * ``cohesive``: dem-run EDEM JKR (γ_ss = 4.982, γ_sw = 2.027 J/m², pull-off 3πγR*) against LIGGGHTS ``sjkr`` with
-  k chosen so that its largest attraction equals that pull-off (REPORT.md §3, c = 3: k_ss = 220,719, k_sw =
+  k chosen so that its largest attraction equals that pull-off (the peers' mapping with c = 3: k_ss = 220,719, k_sw =
   206,060 J/m³). SJKR attracts only while overlapping (no neck, no tension at δ < 0, no hysteresis) and k really
   depends on R* (matched at the mean radius): only the maximum attraction is the same.
 
@@ -44,9 +44,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-CONE = Path(os.environ.get("DEM_PEER_CONE", ROOT.parent / "shared" / "peers" / "meshes" / "cone_d100_h100.stl"))
-if not CONE.exists():
-    CONE = Path("/work/shared/peers/meshes/cone_d100_h100.stl")
+CONE = Path(os.environ.get("DEM_PEER_CONE", ROOT / "benchmarks" / "peers" / "meshes" / "cone_d100_h100.stl"))
 OUT_JSON = ROOT / "benchmarks" / "out" / "dem_peer_penetrate.json"
 OUT_PNG = ROOT / "benchmarks" / "dem_peer_penetrate.png"
 SCHEMA = "benchmarks.dem_peer_penetrate/1"
@@ -62,10 +60,10 @@ SAMPLE = 10  # steps between force samples (LIGGGHTS: fix print 10)
 #: deforming, not an instability, and LIGGGHTS has no such stop, so the watch sits higher here than in the bench
 WATCH_OVERLAP = 0.6
 #: SJKR energy densities [J/m^3] whose largest attraction equals the EDEM-JKR pull-off 3 pi gamma R* at the mean
-#: radius (REPORT.md section 3, c = 3), so the cohesive pair has the same pull-off in both codes
+#: radius (the peers' mapping with c = 3), so the cohesive pair has the same pull-off in both codes
 K_SS, K_SW = 220719.0, 206060.0
 
-DOWN_DECK = """# written by benchmarks/dem_peer_penetrate.py: shared/peers/liggghts/penetrate.in, downward stroke only
+DOWN_DECK = """# written by benchmarks/dem_peer_penetrate.py: the peers' penetrate.in, downward stroke only
 atom_style    granular
 atom_modify   map array
 boundary      f f f
@@ -151,7 +149,7 @@ def settled_bed(work: Path) -> tuple[Path, Path, float, dict]:
 
 
 def binned(depth_m: np.ndarray, force: np.ndarray, edges_mm=(5, 10, 25, 30, 45, 50, 65, 70)) -> dict:
-    """Mean force in the 5 mm bins around 10, 30, 50 and 65-70 mm (REPORT.md's table)."""
+    """Mean force in the 5 mm bins around 10, 30, 50 and 65-70 mm (the peers' table)."""
     d = depth_m * 1e3
     out = {}
     for lo, hi in zip(edges_mm[::2], edges_mm[1::2], strict=True):

@@ -4,7 +4,7 @@ The planter frame (contract shared with dem-run): millimetres, tip at the origin
 rim at ``height_mm``; x is across the valve split plane (half-width ``width_x_mm / 2``), y along the hinge
 (half-width ``width_y_mm / 2``). Every horizontal section is an ellipse with semi-axes X(z), Y(z).
 
-Profile mapping (research/geometry.md §3, followed as proposed):
+Profile mapping (docs/planter_mesh.md "Profile mapping"):
 
 - zeta = z / bill_length is the beak's normalised tip-to-base coordinate x*;
 - r(zeta) = (f(zeta) - f(0)) / (f_peak - f(0)) up to the peak of f on [0, 1] (so the tip closes exactly and
@@ -19,7 +19,7 @@ the cavity, which the plug check reports.
 The cavity is the inward normal offset of the outer surface by the wall thickness t: each outer point
 moves by t along its unit normal, and where two smooth parts of the outer surface overlap after the move
 (a kink such as the cone-to-collar corner) the point nearer the axis is kept, which is the erosion of the
-body by a ball of radius t. The cavity sections are therefore not ellipses (geometry.md §3 used ellipses
+body by a ball of radius t. The cavity sections are therefore not ellipses (ellipses
 with offset semi-axes, which are only exact in the principal planes and thin the wall by up to 0.08 mm for
 eccentric sections). In the principal planes the offset is the meridian offset of X(z) and of Y(z)
 (:func:`_offset_branch`), used for the ring spacing, the floor and the plug. Near the tip, where the body is
@@ -63,7 +63,7 @@ class GeometryError(InputError):
 
 @dataclass(frozen=True)
 class Geometry:
-    """Planter dimensions (mm) and material; the defaults are the paper's (geometry.md §3 for the bill length)."""
+    """Planter dimensions (mm) and material; the defaults are the paper's (docs/planter_mesh.md: the bill length)."""
 
     width_x_mm: float = 110.0
     width_y_mm: float = 100.0

@@ -1,7 +1,7 @@
 """Interleaved A/B of dem-run kernel variants on a bench scene (default the settled 20k bed): CPU ms per step.
 
     .venv/bin/python benchmarks/dem_kernel_ab.py TREE_A TREE_B [--rounds 3] [--steps 100] [--reps 6] [--threads N]
-        [--scene bed20k-plain] [--spheres 200000]
+        [--scene bed20k-plain] [--spheres 200000] [--cone]
 
 Each TREE is a directory holding a ``dem_run/`` package (e.g. a copy of this checkout with other kernel files);
 every round runs each tree once in a fresh process (A, B, A, B, ...), each repeat timing ``eng.run(steps)`` by
@@ -36,7 +36,10 @@ if int(sys.argv[5]) > 0:
     import dataclasses
     bed = bench.scaled_bed(bed, int(sys.argv[5]))
     sc = dataclasses.replace(sc, name=f"{sc.name}-{bed.n_spheres}", count=bed.n_spheres, box=bed.box)
-eng = bench.make_engine(sc, bed, threads)
+meshes = ()
+if int(sys.argv[6]):
+    bed, meshes = bench.with_cone(bed)
+eng = bench.make_engine(sc, bed, threads, meshes=meshes)
 eng.run(21)
 steps, reps = int(sys.argv[1]), int(sys.argv[2])
 clock = time.process_time if threads == 1 else time.perf_counter
@@ -50,12 +53,13 @@ print(json.dumps(out))
 """
 
 
-def run_tree(tree: Path, steps: int, reps: int, threads: int = 1, scene: str = "bed20k", spheres: int = 0) -> dict:
+def run_tree(tree: Path, steps: int, reps: int, threads: int = 1, scene: str = "bed20k", spheres: int = 0,
+             cone: bool = False) -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree), DEM_BENCH_WORK=os.environ.get("DEM_BENCH_WORK",
                                                                           str(ROOT / "build" / "dem_bench")),
                DEM_BENCH_PEERS=os.environ.get("DEM_BENCH_PEERS", str(ROOT / "benchmarks" / "peers")))
     env.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
-    argv = [sys.executable, "-c", CHILD, str(steps), str(reps), str(threads), scene, str(spheres)]
+    argv = [sys.executable, "-c", CHILD, str(steps), str(reps), str(threads), scene, str(spheres), str(int(cone))]
     out = subprocess.run(argv, cwd=tree, env=env, capture_output=True, text=True, check=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
@@ -70,11 +74,13 @@ def main(argv=None) -> int:
     ap.add_argument("--scene", default="bed20k", help="a bench scene (dem-run bench --help lists them)")
     ap.add_argument("--spheres", type=int, default=0,
                     help="cut or tile the scene's bed to about this many spheres (bench.scaled_bed; 0: as is)")
+    ap.add_argument("--cone", action="store_true",
+                    help="with the peers' cone mesh pushed into the bed (bench.with_cone): the mesh pass included")
     a = ap.parse_args(argv)
     best = {str(t): [] for t in a.trees}
     for r in range(a.rounds):
         for t in a.trees:
-            res = run_tree(t.resolve(), a.steps, a.reps, a.threads, a.scene, a.spheres)
+            res = run_tree(t.resolve(), a.steps, a.reps, a.threads, a.scene, a.spheres, a.cone)
             best[str(t)].append(min(res["ms"]))
             unit = "CPU" if a.threads == 1 else "wall"
             print(f"round {r + 1} {t} [{res['digest']}, {res.get('layer')}]: ms {unit}/step "

@@ -231,8 +231,12 @@ def _velocity_field(d: Path, m: Metrics, fd: ForceDepth, data: h5md.RunData, plt
 
     with h5py.File(data.path, "r") as f:
         ftimes = f["particles/soil/position/time"][()]
-    t_peak = float(fd.time_s[fd.descending][int(np.argmax(fd.resistance_N[fd.descending]))])
-    k = int(np.argmin(np.abs(ftimes - t_peak))) if with_frames else -1
+    t_show = float(fd.time_s[fd.descending][int(np.argmax(fd.resistance_N[fd.descending]))])
+    valves = data.parameters.get("valves")
+    opened = bool(valves) and valves["mode"] != "closed"
+    if opened:  # the bill at its widest opening, the valves drawn turned
+        t_show = float(data.parameters["stroke"]["t_valves_opened"])
+    k = int(np.argmin(np.abs(ftimes - t_show))) if with_frames else -1
     fr = data.frame(k)
     place = np.asarray(data.parameters.get("planter_place_m", [0, 0, 0]))
     slab = _mean_diameter(data.scene)
@@ -247,12 +251,15 @@ def _velocity_field(d: Path, m: Metrics, fd: ForceDepth, data: h5md.RunData, plt
     q = ax.quiver(pos[:, 0] * 1e3, pos[:, 2] * 1e3, vel[:, 0], vel[:, 2], speed, cmap="viridis",
                   angles="xy", scale_units="xy", scale=vmax / (0.08 * width), width=0.003)
     fig.colorbar(q, ax=ax, label="particle speed [m/s]")
-    try:
-        arrays, _ = data.group("planter")
-        j = int(np.argmin(np.abs(fd.time_s - fr["time"])))
-        _draw_section(ax, arrays["vertices"], arrays["triangles"], arrays["place"], fd.tip_z_m[j], place[1])
-    except InputError:
-        pass
+    j = int(np.argmin(np.abs(fd.time_s - fr["time"])))
+    if valves:
+        _draw_valves(ax, data, valves, fr["time"], place[1])
+    else:
+        try:
+            arrays, _ = data.group("planter")
+            _draw_section(ax, arrays["vertices"], arrays["triangles"], arrays["place"], fd.tip_z_m[j], place[1])
+        except InputError:
+            pass
     surface = data.parameters["stroke"]["surface_z"] * 1e3
     ax.axhline(surface, color="0.5", lw=0.6, ls="--")
     ax.set_xlim(lo[0], hi[0])
@@ -260,13 +267,36 @@ def _velocity_field(d: Path, m: Metrics, fd: ForceDepth, data: h5md.RunData, plt
     ax.set_aspect("equal")
     ax.set_xlabel("x [mm]")
     ax.set_ylabel("z [mm]")
-    ax.set_title(f"mid-plane soil velocity, t = {fr['time']:.3f} s", fontsize=10)
+    what = (f", valves open {m.extra['valves']['max_open_angle_deg']:.1f} deg" if opened and "valves" in m.extra
+            else "")
+    ax.set_title(f"mid-plane soil velocity, t = {fr['time']:.3f} s{what}", fontsize=10)
     fig.tight_layout()
     p = d / "velocity_field.png"
     with atomic_path(p) as tmp:
         fig.savefig(tmp, dpi=120)
     plt.close(fig)
     return str(p)
+
+
+def _draw_valves(ax, data: h5md.RunData, valves: dict, t: float, y0: float) -> None:
+    """Each valve's section y = y0 at time t: its start pose turned about its hinge by the angle sampled nearest
+    t, then moved with the planter."""
+    import trimesh
+
+    arrays, _ = data.group("valves")
+    for name, h in valves["hinges"].items():
+        _, ts, ang = data.observables[f"{name}_angle"]
+        _, _, off = data.observables[f"{name}_offset"]
+        i = int(np.argmin(np.abs(np.asarray(ts) - t)))
+        k = np.asarray(h["axis"], float)
+        p0 = np.asarray(h["point_m"], float)
+        th = float(np.asarray(ang).reshape(-1)[i])
+        kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+        rot = np.eye(3) + math.sin(th) * kx + (1 - math.cos(th)) * (kx @ kx)
+        v = (np.asarray(arrays[f"{name}_vertices"]) - p0) @ rot.T + p0 + np.asarray(off)[i]
+        mesh = trimesh.Trimesh(v, np.asarray(arrays[f"{name}_triangles"]), process=False)
+        for seg in trimesh.intersections.mesh_plane(mesh, plane_normal=[0, 1, 0], plane_origin=[0, y0, 0]):
+            ax.plot(seg[:, 0] * 1e3, seg[:, 2] * 1e3, color="k", lw=1.0)
 
 
 def _draw_section(ax, verts, tris, place, tip_z, y0):

@@ -419,6 +419,10 @@ def _penetrate_once(bed_path, planter_path, out, seed, offset_seed, run_id, thre
     def extra(rf):
         rf.set_attrs("/", resume_json=resume, run_id="" if run_id is None else run_id)
         rf.write_group("planter", {"vertices": verts, "triangles": tris, "place": place}, {"unit": "m"})
+        hinged = [m for m in setup.meshes if len(m) > 6]
+        if hinged:  # the valves where they start (metres, placed): a figure turns them by their sampled angle
+            rf.write_group("valves", {f"{m[5]}_{k}": a for m in hinged
+                                      for k, a in (("vertices", m[0]), ("triangles", m[1]))}, {"unit": "m"})
 
     return rn.execute(out, schema=h5md.RUN_SCHEMA, setup=setup, eng=eng, protocol=proto, provenance=provenance,
                       parameters=params, progress=progress, write_extra=extra)

@@ -82,9 +82,12 @@ def test_valves_open_at_depth_and_close_on_the_way_back(valved):
     assert v["peak_hinge_torque_N_m"]["valve_a"] == pytest.approx(float(np.max(np.abs(tau))))
     assert np.isfinite(v["actuator_work_J"])
     assert m.extra["particles_lost"] == 0
-    code, _, err = invoke(cli, "dem-run", ["metrics", str(out), "-o", str(d / "m.json")])
+    plots = d / "plots"
+    plots.mkdir()
+    code, _, err = invoke(cli, "dem-run", ["metrics", str(out), "-o", str(d / "m.json"), "--plot", str(plots)])
     assert code == 0, err
     assert json.loads((d / "m.json").read_text())["valves"]["opened"] is True
+    assert (plots / "velocity_field.png").read_bytes()[:4] == b"\x89PNG"
 
 
 def test_closed_valves_do_not_turn(valved):

@@ -164,12 +164,15 @@ def bed(scene, out, seed, threads, overrides, force):
 @click.option("--offset-seed/--no-offset", "offset_seed", default=None,
               help="replicate: shift the planter sideways by a random offset (up to one particle diameter) drawn "
                    "from --seed and --run-id, on the same bed [default: on when --run-id is given]")
+@click.option("--block", default=None, metavar="LABEL",
+              help="draw the offset from --seed and this block label instead of the run id: every run of a "
+                   "replicated design's block gets the same offset (common random numbers; 'doe ids' writes them)")
 @opts.threads_opt
 @set_opt
 @click.option("--retry-unstable", type=click.IntRange(0, 4), default=0, show_default=True,
               help="if the stability watch stops the run, run it again from the bed at half the dt_fraction, "
                    "at most this many times (the halved step is recorded as a --set override)")
-def penetrate(bed_file, planter, out, seed, run_id, offset_seed, threads, overrides, retry_unstable):
+def penetrate(bed_file, planter, out, seed, run_id, offset_seed, block, threads, overrides, retry_unstable):
     """Drive PLANTER.stl (mm) into BED.h5: down to depth, dwell, withdraw, hold.
 
     --set may change only [solver], [penetration] and [output] (the rest made the bed).
@@ -178,7 +181,8 @@ def penetrate(bed_file, planter, out, seed, run_id, offset_seed, threads, overri
 
     prov = provenance.make(tool="dem-run", seed=seed, inputs=[bed_file, planter])
     res = pn.penetrate(bed_file, planter, out, seed=seed, offset_seed=offset_seed, run_id=run_id, threads=threads,
-                       overrides=overrides, provenance=prov, progress=_progress(), retry_unstable=retry_unstable)
+                       overrides=overrides, provenance=prov, progress=_progress(), retry_unstable=retry_unstable,
+                       block=block)
     _done(res, "wrote")
     opts.emit_summary(outputs=[out], metrics=_summary(res))
 

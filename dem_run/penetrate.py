@@ -13,7 +13,8 @@ Replicates: the planter is shifted sideways by a random offset of up to ``offset
 diameter by default) drawn from an RNG seeded by ``--seed`` and ``--run-id``: the same bed, a different realisation,
 much cheaper than a new bed (PHYSICS.md step 5). This happens whenever a run id is given (the DOE runs: all share
 one bed and one seed, and the BBD centre points still differ) or ``--offset-seed`` is given; ``--no-offset`` keeps
-the planter centred.
+the planter centred. ``--block LABEL`` draws the offset from ``--seed`` and the block label instead of the run id, so
+every run of a block gets the same offset (common random numbers across the design points of a replicated design).
 """
 
 from __future__ import annotations
@@ -196,7 +197,7 @@ def stroke_scene(scene: sc.Scene, overrides=()) -> sc.Scene:
     return sc.from_dict(d, scene.source)
 
 
-def _build(bed_path, planter_path, seed: int, offset_seed: bool, threads, run_id=None, overrides=()):
+def _build(bed_path, planter_path, seed: int, offset_seed: bool, threads, run_id=None, overrides=(), block=None):
     verts, tris = load_stl(planter_path)
     scene, summary, arrays, bed_data = bd.read_bed(bed_path)
     scene = stroke_scene(scene, overrides)
@@ -209,7 +210,7 @@ def _build(bed_path, planter_path, seed: int, offset_seed: bool, threads, run_id
     if np.linalg.norm(tip[:2]) > 5e-3:
         log.warning("%s: the lowest vertex is %.1f mm off the z axis; the contract puts the tip at the origin",
                     planter_path, 1e3 * np.linalg.norm(tip[:2]))
-    off = draw_offset(spec, scene, seed, offset_seed, run_id)
+    off = draw_offset(spec, scene, seed, offset_seed, run_id if block is None else f"block {block}")
     place = np.array([off[0], off[1], st["tip_start_z"] - verts[:, 2].min()])
     depth, up = spec.depth_mm * 1e-3, spec.withdraw_above_mm * 1e-3
     # adhered soil rides up to the withdrawn tip height + the buried length; park the plate above all of it
@@ -240,13 +241,14 @@ def _build(bed_path, planter_path, seed: int, offset_seed: bool, threads, run_id
                                replicate="offset" if offset_seed else "none",
                                symmetry_factor=2.0 if scene.bin.half_model else 1.0,
                                bed_summary=summary, layer_m=layer, bed_key=bed_data.attrs.get("bed_key"),
-                               bed_seed=bed_data.provenance.get("seed"))
+                               bed_seed=bed_data.provenance.get("seed"),
+                               **({} if block is None else {"block": block}))
     return setup, eng, proto, params, verts, tris, place
 
 
 def penetrate(bed_path: str, planter_path: str, out: str, *, seed: int = 0, offset_seed: bool | None = None,
               run_id: str | None = None, threads: int | None = None, overrides=(), provenance: dict, progress=None,
-              retry_unstable: int = 0):
+              retry_unstable: int = 0, block: str | None = None):
     """Run the stroke. The planter is offset (replicate noise) when ``offset_seed`` is true, or when it is None
     (the default) and a ``run_id`` is given; ``offset_seed=False`` keeps it centred.
 
@@ -255,12 +257,12 @@ def penetrate(bed_path: str, planter_path: str, out: str, *, seed: int = 0, offs
     file's parameters and a resume keeps it). 0: the stop is the result.
     """
     if offset_seed is None:
-        offset_seed = run_id is not None
+        offset_seed = run_id is not None or block is not None
     overrides = list(overrides)
     for retry in range(1, int(retry_unstable) + 1):
         try:
             return _penetrate_once(bed_path, planter_path, out, seed, offset_seed, run_id, threads, overrides,
-                                   provenance, progress)
+                                   provenance, progress, block)
         except SimulationError as err:
             half = stroke_scene(bd.read_bed(bed_path)[0], overrides).solver.dt_fraction / 2.0
             log.warning("%s; running again from the bed at solver.dt_fraction = %g (retry %d of %d)",
@@ -268,20 +270,20 @@ def penetrate(bed_path: str, planter_path: str, out: str, *, seed: int = 0, offs
             overrides = [o for o in overrides if not o.replace(" ", "").startswith("solver.dt_fraction=")]
             overrides.append(f"solver.dt_fraction={half!r}")
     return _penetrate_once(bed_path, planter_path, out, seed, offset_seed, run_id, threads, overrides, provenance,
-                           progress)
+                           progress, block)
 
 
 def _penetrate_once(bed_path, planter_path, out, seed, offset_seed, run_id, threads, overrides, provenance,
-                    progress):
+                    progress, block=None):
     setup, eng, proto, params, verts, tris, place = _build(bed_path, planter_path, seed, offset_seed, threads,
-                                                           run_id, overrides)
+                                                           run_id, overrides, block)
     params["run_id"] = run_id
     params["overrides"] = overrides
     params["bed_file"] = str(bed_path)
     params["planter_file"] = str(planter_path)
     resume = {"command": "penetrate", "bed": str(Path(bed_path).resolve()), "planter":
               str(Path(planter_path).resolve()), "seed": seed, "offset_seed": offset_seed, "run_id": run_id,
-              "overrides": overrides,
+              "overrides": overrides, "block": block,
               "bed_sha256": sha256_file(bed_path), "planter_sha256": sha256_file(planter_path)}
 
     def extra(rf):
@@ -300,7 +302,7 @@ def resume_penetrate(out, info: dict, *, threads=None, progress=None):
             raise InputError(f"{path}: changed or missing since the run started; start the penetration again")
     setup, eng, proto, _, _, _, _ = _build(info["bed"], info["planter"], int(info["seed"]),
                                            bool(info["offset_seed"]), threads, info.get("run_id"),
-                                           info.get("overrides", ()))
+                                           info.get("overrides", ()), info.get("block"))
     with h5py.File(rn.work_path(out), "r") as f:
         prov = json.loads(f["parameters"].attrs["provenance_json"])
     return rn.execute(out, schema=h5md.RUN_SCHEMA, setup=setup, eng=eng, protocol=proto, provenance=prov,

@@ -12,7 +12,14 @@ Conventions (each checked against the paper's Table 8 and eqs. 3-4 in the tests;
 - real-unit coefficients are the coded polynomial expanded with x_coded = (x - centre) / half-range, using the
   exact midpoint (the paper's Table 6 prints a rounded c2 centre; only the exact one reproduces eq. 3);
 - the sequential ("fit summary") F test of each model order against the previous one picks the highest
-  order whose added terms are significant and estimable, as Design-Expert's "suggested" model.
+  order whose added terms are significant and estimable, as Design-Expert's "suggested" model;
+- a ``block`` column (a replicated design) is fitted as Design-Expert does: K - 1 effect-coded block columns
+  (``doe.blocks``) in every model, their sum of squares (``anova.block``) taken out before the model's, not part
+  of the equation (the intercept is the mean over blocks); the model, term and residual rows are those of the
+  model with the blocks; pure error is the residual of the cell-means model with the blocks, lack of fit =
+  residual - pure error; R^2, adjusted and predicted R^2 are relative to the total less the block SS. The
+  coefficient covariance (``xtx_inv``) is the model terms' part of the blocked fit's, so that a prediction is
+  one for the average block.
 """
 
 from __future__ import annotations
@@ -25,6 +32,7 @@ import numpy as np
 from scipy import stats
 
 from beakplanter.errors import FitError, InputError
+from doe.blocks import block_columns, pure_error_blocked
 from doe.formats import ALIASES, DesignTable, ResponseModel, clean_json, model_matrix, parse_term
 
 log = logging.getLogger(__name__)
@@ -167,6 +175,7 @@ class Fit:
     xtx_inv: np.ndarray
     alpha: float
     fit_summary: dict | None = None
+    blocks: list[int] | None = None
     warnings: list[str] = field(default_factory=list)
     notices: list[str] = field(default_factory=list)
     predictions: list[dict] = field(default_factory=list)
@@ -209,20 +218,33 @@ def fit_model(table: DesignTable, response: str, model: str = "auto", alpha: flo
     return fit
 
 
+def _blocked(table: DesignTable, X: np.ndarray) -> tuple[np.ndarray, int]:
+    """X with the block columns appended, and their number."""
+    B = block_columns(table.blocks)
+    return (np.column_stack([X, B]) if B.size else X), (B.shape[1] if B.size else 0)
+
+
+def _pure_error(table: DesignTable, y: np.ndarray) -> tuple[float, int]:
+    return pure_error_blocked(table.coded, y, table.blocks) if table.n_blocks > 1 else pure_error(table.coded, y)
+
+
 def _fit(table: DesignTable, col: str, y: np.ndarray, model: str, alpha: float) -> Fit:
     where = f"{table.source}: {col}"
     names = table.names
     terms = model_terms(names, model)
     Z = table.coded
-    X = model_matrix(terms, names, Z)
-    _check_estimable(X, terms, model, where)
-    n, p = X.shape
-    xtx_inv = np.linalg.inv(X.T @ X)
-    beta = xtx_inv @ X.T @ y
-    fitted = X @ beta
+    XM = model_matrix(terms, names, Z)
+    X, nb = _blocked(table, XM)
+    _check_estimable(X, terms + [f"block {k + 1}" for k in range(nb)], model, where)
+    n, p = XM.shape
+    xtx_inv_full = np.linalg.inv(X.T @ X)
+    beta_full = xtx_inv_full @ X.T @ y
+    beta = beta_full[:p]
+    xtx_inv = xtx_inv_full[:p, :p].copy()
+    fitted = X @ beta_full
     resid = y - fitted
     sse = float(resid @ resid)
-    df_res = n - p
+    df_res = n - p - nb
     mse = sse / df_res
     ybar = float(y.mean())
     sst = float(np.sum((y - ybar) ** 2))
@@ -230,7 +252,11 @@ def _fit(table: DesignTable, col: str, y: np.ndarray, model: str, alpha: float) 
     notices: list[str] = []
 
     anova: dict[str, dict | None] = {}
-    ss_model = sst - sse
+    ss_block = 0.0
+    if nb:
+        ss_block = max(sst - _sse(X[:, [0, *range(p, p + nb)]], y), 0.0)
+        anova["block"] = {"df": nb, "ss": ss_block, "ms": ss_block / nb}
+    ss_model = sst - ss_block - sse
     anova["model"] = _f_row(ss_model, p - 1, mse, df_res)
     for j, t in enumerate(terms):
         if t == "Intercept":
@@ -238,7 +264,7 @@ def _fit(table: DesignTable, col: str, y: np.ndarray, model: str, alpha: float) 
         ss = _sse(np.delete(X, j, axis=1), y) - sse
         anova[t] = _f_row(max(ss, 0.0), 1, mse, df_res)
     anova["residual"] = {"df": df_res, "ss": sse, "ms": mse}
-    ss_pe, df_pe = pure_error(Z, y)
+    ss_pe, df_pe = _pure_error(table, y)
     df_lof = df_res - df_pe
     if df_pe == 0:
         anova["lack_of_fit"] = anova["pure_error"] = None
@@ -263,7 +289,7 @@ def _fit(table: DesignTable, col: str, y: np.ndarray, model: str, alpha: float) 
         notices.append("the model reproduces every run exactly (residual 0): F, p and the studentized residuals "
                        "are undefined")
 
-    lev = np.einsum("ij,jk,ik->i", X, xtx_inv, X)
+    lev = np.einsum("ij,jk,ik->i", X, xtx_inv_full, X)
     with np.errstate(divide="ignore", invalid="ignore"):
         one_minus = 1.0 - lev
         press_terms = resid / one_minus
@@ -274,17 +300,18 @@ def _fit(table: DesignTable, col: str, y: np.ndarray, model: str, alpha: float) 
             notices.append(f"run(s) {ids} have leverage 1: PRESS and predicted R2 are undefined")
         else:
             press = float(np.sum(press_terms**2))
-            pred_r2 = 1.0 - press / sst
+            pred_r2 = 1.0 - press / (sst - ss_block)
         r_int = resid / np.sqrt(mse * one_minus)
         dfe1 = df_res - 1
         r_ext = r_int * np.sqrt(dfe1 / np.maximum(df_res - r_int**2, 1e-300)) if dfe1 > 0 else np.full(n, np.nan)
-        cooks = r_int**2 * lev / (p * one_minus)
+        cooks = r_int**2 * lev / ((p + nb) * one_minus)
     r_int[full_lev] = np.nan
     r_ext[full_lev] = np.nan
     cooks[full_lev] = np.nan
-    adeq = float(np.ptp(fitted) / math.sqrt(p * mse / n)) if mse > 0 else math.nan
-    r2 = 1.0 - sse / sst
-    adj = 1.0 - (sse / df_res) / (sst / (n - 1))
+    sst_eff = sst - ss_block  # the variation the model is asked to explain
+    adeq = float(np.ptp(XM @ beta) / math.sqrt(p * mse / n)) if mse > 0 else math.nan
+    r2 = 1.0 - sse / sst_eff
+    adj = 1.0 - (sse / df_res) / (sst_eff / (n - 1 - nb))
     sd = math.sqrt(mse)
     stat = {"r2": r2, "adj_r2": adj, "pred_r2": pred_r2, "press": press, "adeq_precision": adeq, "std_dev": sd,
             "mean": ybar, "cv_pct": 100.0 * sd / abs(ybar) if ybar != 0 else math.nan}
@@ -296,7 +323,7 @@ def _fit(table: DesignTable, col: str, y: np.ndarray, model: str, alpha: float) 
         if t == "Intercept":
             continue
         xc = X[:, j] - X[:, j].mean()
-        vif[t] = float(xtx_inv[j, j] * (xc @ xc))
+        vif[t] = float(xtx_inv_full[j, j] * (xc @ xc))
     coef = {t: float(b) for t, b in zip(terms, beta, strict=True)}
     fit = Fit(
         response=col, model=model, names=list(names), factors=dict(table.factors), fixed=dict(table.fixed),
@@ -305,7 +332,8 @@ def _fit(table: DesignTable, col: str, y: np.ndarray, model: str, alpha: float) 
         vif=vif, coef_real=real_coefficients(terms, names, table.factors, coef), anova=anova, stats=stat,
         run_ids=list(table.run_ids), std_order=list(table.std_order), coded=Z.copy(), observed=y.copy(),
         fitted=fitted, residual=resid, leverage=lev, student_int=r_int, student_ext=r_ext, cooks=cooks,
-        sigma2=mse, df_resid=df_res, xtx_inv=xtx_inv, alpha=alpha, warnings=warnings, notices=notices)
+        sigma2=mse, df_resid=df_res, xtx_inv=xtx_inv, alpha=alpha, warnings=warnings, notices=notices,
+        blocks=None if table.blocks is None else list(table.blocks))
     _diagnostic_warnings(fit)
     return fit
 
@@ -336,17 +364,18 @@ def fit_summary(table: DesignTable, response: str, alpha: float = 0.05) -> dict:
     col, y = _design_y(table, response)
     n = len(y)
     names = table.names
-    sst = float(np.sum((y - y.mean()) ** 2))
-    ss_pe, df_pe = pure_error(table.coded, y)
-    prev_sse, prev_p = sst, 1
+    base, nb = _blocked(table, np.ones((n, 1)))
+    sst = float(np.sum((y - y.mean()) ** 2)) if nb == 0 else _sse(base, y)  # the total less the block SS
+    ss_pe, df_pe = _pure_error(table, y)
+    prev_sse, prev_p = sst, 1 + nb
     rows: dict[str, dict] = {}
     suggested = None
     for order in MODELS:
         terms = model_terms(names, order)
-        X = model_matrix(terms, names, table.coded)
-        p = len(terms)
-        if p >= n or aliased_terms(X, terms):
-            rows[order] = {"aliased": True, "terms": p}
+        X, _ = _blocked(table, model_matrix(terms, names, table.coded))
+        p = len(terms) + nb
+        if p >= n or aliased_terms(X, terms + [f"block {k + 1}" for k in range(nb)]):
+            rows[order] = {"aliased": True, "terms": len(terms)}
             continue
         sse = _sse(X, y)
         df_res = n - p
@@ -360,8 +389,8 @@ def fit_summary(table: DesignTable, response: str, alpha: float = 0.05) -> dict:
         lof = None
         if df_pe > 0 and df_res - df_pe > 0:
             lof = _f_row(max(sse - ss_pe, 0.0), df_res - df_pe, ss_pe / df_pe, df_pe)
-        rows[order] = {"aliased": False, "terms": p, "sequential": seq, "lack_of_fit": lof,
-                       "std_dev": math.sqrt(mse), "r2": 1 - sse / sst, "adj_r2": 1 - mse / (sst / (n - 1)),
+        rows[order] = {"aliased": False, "terms": len(terms), "sequential": seq, "lack_of_fit": lof,
+                       "std_dev": math.sqrt(mse), "r2": 1 - sse / sst, "adj_r2": 1 - mse / (sst / (n - 1 - nb)),
                        "pred_r2": None if press is None else 1 - press / sst, "press": press}
         if math.isfinite(seq["p"]) and seq["p"] < alpha:
             suggested = order
@@ -432,6 +461,7 @@ def model_document(fit: Fit) -> dict:
         "sigma2": fit.sigma2,
         "df_resid": fit.df_resid,
         "xtx_inv": fit.xtx_inv,
+        "design": {"names": fit.names, "coded": fit.coded, "block": fit.blocks},
         "diagnostics": {
             "run_id": fit.run_ids,
             "std_order": fit.std_order,

@@ -14,6 +14,8 @@ from beakplanter.errors import InputError
 
 log = logging.getLogger(__name__)
 
+_replicates_opt = click.option("--replicates", type=click.IntRange(1, 100), default=1, show_default=True,
+                               help="K blocks, each a full copy of the design (run ids <id>r<k>, a block column)")
 _alpha_opt = click.option("--alpha", type=click.FloatRange(0, 1, min_open=True, max_open=True), default=0.05,
                           show_default=True, help="significance level")
 
@@ -59,7 +61,7 @@ def _write_design(out, table, factors_path, seed):
     log.info("%s: %d runs over %s (fixed: %s)", out, table.n_runs, ", ".join(table.names),
              ", ".join(table.fixed) or "none")
     opts.emit_summary(outputs=[out], metrics={"runs": table.n_runs, "factors": table.names,
-                                              "fixed": list(table.fixed), "seed": seed})
+                                              "fixed": list(table.fixed), "blocks": table.n_blocks, "seed": seed})
 
 
 @cli.command()
@@ -67,12 +69,14 @@ def _write_design(out, table, factors_path, seed):
 @opts.input_arg
 @opts.out_opt()
 @click.option("--randomize", is_flag=True, help="shuffle the rows into a random run order (see --seed)")
+@_replicates_opt
 @opts.seed_opt
-def pb(input, out, randomize, seed):
+def pb(input, out, randomize, replicates, seed):
     """The 12-run Plackett-Burman design over the factors of INPUT (factor TOML), Table 4 standard order."""
     from doe import design, formats
 
-    table = design.plackett_burman(formats.read_factors(input), randomize=randomize, seed=seed)
+    table = design.plackett_burman(formats.read_factors(input), randomize=randomize, seed=seed,
+                                   replicates=replicates)
     _write_design(out, table, input, seed if randomize else None)
 
 
@@ -82,12 +86,14 @@ def pb(input, out, randomize, seed):
 @opts.out_opt()
 @click.option("--center", type=click.IntRange(0, 50), default=5, show_default=True, help="centre runs")
 @click.option("--randomize", is_flag=True, help="shuffle the rows into a random run order (see --seed)")
+@_replicates_opt
 @opts.seed_opt
-def bbd(input, out, center, randomize, seed):
+def bbd(input, out, center, randomize, replicates, seed):
     """The Box-Behnken design over the factors of INPUT (factor TOML), Table 7 standard order."""
     from doe import design, formats
 
-    table = design.box_behnken(formats.read_factors(input), center=center, randomize=randomize, seed=seed)
+    table = design.box_behnken(formats.read_factors(input), center=center, randomize=randomize, seed=seed,
+                               replicates=replicates)
     _write_design(out, table, input, seed if randomize else None)
 
 
@@ -95,17 +101,27 @@ def bbd(input, out, center, randomize, seed):
 @opts.common
 @opts.input_arg
 @click.option("--make-var", default="RUNS", show_default=True, help="make variable to assign")
+@click.option("--block-prefix", default="BLOCK_", show_default=True,
+              help="in a blocked design, also write <PREFIX><run id> := <offset label> per run")
 @opts.out_opt(required=False)
-def ids(input, make_var, out):
-    """Write the run ids of the design INPUT as a make include (`RUNS := pb01 pb02 ...`)."""
-    from beakplanter.atomic import atomic_open
-    from doe import formats
+def ids(input, make_var, block_prefix, out):
+    """Write the run ids of the design INPUT as a make include (`RUNS := pb01 pb02 ...`).
 
-    if not make_var.replace("_", "").isalnum() or make_var[0].isdigit():
-        raise click.BadParameter(f"{make_var!r} is not a make variable name", param_hint="--make-var")
+    A blocked design (--replicates) also gets each run's planter-offset label for 'dem-run penetrate --block':
+    the block number, shared by every design point of the block, and k.j for the j-th copy of a point that a
+    block holds more than once.
+    """
+    from beakplanter.atomic import atomic_open
+    from doe import design, formats
+
+    for var, hint in ((make_var, "--make-var"), (block_prefix + "x", "--block-prefix")):
+        if not var.replace("_", "").isalnum() or var[0].isdigit():
+            raise click.BadParameter(f"{var!r} is not a make variable name", param_hint=hint)
     table = formats.read_design(input)
     with atomic_open(out or "-") as fh:
         fh.write(f"{make_var} := {' '.join(table.run_ids)}\n")
+        for rid, label in design.offset_labels(table).items():
+            fh.write(f"{block_prefix}{rid} := {label}\n")
     opts.emit_summary(outputs=[out] if out else [], metrics={"runs": table.n_runs})
 
 
@@ -167,15 +183,39 @@ def effects(input, out, responses, pareto, alpha):
 @opts.out_opt()
 @click.option("--top", type=click.IntRange(1, 50), default=3, show_default=True, help="factors to keep")
 @click.option("--response", default=None, help="rank by this response only (default: mean contribution)")
-def select(input, out, top, response):
-    """The factors file for the next design: the TOP factors of INPUT (effects JSON), others fixed at centre."""
+@click.option("--alpha", type=click.FloatRange(0, 1, min_open=True, max_open=True), default=None,
+              help="keep only factors significant at this level (p < ALPHA), at most TOP [default: no test]")
+@click.option("--with", "also", multiple=True, metavar="RESPONSE=M",
+              help="also keep the top M factors of RESPONSE by its own contribution (repeatable; e.g. Y2=1)")
+@click.option("--min", "minimum", type=click.IntRange(0, 50), default=0, show_default=True,
+              help="with --alpha, fill up to this many factors by contribution when fewer are significant")
+def select(input, out, top, response, alpha, also, minimum):
+    """The factors file for the next design: the TOP factors of INPUT (effects JSON), others fixed at centre.
+
+    Each kept factor's p value is logged and in the summary; a kept factor that is not significant is warned of.
+    """
     from doe import effects as eff
     from doe import formats
 
-    space, ranking = eff.select_factors(formats.read_effects(input), top, response)
+    extra = {}
+    for v in also:
+        name, sep, num = v.partition("=")
+        if not sep or not num.strip().isdigit() or int(num) < 1:
+            raise click.BadParameter(f"{v!r}: expected RESPONSE=M with M >= 1", param_hint="--with")
+        extra[name.strip()] = int(num)
+    doc = formats.read_effects(input)
+    kept, ranking, details = eff.select_details(doc, top, response, alpha, extra, minimum)
+    space, _ = eff.select_factors(doc, top, response, alpha, extra, minimum)
     formats.write_factors(out, space, _prov(inputs=[input]))
-    log.info("kept %s; fixed %s", ", ".join(space.names), ", ".join(space.fixed) or "none")
-    opts.emit_summary(outputs=[out], metrics={"selected": space.names, "ranking": ranking})
+    for f, d in details.items():
+        ps = ", ".join(f"{r} p = {p:.3g}" for r, p in d["p"].items() if p is not None)
+        if d["significant"]:
+            log.info("kept %s (%s; %s)", f, d["reason"], ps)
+        else:
+            log.warning("kept %s (%s) although it is not significant at alpha = %g (%s)", f, d["reason"],
+                        d["alpha"], ps)
+    log.info("fixed %s", ", ".join(space.fixed) or "none")
+    opts.emit_summary(outputs=[out], metrics={"selected": space.names, "ranking": ranking, "details": details})
 
 
 def _parse_points(values, where: str) -> list[dict[str, float]]:

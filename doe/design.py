@@ -9,6 +9,11 @@ pyDOE3 builds the matrices; we only permute them:
 - BBD: ``bbdesign(k, center=c)`` lists, for each factor pair, the four ±1 combinations with the *second*
   factor varying fastest; Design-Expert (Table 7) varies the *first* fastest, so rows 2 and 3 of every
   4-run pair block are swapped. The centre runs come last.
+
+Replicates (``--replicates K``): K blocks, each a full copy of the design, run ``<id>`` of block k is
+``<id>r<k>``, ``std_order`` counts on through the blocks (Design-Expert's Std), and a ``block`` column holds
+k. ``--randomize`` shuffles the run order within each block (blocks are run one after the other). With K = 1
+the table is the unreplicated one, without a block column.
 """
 
 from __future__ import annotations
@@ -59,30 +64,59 @@ def bbd_matrix(k: int, center: int) -> np.ndarray:
     return np.vstack([edge, np.zeros((center, k))]) + 0.0
 
 
-def _table(space: FactorSpace, coded: np.ndarray, prefix: str, randomize: bool, seed: int) -> DesignTable:
+def _table(space: FactorSpace, coded: np.ndarray, prefix: str, randomize: bool, seed: int,
+           replicates: int = 1) -> DesignTable:
+    if replicates < 1:
+        raise InputError(f"the number of replicates must be >= 1, got {replicates}")
     n = coded.shape[0]
     width = max(2, len(str(n)))
-    run_ids = [f"{prefix}{i:0{width}d}" for i in range(1, n + 1)]
-    std = list(range(1, n + 1))
+    base_ids = [f"{prefix}{i:0{width}d}" for i in range(1, n + 1)]
     real = np.column_stack([real_from_coded(coded[:, j], f.low, f.high) for j, f in enumerate(space.factors.values())])
-    if randomize:
-        order = np.random.default_rng(seed).permutation(n)
-        coded, real = coded[order], real[order]
-        run_ids = [run_ids[i] for i in order]
-        std = [std[i] for i in order]
-    return DesignTable(run_ids, std, space.levels, coded, real, dict(space.fixed), {})
+    rng = np.random.default_rng(seed)
+    run_ids: list[str] = []
+    std: list[int] = []
+    parts_c, parts_r = [], []
+    for k in range(1, replicates + 1):
+        order = rng.permutation(n) if randomize else np.arange(n)
+        parts_c.append(coded[order])
+        parts_r.append(real[order])
+        run_ids += [base_ids[i] + (f"r{k}" if replicates > 1 else "") for i in order]
+        std += [(k - 1) * n + i + 1 for i in order]
+    blocks = [k for k in range(1, replicates + 1) for _ in range(n)] if replicates > 1 else None
+    return DesignTable(run_ids, std, space.levels, np.vstack(parts_c), np.vstack(parts_r), dict(space.fixed), {},
+                       blocks=blocks)
 
 
-def plackett_burman(space: FactorSpace, randomize: bool = False, seed: int = 0) -> DesignTable:
-    """The 12-run PB design over ``space``'s factors (Table 4 order unless randomised)."""
+def plackett_burman(space: FactorSpace, randomize: bool = False, seed: int = 0, replicates: int = 1) -> DesignTable:
+    """The 12-run PB design over ``space``'s factors (Table 4 order unless randomised), ``replicates`` blocks."""
     space.validate("factors")
-    return _table(space, pb_matrix(len(space.factors)), "pb", randomize, seed)
+    return _table(space, pb_matrix(len(space.factors)), "pb", randomize, seed, replicates)
 
 
-def box_behnken(space: FactorSpace, center: int = 5, randomize: bool = False, seed: int = 0) -> DesignTable:
-    """The Box-Behnken design over ``space``'s factors (Table 7 order unless randomised)."""
+def box_behnken(space: FactorSpace, center: int = 5, randomize: bool = False, seed: int = 0,
+                replicates: int = 1) -> DesignTable:
+    """The Box-Behnken design over ``space``'s factors (Table 7 order unless randomised), ``replicates`` blocks."""
     space.validate("factors")
-    return _table(space, bbd_matrix(len(space.factors), center), "bbd", randomize, seed)
+    return _table(space, bbd_matrix(len(space.factors), center), "bbd", randomize, seed, replicates)
+
+
+def offset_labels(table: DesignTable) -> dict[str, str]:
+    """The planter-offset label of each run of a blocked design (``dem-run penetrate --block LABEL``).
+
+    Every run of block k gets ``k``, so one offset is shared by all design points of the block (common random
+    numbers); the j-th copy (j >= 2) of a design point that a block holds more than once (the BBD centre
+    runs) gets ``k.j``: identical runs on one bed and one offset would give identical results, not replicates.
+    An unblocked design gets no labels (the offset comes from the run id).
+    """
+    if table.blocks is None:
+        return {}
+    seen: dict[tuple, int] = {}
+    out = {}
+    for rid, blk, row in zip(table.run_ids, table.blocks, table.coded, strict=True):
+        key = (blk, *np.round(row, 9))
+        seen[key] = seen.get(key, 0) + 1
+        out[rid] = f"{blk}" if seen[key] == 1 else f"{blk}.{seen[key]}"
+    return out
 
 
 def _floor(x: float, digits: int) -> float:

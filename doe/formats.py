@@ -2,7 +2,8 @@
 
 - Factor file (TOML, ``doe.factors/1``): ``[factors.<name>]`` with ``low``/``high`` (optional ``name``,
   ``unit``) and ``[fixed]`` for the parameters a design holds constant. Hand-written files need no schema tag.
-- Design and results tables (CSV): ``run_id``, ``std_order``, then per factor ``<name>_coded`` and ``<name>``
+- Design and results tables (CSV): ``run_id``, ``std_order``, in a replicated design ``block`` (1..K: the
+  replicate a run belongs to), then per factor ``<name>_coded`` and ``<name>``
   (real units), then one column per fixed parameter, then one column per response. The row order of the file
   is the run order (``doe pb --randomize`` shuffles the rows; ``std_order`` and ``run_id`` stay with the run).
   A CSV has no place for a schema tag, so the header is the contract: the reader recognises a factor by its
@@ -46,7 +47,8 @@ _LEVEL_RTOL = 1e-6
 
 
 #: Keys of the ANOVA table and CSV columns that a factor may not be called.
-RESERVED = frozenset({"Intercept", "model", "residual", "lack_of_fit", "pure_error", "total", "run_id", "std_order"})
+RESERVED = frozenset({"Intercept", "model", "block", "residual", "lack_of_fit", "pure_error", "total", "run_id",
+                      "std_order"})
 
 
 def check_name(name: str, where: str, factor: bool = False) -> str:
@@ -234,7 +236,8 @@ class DesignTable:
     """A design or results table: the runs, their coded and real factor levels, fixed parameters, responses.
 
     ``coded``/``real`` are (n_runs, n_factors) in factor order; ``responses`` maps a column name to a float
-    array with NaN where a cell is empty.
+    array with NaN where a cell is empty; ``blocks`` is the block (1..K) of each run in a replicated design,
+    None in an unblocked one.
     """
 
     run_ids: list[str]
@@ -245,10 +248,15 @@ class DesignTable:
     fixed: dict[str, float] = field(default_factory=dict)
     responses: dict[str, np.ndarray] = field(default_factory=dict)
     source: str = "design"
+    blocks: list[int] | None = None
 
     @property
     def names(self) -> list[str]:
         return list(self.factors)
+
+    @property
+    def n_blocks(self) -> int:
+        return 1 if self.blocks is None else len(set(self.blocks))
 
     @property
     def n_runs(self) -> int:
@@ -294,7 +302,7 @@ class DesignTable:
 def write_design(path: str | os.PathLike, table: DesignTable) -> None:
     """Write a design/results table. Floats are written round-trip exact (``repr``)."""
     names = table.names
-    header = ["run_id", "std_order"]
+    header = ["run_id", "std_order"] + (["block"] if table.blocks is not None else [])
     for n in names:
         header += [f"{n}_coded", n]
     header += list(table.fixed) + list(table.responses)
@@ -306,6 +314,8 @@ def write_design(path: str | os.PathLike, table: DesignTable) -> None:
         w.writerow(header)
         for i, rid in enumerate(table.run_ids):
             row: list[str] = [rid, str(int(table.std_order[i]))]
+            if table.blocks is not None:
+                row.append(str(int(table.blocks[i])))
             for j in range(len(names)):
                 row += [_fmt(table.coded[i, j], coded=True), _fmt(table.real[i, j])]
             row += [_fmt(v) for v in table.fixed.values()]
@@ -378,14 +388,24 @@ def read_design(path: str | os.PathLike) -> DesignTable:
     except ValueError as exc:
         raise InputError(f"{where}: std_order must be whole numbers ({exc})") from exc
 
+    blocks = None
+    j = 2
+    if len(header) > 2 and header[2] == "block":
+        try:
+            blocks = [int(s) for s in cols["block"]]
+        except ValueError as exc:
+            raise InputError(f"{where}: block must be whole numbers 1..K ({exc})") from exc
+        if min(blocks) < 1:
+            raise InputError(f"{where}: block numbers start at 1, got {min(blocks)}; renumber the blocks")
+        j = 3
     # Factors: every column X with an X_coded partner, in header order.
     names: list[str] = []
-    j = 2
     while j + 1 < len(header) and header[j].endswith("_coded") and header[j + 1] == header[j][: -len("_coded")]:
         names.append(header[j + 1])
         j += 2
     if not names:
-        raise InputError(f"{where}: no factor columns (expected <name>_coded,<name> pairs after std_order)")
+        raise InputError(f"{where}: no factor columns (expected <name>_coded,<name> pairs after std_order"
+                         f"{' and block' if blocks is not None else ''})")
     stray = [h for h in header[j:] if h.endswith("_coded")]
     if stray:
         raise InputError(f"{where}: column {stray[0]} is not directly followed by its real-unit column "
@@ -422,7 +442,7 @@ def read_design(path: str | os.PathLike) -> DesignTable:
             raise InputError(f"{where}: response {h} is not a number for run {run_ids[k]} ({cols[h][k]!r}); "
                              f"fix the value or leave the cell empty")
         responses[h] = vals
-    return DesignTable(run_ids, std_order, factors, coded, real, fixed, responses, source=where)
+    return DesignTable(run_ids, std_order, factors, coded, real, fixed, responses, source=where, blocks=blocks)
 
 
 def _mode(values: np.ndarray) -> float:

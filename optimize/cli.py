@@ -42,6 +42,7 @@ def cli():
       optimize MODEL.json... --goal Y1=min --goal Y2=min -o optimum.json
       optimize pareto MODEL1.json MODEL2.json -o front.csv --plot front.png
       optimize verify optimum.json metrics.json --reference conventional.json -o verify.json
+      optimize verify optimum.json opt_r1.json opt_r2.json --reference conv_r1.json --reference conv_r2.json
 
     The first form is 'optimize solve'. Y1/Y2 are aliases of peak_resistance_N/adhered_mass_g.
     """
@@ -131,7 +132,10 @@ def _read_models(paths):
               show_default=True, help="prediction intervals are 100(1-alpha) %")
 @click.option("--solutions", "max_solutions", type=click.IntRange(1, 1000), default=20, show_default=True,
               help="how many distinct solutions to list")
-def solve(models, goal, limits, weight, importance, out, seed, starts, alpha, max_solutions):
+@click.option("--bootstrap", "n_boot", type=click.IntRange(0, 10_000), default=0, show_default=True,
+              help="refit the models on B resampled data sets (whole blocks of a replicated design, else "
+                   "residuals) and solve again: the spread of the optimal factors and of D")
+def solve(models, goal, limits, weight, importance, out, seed, starts, alpha, max_solutions, n_boot):
     """Maximise the overall desirability of MODEL.json files (from 'doe fit') and write the optimum."""
     from optimize import formats
     from optimize.solve import build_desirability
@@ -140,6 +144,13 @@ def solve(models, goal, limits, weight, importance, out, seed, starts, alpha, ma
     ms = _read_models(models)
     desir = build_desirability(ms, goal, limits, weight, importance)
     opt = run_solve(ms, desir, seed=seed, n_starts=starts, alpha=alpha, max_solutions=max_solutions)
+    if n_boot:
+        from optimize.solve import bootstrap
+
+        opt.bootstrap = bootstrap(ms, desir, n_boot, seed=seed)
+        log.info("bootstrap (%s, %d of %d solved): D = %.3f ± %.3f; %s", opt.bootstrap["method"],
+                 opt.bootstrap["solved"], n_boot, opt.bootstrap["D"]["mean"], opt.bootstrap["D"]["sd"],
+                 ", ".join(f"{k} = {v['mean']:.4g} ± {v['sd']:.2g}" for k, v in opt.bootstrap["factors"].items()))
     formats.write_optimum(out, opt, provenance.make(seed=seed, inputs=list(models)))
     metrics = {"D": opt.D, **{f"factor_{k}": v for k, v in opt.factors.items()},
                **{f"predicted_{k}": v for k, v in opt.predicted.items()},
@@ -188,29 +199,44 @@ def pareto(models, goal, limits, weight, importance, out, plot, points, seed):
 @cli.command()
 @opts.common
 @click.argument("optimum", type=click.Path(dir_okay=False))
-@click.argument("metrics", type=click.Path(dir_okay=False))
-@click.option("--reference", type=click.Path(dir_okay=False), default=None,
-              help="metrics JSON of a reference run (the conventional planter) for the reductions")
+@click.argument("metrics", nargs=-1, required=True, type=click.Path(dir_okay=False))
+@click.option("--reference", multiple=True, type=click.Path(dir_okay=False),
+              help="metrics JSON of a reference run (the conventional planter); repeat it for replicate runs, one "
+                   "per block, to get the paired reference - optimum test")
 @opts.out_opt()
 def verify(optimum, metrics, reference, out):
-    """Compare the predicted optimum with its simulation (the paper's Table 9) and a reference run."""
+    """Compare the predicted optimum with its simulation (the paper's Table 9) and a reference run.
+
+    Several METRICS (replicate runs of the optimum, one per block) give mean ± 95 % CI per response; with as
+    many --reference runs the differences are paired by block (the r<k> end of the run ids, else the order).
+    """
     from dem_run.formats import read_metrics
     from optimize import formats
-    from optimize.solve import verify as run_verify
+    from optimize.solve import verify_replicates
 
     opt = formats.read_optimum(optimum)
-    sim = read_metrics(metrics)
-    ref = read_metrics(reference) if reference is not None else None
-    ver = run_verify(opt, sim, metrics, ref, reference)
-    inputs = [optimum, metrics] + ([reference] if reference else [])
+    sims = [read_metrics(p) for p in metrics]
+    refs = [read_metrics(p) for p in reference]
+    ver = verify_replicates(opt, sims, list(metrics), refs, list(reference))
+    inputs = [optimum, *metrics, *reference]
     formats.write_verify(out, ver, provenance.make(inputs=inputs))
     m = {}
     for r in ver.rows:
         m[f"relative_error_pct_{r.response}"] = r.relative_error_pct
         if r.reduction_pct is not None:
             m[f"reduction_pct_{r.response}"] = r.reduction_pct
-        log.info("%s: predicted %.4g, simulated %.4g, relative error %.2f %%", r.response, r.predicted,
-                 r.simulated, r.relative_error_pct)
+        if r.paired is not None and "p" in r.paired:
+            m[f"paired_difference_{r.response}"] = r.paired["mean"]
+            m[f"paired_p_{r.response}"] = r.paired["p"]
+        if r.n > 1:
+            log.info("%s: predicted %.4g, simulated %.4g ± %.2g (95 %% CI, %d runs)", r.response, r.predicted,
+                     r.simulated, r.simulated - r.ci_low, r.n)
+        else:
+            log.info("%s: predicted %.4g, simulated %.4g, relative error %.2f %%", r.response, r.predicted,
+                     r.simulated, r.relative_error_pct)
+        if r.paired is not None and "p" in r.paired:
+            log.info("%s: reference - optimum = %.4g (95 %% CI %.4g..%.4g), p = %.3g over %d blocks", r.response,
+                     r.paired["mean"], r.paired["ci_low"], r.paired["ci_high"], r.paired["p"], r.paired["n"])
     opts.emit_summary(outputs=[out], metrics=m)
 
 

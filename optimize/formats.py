@@ -2,15 +2,19 @@
 
 - ``optimize.optimum/1`` (JSON): the desirability optimum. Keys: ``factors`` (real units, in the
   models' factor order), ``factors_coded`` (-1..+1), ``fixed`` (the parameters the design held constant),
-  ``D``, ``d`` and ``predicted`` (per response), ``prediction_interval`` (per response: ``low``, ``high``,
-  ``alpha``), ``goals`` (the desirability set-up actually used, limits included), ``solutions`` (the
+  ``D``, ``d`` and ``predicted`` (per response), ``prediction_interval`` and ``confidence_interval`` (of the
+  mean response; per response: ``low``, ``high``, ``alpha``), ``bootstrap`` (null, or the spread of the optimum
+  over models refitted on resampled replicates: per factor, per response and for D ``mean``, ``sd``, ``q025``,
+  ``q975``), ``goals`` (the desirability set-up actually used, limits included), ``solutions`` (the
   distinct solutions, best first, each ``{rank, factors, predicted, d, D, on_boundary, source}``),
   ``on_boundary`` (the optimum's factors that sit on a face of the design box: ``{factor, side}``),
   ``plateau`` (null, or the extent of the ``D = max`` set when it has volume), ``search`` (evaluations,
   seed, the differential-evolution end point), ``models`` (the model files), ``provenance``.
   :meth:`Optimum.parameters` gives factors + fixed, which is what ``planter-mesh OPTIMUM.json`` needs.
 - ``optimize.verify/1`` (JSON): the verification table (paper's Table 9) and the reductions against a
-  reference run, per response.
+  reference run, per response. With replicate runs (``n`` > 1) ``simulated`` is their mean, with ``sd``,
+  ``ci_low``/``ci_high`` (95 %), ``values``, and ``paired``: the reference − optimum differences paired by block
+  (``mean``, ``sd``, ``se``, ``ci_low``, ``ci_high``, ``t``, ``df``, ``p``, ``blocks``).
 - Pareto front (CSV): the factor columns, one column per response, ``desirability``, ``refined``.
 """
 
@@ -40,6 +44,8 @@ class Optimum:
     d: dict[str, float]
     predicted: dict[str, float]
     prediction_interval: dict[str, dict] = field(default_factory=dict)
+    confidence_interval: dict[str, dict] = field(default_factory=dict)
+    bootstrap: dict | None = None
     goals: dict[str, dict] = field(default_factory=dict)
     solutions: list[dict] = field(default_factory=list)
     on_boundary: list[dict] = field(default_factory=list)
@@ -76,6 +82,15 @@ class VerifyRow:
     within_pi: bool | None = None
     reference: float | None = None
     reduction_pct: float | None = None  # (reference - simulated) / reference * 100
+    n: int = 1  # replicate runs of the optimum; simulated is their mean
+    sd: float | None = None
+    ci_low: float | None = None  # 95 % interval of the mean of the replicate runs
+    ci_high: float | None = None
+    values: list[float] | None = None
+    reference_n: int | None = None
+    reference_sd: float | None = None
+    reference_values: list[float] | None = None
+    paired: dict | None = None  # reference - optimum, paired by block
 
 
 @dataclass
@@ -122,6 +137,8 @@ def write_optimum(path: str | os.PathLike, opt: Optimum, provenance: dict) -> No
         "d": opt.d,
         "predicted": opt.predicted,
         "prediction_interval": opt.prediction_interval,
+        "confidence_interval": opt.confidence_interval,
+        "bootstrap": opt.bootstrap,
         "goals": opt.goals,
         "solutions": opt.solutions,
         "on_boundary": opt.on_boundary,
@@ -159,6 +176,7 @@ def read_optimum(path: str | os.PathLike) -> Optimum:
         raise InputError(f"{path}: 'D' is not a number; regenerate with 'optimize'") from exc
     return Optimum(factors=factors, fixed=fixed, D=D, d=d, predicted=predicted,
                    prediction_interval=dict(doc.get("prediction_interval") or {}),
+                   confidence_interval=dict(doc.get("confidence_interval") or {}), bootstrap=doc.get("bootstrap"),
                    goals=dict(doc.get("goals") or {}), solutions=list(doc.get("solutions") or []),
                    on_boundary=list(doc.get("on_boundary") or []), plateau=doc.get("plateau"),
                    search=dict(doc.get("search") or {}), models=list(doc.get("models") or []),
@@ -182,8 +200,8 @@ def read_verify(path: str | os.PathLike) -> Verification:
     rows = []
     try:
         for name, r in dict(doc["responses"]).items():
-            rows.append(VerifyRow(response=name, **{k: r.get(k) for k in VerifyRow.__dataclass_fields__
-                                                  if k != "response"}))
+            rows.append(VerifyRow(response=name, **{k: r[k] for k in VerifyRow.__dataclass_fields__
+                                                  if k != "response" and r.get(k) is not None}))
     except (KeyError, TypeError, ValueError) as exc:
         raise InputError(f"{path}: malformed 'responses' ({exc}); regenerate with 'optimize verify'") from exc
     return Verification(rows=rows, factors=dict(doc.get("factors") or {}), run_id=doc.get("run_id"),

@@ -242,10 +242,13 @@ def solve(ms: ModelSet, desir: Desirability, *, seed: int = 0, n_starts: int = 3
     solutions = [describe(s.x, s.value, s.on_boundary, s.source, i + 1) for i, s in enumerate(found)]
     top = solutions[0]
     predicted = dict(zip(all_names, map(float, ms.predict(best.x[None])[0]), strict=True))
-    pis = {}
+    pis, cis = {}, {}
     for m in ms.models:
         lo, hi = _t_interval(m, best.x, alpha)
         pis[str(m.response)] = {"low": lo, "high": hi, "alpha": alpha}
+        if hasattr(m, "confidence_interval"):
+            clo, chi = m.confidence_interval(best.x[None], alpha=alpha)
+            cis[str(m.response)] = {"low": float(np.ravel(clo)[0]), "high": float(np.ravel(chi)[0]), "alpha": alpha}
     if top["on_boundary"]:
         log.warning("the optimum lies on the design-box boundary (%s): the models are not valid beyond it",
                     ", ".join(f"{b['factor']} {b['side']}" for b in top["on_boundary"]))
@@ -266,13 +269,118 @@ def solve(ms: ModelSet, desir: Desirability, *, seed: int = 0, n_starts: int = 3
     if res.de is not None:
         search["de"] = {"factors": dict(zip(fnames, map(float, res.de.x), strict=True)), "D": res.de.value}
     return Optimum(factors=top["factors"], fixed=dict(ms.fixed), D=float(best.value), d=top["d"],
-                   predicted=predicted, prediction_interval=pis,
+                   predicted=predicted, prediction_interval=pis, confidence_interval=cis,
                    goals={g.response: g.as_dict() for g in desir.goals}, solutions=solutions,
                    on_boundary=top["on_boundary"], plateau=plateau, search=search,
                    models=[{"path": p, "response": str(m.response), "model": getattr(m, "model", None),
                             "warnings": list((getattr(m, "doc", None) or {}).get("warnings") or [])}
                            for m, p in zip(ms.models, ms.paths, strict=True)],
                    factor_ranges={n: [lo, hi] for n, (lo, hi) in ms.factors.items()})
+
+
+def _effect_coded(blocks: np.ndarray) -> np.ndarray:
+    levels = sorted(set(blocks.tolist()))
+    cols = np.zeros((len(blocks), max(len(levels) - 1, 0)))
+    for j, lv in enumerate(levels[:-1]):
+        cols[blocks == lv, j] = 1.0
+        cols[blocks == levels[-1], j] = -1.0
+    return cols
+
+
+def _design_of(model, path: str) -> tuple[np.ndarray, np.ndarray | None]:
+    des = (getattr(model, "doc", None) or {}).get("design")
+    if not isinstance(des, dict) or des.get("coded") is None:
+        raise InputError(f"{path}: the model file has no design data to refit on; regenerate it with 'doe fit'")
+    coded = np.asarray(des["coded"], dtype=float)
+    blocks = None if des.get("block") is None else np.asarray(des["block"], dtype=int)
+    if coded.shape[0] != len(model.observed):
+        raise InputError(f"{path}: design data and observations differ in length; regenerate it with 'doe fit'")
+    return coded, blocks
+
+
+def _refit(model, coded: np.ndarray, blocks: np.ndarray | None, y: np.ndarray):
+    from dataclasses import replace
+
+    from doe.formats import model_matrix
+
+    XM = model_matrix(model.terms, model.names, coded)
+    X = XM if blocks is None or len(set(blocks.tolist())) < 2 else np.column_stack([XM, _effect_coded(blocks)])
+    beta, *_ = np.linalg.lstsq(X, y, rcond=None)
+    return replace(model, coef_coded=dict(zip(model.terms, map(float, beta[:XM.shape[1]]), strict=True)))
+
+
+def _spread(values: np.ndarray) -> dict:
+    v = np.asarray(values, dtype=float)
+    return {"mean": float(v.mean()), "sd": float(v.std(ddof=1)) if len(v) > 1 else float("nan"),
+            "q025": float(np.quantile(v, 0.025)), "q975": float(np.quantile(v, 0.975))}
+
+
+def bootstrap(ms: ModelSet, desir: Desirability, n_boot: int, *, seed: int = 0, n_starts: int = 8,
+              de_maxiter: int = 60) -> dict:
+    """How far the optimum moves when the models are refitted on resampled data and solved again.
+
+    With blocks (a replicated design) whole blocks are drawn with replacement, the same draw for every model
+    (the responses come from the same runs, and a block's common planter offset stays together); without blocks
+    the residuals are resampled (rescaled by sqrt(n / df_resid)), the same run indices for every model. The
+    desirability (goals and limits) stays that of the original models. Returns the spread (mean, sd, 2.5 and
+    97.5 % quantiles) of the optimal factors, the predicted responses and D over the ``n_boot`` refits.
+    """
+    if n_boot < 2:
+        raise InputError(f"--bootstrap needs at least 2 resamples, got {n_boot}")
+    fittable = [(i, m) for i, m in enumerate(ms.models) if getattr(m, "model", None) != "constant"]
+    if not fittable:
+        raise InputError("every model is constant; there is nothing to resample")
+    designs = [_design_of(m, ms.paths[i]) for i, m in fittable]
+    coded0, blocks0 = designs[0]
+    for (i, _), (c, b) in zip(fittable, designs, strict=True):
+        same_b = (b is None) == (blocks0 is None) and (b is None or np.array_equal(b, blocks0))
+        if c.shape != coded0.shape or not np.allclose(c, coded0) or not same_b:
+            raise InputError(f"{ms.paths[i]}: fitted on other runs than {ms.paths[fittable[0][0]]}; the bootstrap "
+                             f"resamples the runs of one design")
+    rng = np.random.default_rng(seed)
+    n = coded0.shape[0]
+    blocked = blocks0 is not None and len(set(blocks0.tolist())) > 1
+    if blocked:
+        labels = sorted(set(blocks0.tolist()))
+        rows_of = {b: np.flatnonzero(blocks0 == b) for b in labels}
+        method = "blocks"
+    else:
+        fitted = {i: np.asarray(m.predict_coded(coded0), dtype=float) for i, m in fittable}
+        scale = {i: math.sqrt(n / m.df_resid) if m.df_resid > 0 else float("nan") for i, m in fittable}
+        if any(not math.isfinite(v) for v in scale.values()):
+            raise InputError("a model has no residual degrees of freedom; there are no residuals to resample")
+        method = "residuals"
+    fnames = list(ms.factors)
+    xs, ys, Ds = [], [], []
+    for b in range(n_boot):
+        models = list(ms.models)
+        if blocked:
+            draw = rng.choice(labels, size=len(labels), replace=True)
+            idx = np.concatenate([rows_of[d] for d in draw])
+            newb = np.concatenate([np.full(len(rows_of[d]), k + 1) for k, d in enumerate(draw)])
+            for i, m in fittable:
+                models[i] = _refit(m, coded0[idx], newb, np.asarray(m.observed, dtype=float)[idx])
+        else:
+            idx = rng.integers(0, n, n)
+            for i, m in fittable:
+                e = (np.asarray(m.observed, dtype=float) - fitted[i]) * scale[i]
+                models[i] = _refit(m, coded0, None, fitted[i] + e[idx])
+        sub = ModelSet(models, ms.paths)
+        try:
+            o = solve(sub, desir, seed=seed + b + 1, n_starts=n_starts, de_maxiter=de_maxiter, max_solutions=1)
+        except FitError:  # no D > 0 anywhere for this resample
+            continue
+        xs.append([o.factors[f] for f in fnames])
+        ys.append([o.predicted[r] for r in ms.names])
+        Ds.append(o.D)
+    if len(Ds) < 2:
+        raise FitError(f"only {len(Ds)} of {n_boot} resamples have a setting with D > 0; the optimum is not stable "
+                       f"enough to bootstrap")
+    xs, ys = np.array(xs), np.array(ys)
+    return {"resamples": n_boot, "solved": len(Ds), "method": method, "seed": seed,
+            "factors": {f: _spread(xs[:, j]) for j, f in enumerate(fnames)},
+            "predicted": {r: _spread(ys[:, j]) for j, r in enumerate(ms.names)},
+            "D": _spread(np.array(Ds))}
 
 
 def metric_value(metrics, response: str, where: str) -> float:
@@ -297,6 +405,90 @@ def metric_value(metrics, response: str, where: str) -> float:
         return float(value)
     raise InputError(f"{where}: no figure for response {response!r} in the metrics; it has peak_resistance_N, "
                      f"depth_at_peak_mm, adhered_mass_g ({', '.join(metrics.adhered_mass_g)})")
+
+
+def _mean_ci(v: np.ndarray, alpha: float = 0.05) -> tuple[float, float | None, float | None, float | None]:
+    from scipy import stats
+
+    m = float(v.mean())
+    if len(v) < 2:
+        return m, None, None, None
+    sd = float(v.std(ddof=1))
+    half = float(stats.t.ppf(1 - alpha / 2, len(v) - 1)) * sd / math.sqrt(len(v))
+    return m, sd, m - half, m + half
+
+
+def _block_of(metrics, k: int) -> str:
+    """The block a replicate run belongs to: the ``r<k>`` end of its run id, else its position."""
+    import re
+
+    rid = getattr(metrics, "run_id", None)
+    hit = re.search(r"r(\d+)$", str(rid)) if rid else None
+    return hit.group(1) if hit else str(k + 1)
+
+
+def paired_difference(ref: np.ndarray, sim: np.ndarray, alpha: float = 0.05) -> dict:
+    """reference - optimum per block: mean, sd, se, 100(1-alpha) % interval, t, df and two-sided p."""
+    from scipy import stats
+
+    d = np.asarray(ref, dtype=float) - np.asarray(sim, dtype=float)
+    n = len(d)
+    out = {"mean": float(d.mean()), "n": n, "values": [float(v) for v in d], "alpha": alpha}
+    if n < 2:
+        return out
+    sd = float(d.std(ddof=1))
+    se = sd / math.sqrt(n)
+    half = float(stats.t.ppf(1 - alpha / 2, n - 1)) * se
+    t = out["mean"] / se if se > 0 else (0.0 if out["mean"] == 0 else math.copysign(math.inf, out["mean"]))
+    p = float(2 * stats.t.sf(abs(t), n - 1)) if math.isfinite(t) else 0.0
+    out.update(sd=sd, se=se, ci_low=out["mean"] - half, ci_high=out["mean"] + half, t=t, df=n - 1, p=p)
+    return out
+
+
+def verify_replicates(opt: Optimum, sims: Sequence, sim_paths: Sequence[str], refs: Sequence = (),
+                      ref_paths: Sequence[str] = (), alpha: float = 0.05) -> Verification:
+    """Table 9 with replicate runs: mean ± CI of each response at the optimum, and the reference − optimum
+    difference paired by block (``<id>r<k>`` run ids, else the order given) with its t-test.
+
+    One run of each gives :func:`verify`'s table (single values, the reduction %).
+    """
+    if not sims:
+        raise InputError("no metrics of the optimum given; pass the verification runs' metrics JSON")
+    if len(sims) == 1 and len(refs) <= 1:
+        return verify(opt, sims[0], sim_paths[0], refs[0] if refs else None, ref_paths[0] if refs else None)
+    if not opt.predicted:
+        raise InputError("the optimum has no predicted responses; regenerate it with 'optimize'")
+    sim_blocks = [_block_of(m, k) for k, m in enumerate(sims)]
+    ref_blocks = [_block_of(m, k) for k, m in enumerate(refs)]
+    for blocks, paths in ((sim_blocks, sim_paths), (ref_blocks, ref_paths)):
+        dup = sorted({b for b in blocks if blocks.count(b) > 1})
+        if dup:
+            raise InputError(f"two runs of block {dup[0]} among {', '.join(paths)}; give one run per block")
+    if refs and set(sim_blocks) != set(ref_blocks):
+        raise InputError(f"the optimum runs (blocks {', '.join(sim_blocks)}) and the reference runs (blocks "
+                         f"{', '.join(ref_blocks)}) do not pair up; give one of each per block")
+    rows = []
+    for name, pred in opt.predicted.items():
+        v = np.array([metric_value(m, name, p) for m, p in zip(sims, sim_paths, strict=True)])
+        mean, sd, lo, hi = _mean_ci(v, alpha)
+        rel = abs(mean - pred) / abs(pred) * 100 if pred != 0 else float("nan")
+        row = VerifyRow(response=name, predicted=pred, simulated=mean, difference=mean - pred,
+                        relative_error_pct=rel, n=len(v), sd=sd, ci_low=lo, ci_high=hi, values=[float(x) for x in v])
+        pi = opt.prediction_interval.get(name)
+        if isinstance(pi, dict) and pi.get("low") is not None and pi.get("high") is not None:
+            row.pi_low, row.pi_high = float(pi["low"]), float(pi["high"])
+            row.within_pi = bool(row.pi_low <= mean <= row.pi_high)
+        if refs:
+            r = np.array([metric_value(m, name, p) for m, p in zip(refs, ref_paths, strict=True)])
+            order = [ref_blocks.index(b) for b in sim_blocks]
+            rmean, rsd, _, _ = _mean_ci(r, alpha)
+            row.reference, row.reference_n, row.reference_sd = rmean, len(r), rsd
+            row.reference_values = [float(x) for x in r]
+            row.reduction_pct = (rmean - mean) / rmean * 100 if rmean != 0 else float("nan")
+            row.paired = {**paired_difference(r[order], v, alpha), "blocks": sim_blocks}
+        rows.append(row)
+    return Verification(rows=rows, factors=dict(opt.factors), run_id=getattr(sims[0], "run_id", None),
+                        reference_run_id=None if not refs else getattr(refs[0], "run_id", None))
 
 
 def verify(opt: Optimum, metrics, metrics_path: str, reference=None, reference_path: str | None = None) -> Verification:

@@ -2,14 +2,18 @@
 #   photos -> contours -> fits -> PB design -> 12 planters -> 12 DEM runs -> effects -> BBD design -> 17 planters
 #   -> 17 DEM runs -> response models -> desirability optimum -> verification run (+ conventional, S1-S4) -> report.
 # Variables: PRESET (test|default|paper), SEED, THREADS (per DEM run), LAUNCH (prefix for DEM recipes, e.g.
-# LAUNCH="srun -N1 -n1 -c8"), B (build folder; the preset and seed are part of its default name).
+# LAUNCH="srun -N1 -n1 -c8"), REPLICATES (K blocks of the PB and BBD designs and K verification runs of the
+# optimum and the conventional planter; each block has its own planter offset, shared by every run of the block),
+# BOOTSTRAP (resamples of the optimum's spread), B (build folder; preset, seed and K > 1 are in its default name).
 # Never end a variable line with a comment: the spaces before '#' become part of the value.
 
 PRESET ?= default
 SEED ?= 0
 THREADS ?= 1
 LAUNCH ?=
-B ?= build/$(PRESET)-s$(SEED)
+REPLICATES ?= 1
+BOOTSTRAP ?= $(if $(filter 1,$(REPLICATES)),0,50)
+B ?= build/$(PRESET)-s$(SEED)$(if $(filter-out 1,$(REPLICATES)),-r$(REPLICATES))
 MODEL_Y1 ?= quadratic
 MODEL_Y2 ?= linear
 MESH_FLAGS ?=
@@ -60,7 +64,7 @@ $(B)/pb/factors.toml: $(FITS)
 	$(BIN)/doe levels $^ -o $@
 
 $(B)/pb/design.csv: $(B)/pb/factors.toml
-	$(BIN)/doe pb $< -o $@
+	$(BIN)/doe pb $< --replicates $(REPLICATES) -o $@
 
 $(B)/pb/runs.mk: $(B)/pb/design.csv
 	$(BIN)/doe ids $< --make-var PB_RUNS -o $@
@@ -81,7 +85,7 @@ $(B)/bbd/factors.toml: $(B)/pb/effects.json
 	$(BIN)/doe select $< --top 3 -o $@
 
 $(B)/bbd/design.csv: $(B)/bbd/factors.toml
-	$(BIN)/doe bbd $< --center 5 -o $@
+	$(BIN)/doe bbd $< --center 5 --replicates $(REPLICATES) -o $@
 
 $(B)/bbd/runs.mk: $(B)/bbd/design.csv
 	$(BIN)/doe ids $< --make-var BBD_RUNS -o $@
@@ -103,7 +107,7 @@ $(B)/bbd/model_Y2.json $(B)/bbd/anova_Y2.md &: $(B)/bbd/results.csv
 
 # -- stage 4: optimum, verification and the comparison planters (Table 9, Figs. 10-11) ----------------------------
 $(B)/optimum.json: $(B)/bbd/model_Y1.json $(B)/bbd/model_Y2.json
-	$(BIN)/optimize $^ --goal Y1=min --goal Y2=min -o $@
+	$(BIN)/optimize $^ --goal Y1=min --goal Y2=min --bootstrap $(BOOTSTRAP) -o $@
 
 $(B)/front.csv $(B)/front.png &: $(B)/bbd/model_Y1.json $(B)/bbd/model_Y2.json
 	$(BIN)/optimize pareto $^ -o $(B)/front.csv --plot $(B)/front.png
@@ -120,9 +124,28 @@ $(B)/compare/%/planter.stl: $(B)/fit/%.json
 	@mkdir -p $(@D)
 	$(BIN)/planter-mesh $< $(MESH_FLAGS) -o $@
 
+ifeq ($(REPLICATES),1)
 $(B)/verify.json: $(B)/optimum.json $(B)/compare/optimum/metrics.json $(B)/compare/conventional/metrics.json
 	$(BIN)/optimize verify $(B)/optimum.json $(B)/compare/optimum/metrics.json \
 	  --reference $(B)/compare/conventional/metrics.json -o $@
+else
+# K verification runs of the optimum and of the conventional planter, run k on block k's planter offset (the one
+# the PB and BBD runs of block k had): the conventional - optimum differences are paired by block
+VERIFY_OPT := $(foreach k,$(shell seq 1 $(REPLICATES)),$(B)/verify/optimum/r$(k)/metrics.json)
+VERIFY_CONV := $(VERIFY_OPT:$(B)/verify/optimum/%=$(B)/verify/conventional/%)
+$(B)/verify.json: $(B)/optimum.json $(VERIFY_OPT) $(VERIFY_CONV)
+	$(BIN)/optimize verify $(B)/optimum.json $(VERIFY_OPT) $(VERIFY_CONV:%=--reference %) -o $@
+
+$(B)/verify/optimum/r%/run.h5: $(B)/compare/optimum/planter.stl $(B)/bed.h5 | $(B)/.warm
+	@mkdir -p $(@D)
+	$(DEM) penetrate $(B)/bed.h5 $< --run-id optimumr$* --block $* --seed $(SEED) --threads $(THREADS) \
+	  --retry-unstable $(RETRY_UNSTABLE) -o $@
+
+$(B)/verify/conventional/r%/run.h5: $(B)/compare/conventional/planter.stl $(B)/bed.h5 | $(B)/.warm
+	@mkdir -p $(@D)
+	$(DEM) penetrate $(B)/bed.h5 $< --run-id conventionalr$* --block $* --seed $(SEED) --threads $(THREADS) \
+	  --retry-unstable $(RETRY_UNSTABLE) -o $@
+endif
 
 # -- DEM: one shared bed, then one penetration run per planter ----------------------------------------------------
 $(B)/.warm: | $(STAMP)
@@ -134,8 +157,8 @@ $(B)/bed.h5: | $(B)/.warm
 	$(DEM) bed $(PRESET) --seed $(SEED) --threads $(THREADS) -o $@
 
 %/run.h5: %/planter.stl $(B)/bed.h5 | $(B)/.warm
-	$(DEM) penetrate $(B)/bed.h5 $< --run-id $(notdir $*) --seed $(SEED) --threads $(THREADS) \
-	  --retry-unstable $(RETRY_UNSTABLE) -o $@
+	$(DEM) penetrate $(B)/bed.h5 $< --run-id $(notdir $*) $(if $(BLOCK_$(notdir $*)),--block $(BLOCK_$(notdir $*))) \
+	  --seed $(SEED) --threads $(THREADS) --retry-unstable $(RETRY_UNSTABLE) -o $@
 
 %/metrics.json %/force_depth.csv: %/run.h5
 	$(BIN)/dem-run metrics $< -o $*/metrics.json --csv $*/force_depth.csv
@@ -151,13 +174,4 @@ $(B)/report.md: $(REPORT_INPUTS)
 warm: | $(STAMP)
 	$(BIN)/dem-run warm
 
-# -- optional: is the optimum better than the conventional planter beyond the replicate noise? ---------------------
-# (not part of 'all': REPLICATES more planter offsets of each comparison planter, one run at a time)
-REPLICATES ?= 4
-comma := ,
-empty :=
-space := $(empty) $(empty)
-replicates: $(B)/report.md
-	$(BIN)/python benchmarks/workflow_replicates.py $(B) --seeds $(REPLICATES) --base-seed $(SEED) --cases $(subst $(space),$(comma),$(CASES))
-
-.PHONY: warm replicates
+.PHONY: warm

@@ -4,8 +4,9 @@ The workflow (``make``) runs each comparison planter once (its SEED). This scrip
 with N more replicate seeds (``dem-run penetrate --seed``: with the preset's ``replicate = "offset"`` each
 seed shifts the planter sideways by up to one mean particle diameter, the noise floor of
 ``docs/dem_fidelity.md``), then reports mean ± sd of the peak resistance and adhered mass per planter and the
-paired difference conventional − optimum (same seed, same offset) with a paired t-test. ``make replicates``
-runs it on the workflow's build folder.
+paired difference conventional − optimum (same seed, same offset) with a paired t-test, for a build folder of an
+unreplicated ``make``. (``make REPLICATES=K`` replicates the whole workflow instead: K blocks of the designs and K
+verification runs, paired by block.)
 
     python benchmarks/workflow_replicates.py build/default-s0 [--seeds 4] [--cases conventional,optimum,S1,S2,S3,S4]
 

@@ -243,6 +243,8 @@ def build_report(b: Path, preset: str, seed: int) -> str:
     if reductions:
         lines += ["Reduction of the optimum against the conventional planter: " + "; ".join(reductions) + ".", ""]
 
+    lines += uncertainty_section(b)
+
     # -- cost ------------------------------------------------------------------------------------------------------
     for metrics_path in list(b.glob("*/run/*/metrics.json")) + list(b.glob("compare/*/metrics.json")):
         m = read_metrics(metrics_path)
@@ -252,6 +254,97 @@ def build_report(b: Path, preset: str, seed: int) -> str:
               f"- DEM preset `{preset}`, seed {seed}; {int(steps)} penetration runs, {wall:.0f} s of DEM wall time "
               f"in total (summed over runs; runs in parallel overlap).", ""]
     return "\n".join(lines) + "\n"
+
+
+def _pm(v, se, digits: int = 2) -> str:
+    return _f(v, digits) if se is None else f"{_f(v, digits)} ± {_f(se, digits)}"
+
+
+def uncertainty_section(b: Path) -> list[str]:
+    """Effects and coefficients with ± and p, the optimum's intervals and spread, the replicated verification."""
+    from doe.formats import read_effects, read_factors, read_model
+    from optimize.formats import read_optimum
+
+    lines = ["## Uncertainty: effects, coefficients, optimum and verification with their errors", ""]
+    eff = read_effects(_need(b / "pb" / "effects.json"))
+    resp = eff["responses"]
+    first = next(iter(resp.values()))
+    source = {"pure_error": f"the pure error of the {first.get('blocks', 1)} replicate blocks",
+              "residual": "the residual (no replicates)", "lenth": "Lenth's pseudo standard error"}
+    lines += [f"PB effects ± standard error and p (two-sided t-test against {source.get(first['standardized_by'])}, "
+              f"{first.get('df_error') or first['df_resid']} df):", ""]
+    names = list(first["factors"])
+    rows = [[n] + [f"{_pm(r['factors'][n]['effect'], r['factors'][n].get('se'))} (p {_p(r['factors'][n]['p'])})"
+                   for r in resp.values()] for n in names]
+    lines += _table(["factor"] + [RESPONSES.get(k, k) for k in resp], rows)
+    selected = read_factors(_need(b / "bbd" / "factors.toml"))
+    alpha = float(eff.get("alpha", 0.05))
+    weak = [n for n in selected.names if n in first["factors"]
+            and not any((r["factors"][n].get("p") if r["factors"][n].get("p") is not None else 1.0) < alpha
+                        for r in resp.values())]
+    if weak:
+        lines += [f"**Selected for the BBD although not significant at alpha = {alpha:g} for either response: "
+                  f"{', '.join(weak)}** (their effects do not stand out of the error; more replicates would tell).",
+                  ""]
+    else:
+        lines += [f"Every factor selected for the BBD ({', '.join(selected.names)}) is significant at "
+                  f"alpha = {alpha:g} for at least one response.", ""]
+    for tag in ("Y1", "Y2"):
+        m = read_model(_need(b / "bbd" / f"model_{tag}.json"))
+        doc = m.doc
+        anova = doc.get("anova") or {}
+        coef = doc.get("coefficients") or {}
+        se = coef.get("se") or {}
+        rows = [[t, _pm(v, se.get(t), 3), _p((anova.get(t) or {}).get("p")) if t != "Intercept" else ""]
+                for t, v in (coef.get("coded") or {}).items()]
+        lines += [f"{RESPONSES.get(m.response, m.response)}, {m.model} model: coded coefficients ± standard error "
+                  f"({m.df_resid} residual df):", ""]
+        lines += _table(["term", "coefficient", "p"], rows)
+        blk, lof, pe = anova.get("block"), anova.get("lack_of_fit"), anova.get("pure_error")
+        if blk:
+            lines += [f"Blocks: {blk['df']} df, SS {_f(blk['ss'])} (removed before the model SS)."]
+        if pe:
+            lines += [f"Pure error: {pe['df']} df, MS {_f(pe['ms'])}; lack of fit p "
+                      f"{_p((lof or {}).get('p'))}.", ""]
+        elif blk:
+            lines += [""]
+    opt = read_optimum(_need(b / "optimum.json"))
+    rows = []
+    for r, v in opt.predicted.items():
+        ci, pi = opt.confidence_interval.get(r) or {}, opt.prediction_interval.get(r) or {}
+        rows.append([RESPONSES.get(r, r), _f(v, 2), f"{_f(ci.get('low'), 2)} – {_f(ci.get('high'), 2)}",
+                     f"{_f(pi.get('low'), 2)} – {_f(pi.get('high'), 2)}"])
+    lines += ["Optimum: predicted responses with the 95 % confidence interval of the mean and the 95 % prediction "
+              "interval of one run:", ""]
+    lines += _table(["response", "predicted", "95 % CI", "95 % PI"], rows)
+    bs = opt.bootstrap
+    if bs:
+        how = "whole blocks" if bs["method"] == "blocks" else "residuals"
+        rows = [[k, _f(opt.factors.get(k)), _pm(v["mean"], v["sd"], 4), f"{_f(v['q025'])} – {_f(v['q975'])}"]
+                for k, v in bs["factors"].items()]
+        rows.append(["D", _f(opt.D, 3), _pm(bs["D"]["mean"], bs["D"]["sd"], 3),
+                     f"{_f(bs['D']['q025'], 3)} – {_f(bs['D']['q975'], 3)}"])
+        lines += [f"Spread of the optimum over {bs['solved']} of {bs['resamples']} refits on resampled {how}:", ""]
+        lines += _table(["", "optimum", "bootstrap mean ± sd", "2.5–97.5 %"], rows)
+    ver = json.loads(_need(b / "verify.json").read_text())
+    rows = []
+    for r, v in ver["responses"].items():
+        if (v.get("n") or 1) < 2:
+            continue
+        pd = v.get("paired") or {}
+        rows.append([RESPONSES.get(r, r), v["n"], f"{_f(v['simulated'], 2)} ({_f(v.get('ci_low'), 2)} – "
+                                                  f"{_f(v.get('ci_high'), 2)})",
+                     f"{_f(v.get('reference'), 2)}" if v.get("reference") is not None else "–",
+                     f"{_f(pd.get('mean'), 2)} ({_f(pd.get('ci_low'), 2)} – {_f(pd.get('ci_high'), 2)})"
+                     if pd else "–", _p(pd.get("p")) if pd else "–"])
+    if rows:
+        lines += ["Verification with replicate runs, one per block: the optimum's mean (95 % CI), the conventional "
+                  "planter's mean, and conventional − optimum paired by block (95 % CI, paired t-test):", ""]
+        lines += _table(["response", "runs", "optimum", "conventional", "conventional − optimum", "p"], rows)
+    else:
+        lines += ["Verification: one run of each planter, so the reduction has no error bar "
+                  "(`make REPLICATES=K` runs K of each, paired by block).", ""]
+    return lines
 
 
 @click.group()

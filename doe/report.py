@@ -49,6 +49,9 @@ def render(fit: Fit, source: str = "") -> str:
     if source:
         L += [f"Data: `{source}` ({len(fit.run_ids)} runs). Type III (partial) sums of squares, coded factors.", ""]
     L += ["| Source | Sum of squares | df | Mean square | F-value | p-value | |", "|---|---|---|---|---|---|---|"]
+    if a.get("block"):
+        b = a["block"]
+        L.append(f"| Block | {_f(b['ss'])} | {b['df']} | {_f(b['ms'])} | | | |")
     m = a["model"]
     L.append(f"| Model | {_f(m['ss'])} | {m['df']} | {_f(m['ms'])} | {_F(m['F'])} | {_p(m['p'])} | "
              f"{_sig(m['p'], fit.alpha)} |")

@@ -260,3 +260,29 @@ def test_penetrate_block_label_gives_every_run_of_a_block_one_offset(tmp_path):
         offsets[rid] = par["planter_offset_m"]
     assert offsets["pb01r2"] == offsets["pb07r2"] != offsets["pb01r3"]
     assert offsets["pb01x"] not in (offsets["pb01r2"], offsets["pb01r3"])
+
+
+def test_blocked_fit_from_the_cli_with_report_and_plots(tmp_path):
+    t = _bbd3(seed=5, k=2)
+    res = tmp_path / "r.csv"
+    formats.write_design(res, t)
+    out, md = tmp_path / "m.json", tmp_path / "a.md"
+    code, _, err = invoke(cli, "doe", ["fit", str(res), "--response", "Y1", "-o", str(out), "--report", str(md),
+                                       "--plots", str(tmp_path / "plots"), "-q"])
+    assert code == 0, err
+    m = formats.read_model(out)
+    assert m.doc["anova"]["block"]["df"] == 1 and m.df_resid == 34 - 10 - 1
+    assert "| Block |" in md.read_text()
+
+
+def test_collect_keeps_the_blocks(tmp_path):
+    t = design.plackett_burman(_space(TABLE2), replicates=2)
+    d = tmp_path / "d.csv"
+    formats.write_design(d, t)
+    res = tmp_path / "y.csv"
+    res.write_text("run_id,peak_resistance_N\n" + "".join(f"{r},{i}.5\n" for i, r in enumerate(t.run_ids)))
+    out = tmp_path / "r.csv"
+    code, _, err = invoke(cli, "doe", ["collect", str(d), str(res), "-o", str(out)])
+    assert code == 0, err
+    back = formats.read_design(out)
+    assert back.blocks == t.blocks and back.responses["peak_resistance_N"][13] == 13.5

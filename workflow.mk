@@ -11,9 +11,11 @@ PRESET ?= default
 SEED ?= 0
 THREADS ?= 1
 LAUNCH ?=
-REPLICATES ?= 1
+# 3 blocks at default keep make within ~25 min on 2 idle cores (docs/doe.md, "How many replicates"); 1 elsewhere
+REPLICATES_OF_PRESET := $(if $(filter default,$(PRESET)),3,1)
+REPLICATES ?= $(REPLICATES_OF_PRESET)
 BOOTSTRAP ?= $(if $(filter 1,$(REPLICATES)),0,50)
-B ?= build/$(PRESET)-s$(SEED)$(if $(filter-out 1,$(REPLICATES)),-r$(REPLICATES))
+B ?= build/$(PRESET)-s$(SEED)$(if $(filter-out $(REPLICATES_OF_PRESET),$(REPLICATES)),-r$(REPLICATES))
 MODEL_Y1 ?= quadratic
 MODEL_Y2 ?= linear
 MESH_FLAGS ?=

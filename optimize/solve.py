@@ -207,8 +207,12 @@ def _t_interval(model, x: np.ndarray, alpha: float) -> tuple[float, float]:
 
 
 def solve(ms: ModelSet, desir: Desirability, *, seed: int = 0, n_starts: int = 32, grid_levels: int = 3,
-          alpha: float = 0.05, max_solutions: int = 20, de_popsize: int = 15, de_maxiter: int = 300) -> Optimum:
-    """Maximise the overall desirability over the models' factor box and describe the optimum."""
+          alpha: float = 0.05, max_solutions: int = 20, de_popsize: int = 15, de_maxiter: int = 300,
+          quiet: bool = False) -> Optimum:
+    """Maximise the overall desirability over the models' factor box and describe the optimum.
+
+    ``quiet`` leaves out the boundary and plateau messages (the bootstrap solves many refits).
+    """
     names = desir.responses
 
     def D(x):
@@ -249,7 +253,7 @@ def solve(ms: ModelSet, desir: Desirability, *, seed: int = 0, n_starts: int = 3
         if hasattr(m, "confidence_interval"):
             clo, chi = m.confidence_interval(best.x[None], alpha=alpha)
             cis[str(m.response)] = {"low": float(np.ravel(clo)[0]), "high": float(np.ravel(chi)[0]), "alpha": alpha}
-    if top["on_boundary"]:
+    if top["on_boundary"] and not quiet:
         log.warning("the optimum lies on the design-box boundary (%s): the models are not valid beyond it",
                     ", ".join(f"{b['factor']} {b['side']}" for b in top["on_boundary"]))
     plateau = None
@@ -262,8 +266,9 @@ def solve(ms: ModelSet, desir: Desirability, *, seed: int = 0, n_starts: int = 3
                    "closest_to_centre": dict(zip(fnames, map(float, p.closest_to_centre), strict=True)),
                    "representative": "largest unclipped desirability (beats the limits by the most)",
                    "n_samples": p.n_samples, "n_inside": p.n_inside}
-        log.info("D = %.4g holds on a plateau covering %.3g %% of the design box; reporting its point that "
-                 "beats the limits by the most", p.level, 100 * p.fraction)
+        if not quiet:
+            log.info("D = %.4g holds on a plateau covering %.3g %% of the design box; reporting its point that "
+                     "beats the limits by the most", p.level, 100 * p.fraction)
     search = {"seed": seed, "n_evaluations": res.n_evaluations, "n_starts": n_starts, "grid_levels": grid_levels,
               "de_popsize": de_popsize, "de_maxiter": de_maxiter}
     if res.de is not None:
@@ -367,7 +372,8 @@ def bootstrap(ms: ModelSet, desir: Desirability, n_boot: int, *, seed: int = 0, 
                 models[i] = _refit(m, coded0, None, fitted[i] + e[idx])
         sub = ModelSet(models, ms.paths)
         try:
-            o = solve(sub, desir, seed=seed + b + 1, n_starts=n_starts, de_maxiter=de_maxiter, max_solutions=1)
+            o = solve(sub, desir, seed=seed + b + 1, n_starts=n_starts, de_maxiter=de_maxiter, max_solutions=1,
+                      quiet=True)
         except FitError:  # no D > 0 anywhere for this resample
             continue
         xs.append([o.factors[f] for f in fnames])

@@ -164,6 +164,9 @@ def bed(scene, out, seed, threads, overrides, force):
 @click.option("--offset-seed/--no-offset", "offset_seed", default=None,
               help="replicate: shift the planter sideways by a random offset (up to one particle diameter) drawn "
                    "from --seed and --run-id, on the same bed [default: on when --run-id is given]")
+@click.option("--block", default=None, metavar="LABEL",
+              help="draw the offset from --seed and this block label instead of the run id: every run of a "
+                   "replicated design's block gets the same offset (common random numbers; 'doe ids' writes them)")
 @opts.threads_opt
 @set_opt
 @click.option("--retry-unstable", type=click.IntRange(0, 4), default=0, show_default=True,
@@ -172,7 +175,8 @@ def bed(scene, out, seed, threads, overrides, force):
 @click.option("--valves", "valves_dir", type=click.Path(file_okay=False), default=None, metavar="DIR",
               help="the planter's two valves and their hinges (planter-mesh --valves DIR): they open at depth "
                    "with --set penetration.valves=open-at-depth")
-def penetrate(bed_file, planter, out, seed, run_id, offset_seed, threads, overrides, retry_unstable, valves_dir):
+def penetrate(bed_file, planter, out, seed, run_id, offset_seed, block, threads, overrides, retry_unstable,
+              valves_dir):
     """Drive PLANTER.stl (mm) into BED.h5: down to depth, dwell, withdraw, hold.
 
     --set may change only [solver], [penetration] and [output] (the rest made the bed).
@@ -182,7 +186,7 @@ def penetrate(bed_file, planter, out, seed, run_id, offset_seed, threads, overri
     prov = provenance.make(tool="dem-run", seed=seed, inputs=[bed_file, planter])
     res = pn.penetrate(bed_file, planter, out, seed=seed, offset_seed=offset_seed, run_id=run_id, threads=threads,
                        overrides=overrides, provenance=prov, progress=_progress(), retry_unstable=retry_unstable,
-                       valves_dir=valves_dir)
+                       valves_dir=valves_dir, block=block)
     _done(res, "wrote")
     opts.emit_summary(outputs=[out], metrics=_summary(res))
 

@@ -32,7 +32,7 @@ all: $(B)/report.md
 	@$(BIN)/python workflow/report.py headline $(B)/verify.json
 
 # -- the run lists are made from the design tables, then make restarts with them ------------------------------
-ifeq (,$(filter clean distclean venv test test-slow lint warm,$(MAKECMDGOALS)))
+ifeq (,$(filter clean distclean venv test test-slow lint warm report-check,$(MAKECMDGOALS)))
 include $(B)/pb/runs.mk
 ifdef PB_RUNS
 include $(B)/bbd/runs.mk
@@ -48,7 +48,7 @@ $(B)/photos/%.png $(B)/photos/%.truth.json: | $(STAMP)
 
 $(B)/contour/%.csv $(B)/contour/%.png: $(PHOTO_DIR)/%.png | $(STAMP)
 	@mkdir -p $(@D)
-	$(BIN)/beakfit contour $< -o $(B)/contour/$*.csv --overlay $(B)/contour/$*.png
+	$(BIN)/beakfit contour $< -o $(B)/contour/$*.csv --plot $(B)/contour/$*.png
 
 $(B)/fit/%.json $(B)/fit/%.png: $(B)/contour/%.csv
 	@mkdir -p $(@D)
@@ -73,7 +73,7 @@ $(B)/pb/results.csv: $(B)/pb/design.csv $(PB_RUNS:%=$(B)/pb/run/%/metrics.json)
 	$(BIN)/doe collect $^ -o $@
 
 $(B)/pb/effects.json $(B)/pb/effects.png &: $(B)/pb/results.csv
-	$(BIN)/doe effects $< -o $(B)/pb/effects.json --pareto $(B)/pb/effects.png
+	$(BIN)/doe effects $< -o $(B)/pb/effects.json --plot $(B)/pb/effects.png
 
 # -- stage 3: Box-Behnken response surfaces (Tables 6-8, eqs. 3-4, Figs. 8-9) -------------------------------------
 $(B)/bbd/factors.toml: $(B)/pb/effects.json
@@ -95,11 +95,11 @@ $(B)/bbd/results.csv: $(B)/bbd/design.csv $(BBD_RUNS:%=$(B)/bbd/run/%/metrics.js
 
 $(B)/bbd/model_Y1.json $(B)/bbd/anova_Y1.md &: $(B)/bbd/results.csv
 	$(BIN)/doe fit $< --response Y1 --model $(MODEL_Y1) --allow-constant -o $(B)/bbd/model_Y1.json --report $(B)/bbd/anova_Y1.md \
-	  --plots $(B)/bbd/plots_Y1
+	  --plot $(B)/bbd/plots_Y1
 
 $(B)/bbd/model_Y2.json $(B)/bbd/anova_Y2.md &: $(B)/bbd/results.csv
 	$(BIN)/doe fit $< --response Y2 --model $(MODEL_Y2) --allow-constant -o $(B)/bbd/model_Y2.json --report $(B)/bbd/anova_Y2.md \
-	  --plots $(B)/bbd/plots_Y2
+	  --plot $(B)/bbd/plots_Y2
 
 # -- stage 4: optimum, verification and the comparison planters (Table 9, Figs. 10-11) ----------------------------
 $(B)/optimum.json: $(B)/bbd/model_Y1.json $(B)/bbd/model_Y2.json
@@ -108,45 +108,60 @@ $(B)/optimum.json: $(B)/bbd/model_Y1.json $(B)/bbd/model_Y2.json
 $(B)/front.csv $(B)/front.png &: $(B)/bbd/model_Y1.json $(B)/bbd/model_Y2.json
 	$(BIN)/optimize pareto $^ -o $(B)/front.csv --plot $(B)/front.png
 
-$(B)/compare/conventional/planter.stl: | $(STAMP)
+# the comparison planters are also drawn (planter.png beside the STL) for the report
+$(B)/compare/conventional/planter.stl $(B)/compare/conventional/planter.png &: | $(STAMP)
 	@mkdir -p $(@D)
-	$(BIN)/planter-mesh --conventional $(MESH_FLAGS) -o $@
+	$(BIN)/planter-mesh --conventional $(MESH_FLAGS) -o $(@D)/planter.stl --plot $(@D)/planter.png
 
-$(B)/compare/optimum/planter.stl: $(B)/optimum.json
+$(B)/compare/optimum/planter.stl $(B)/compare/optimum/planter.png &: $(B)/optimum.json
 	@mkdir -p $(@D)
-	$(BIN)/planter-mesh $< $(MESH_FLAGS) -o $@
+	$(BIN)/planter-mesh $< $(MESH_FLAGS) -o $(@D)/planter.stl --plot $(@D)/planter.png
 
-$(B)/compare/%/planter.stl: $(B)/fit/%.json
+$(B)/compare/%/planter.stl $(B)/compare/%/planter.png: $(B)/fit/%.json
 	@mkdir -p $(@D)
-	$(BIN)/planter-mesh $< $(MESH_FLAGS) -o $@
+	$(BIN)/planter-mesh $< $(MESH_FLAGS) -o $(@D)/planter.stl --plot $(@D)/planter.png
 
 $(B)/verify.json: $(B)/optimum.json $(B)/compare/optimum/metrics.json $(B)/compare/conventional/metrics.json
 	$(BIN)/optimize verify $(B)/optimum.json $(B)/compare/optimum/metrics.json \
 	  --reference $(B)/compare/conventional/metrics.json -o $@
 
 # -- DEM: one shared bed, then one penetration run per planter ----------------------------------------------------
+# Each DEM recipe's stderr (progress, warnings) is also kept: $(B)/bed.log.txt, and log.txt in each run's folder.
 $(B)/.warm: | $(STAMP)
 	@mkdir -p $(@D)
 	$(BIN)/dem-run warm
 	@touch $@
 
 $(B)/bed.h5: | $(B)/.warm
-	$(DEM) bed $(PRESET) --seed $(SEED) --threads $(THREADS) -o $@
+	$(DEM) bed $(PRESET) --seed $(SEED) --threads $(THREADS) -o $@ 2> >(tee $(B)/bed.log.txt >&2)
 
 %/run.h5: %/planter.stl $(B)/bed.h5 | $(B)/.warm
 	$(DEM) penetrate $(B)/bed.h5 $< --run-id $(notdir $*) --seed $(SEED) --threads $(THREADS) \
-	  --retry-unstable $(RETRY_UNSTABLE) -o $@
+	  --retry-unstable $(RETRY_UNSTABLE) -o $@ 2> >(tee $*/log.txt >&2)
 
 %/metrics.json %/force_depth.csv: %/run.h5
-	$(BIN)/dem-run metrics $< -o $*/metrics.json --csv $*/force_depth.csv
+	$(BIN)/dem-run metrics $< -o $*/metrics.json --csv $*/force_depth.csv 2> >(tee -a $*/log.txt >&2)
+
+# the comparison runs also draw their force-depth curve and soil velocity field (Figs. 10-11) for the report
+$(B)/compare/%/metrics.json $(B)/compare/%/force_depth.csv $(B)/compare/%/plots/velocity_field.png: \
+  $(B)/compare/%/run.h5
+	@mkdir -p $(B)/compare/$*/plots
+	$(BIN)/dem-run metrics $< -o $(B)/compare/$*/metrics.json --csv $(B)/compare/$*/force_depth.csv \
+	  --plot $(B)/compare/$*/plots 2> >(tee -a $(B)/compare/$*/log.txt >&2)
 
 # -- stage 5: the report -------------------------------------------------------------------------------------------
 REPORT_INPUTS := $(FITS) $(B)/pb/factors.toml $(B)/pb/results.csv $(B)/pb/effects.json $(B)/pb/effects.png \
   $(B)/bbd/results.csv $(B)/bbd/model_Y1.json $(B)/bbd/model_Y2.json $(B)/optimum.json $(B)/front.csv \
-  $(B)/verify.json $(CASES:%=$(B)/compare/%/metrics.json) $(B)/bed.h5
+  $(B)/verify.json $(CASES:%=$(B)/compare/%/metrics.json) $(B)/bed.h5 $(CASES:%=$(B)/compare/%/planter.png) \
+  $(B)/compare/conventional/plots/velocity_field.png $(B)/compare/optimum/plots/velocity_field.png
 
 $(B)/report.md: $(REPORT_INPUTS)
 	$(BIN)/python workflow/report.py build $(B) --preset $(PRESET) --seed $(SEED) -o $@
+
+# check the HTML report (parses, every figure resolves; rendered in headless Chromium where one is installed)
+report-check: | $(STAMP)
+	@test -f $(B)/report.html || { echo "report-check: $(B)/report.html: missing; run 'make B=$(B)' first" >&2; exit 1; }
+	$(BIN)/python workflow/report.py check $(B)/report.html --browser
 
 warm: | $(STAMP)
 	$(BIN)/dem-run warm
@@ -160,4 +175,4 @@ space := $(empty) $(empty)
 replicates: $(B)/report.md
 	$(BIN)/python benchmarks/workflow_replicates.py $(B) --seeds $(REPLICATES) --base-seed $(SEED) --cases $(subst $(space),$(comma),$(CASES))
 
-.PHONY: warm replicates
+.PHONY: warm replicates report-check

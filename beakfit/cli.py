@@ -174,8 +174,8 @@ def synth(curve, seed, out, truth, roll_deg, scale, facing, noise, blur, clutter
 @opts.common
 @opts.input_arg
 @opts.out_opt(help="output contour CSV (written atomically; '-' is stdout)")
-@click.option("--overlay", type=click.Path(dir_okay=False, writable=True), default=None, callback=_check_png,
-              help="write a PNG of the photo with what was extracted drawn on it")
+@opts.plot_opt(help="write a PNG of the photo with what was extracted drawn on it", aliases=("--overlay",),
+               dest="overlay")
 @_apply(extract_opts)
 def contour(input, out, overlay, points, downscale, subpixel, tip_repair):
     """Extract the upper-beak contour of a photo, aligned and normalised (eq. 1)."""
@@ -201,8 +201,7 @@ def contour(input, out, overlay, points, downscale, subpixel, tip_repair):
 @opts.input_arg
 @opts.out_opt(help="output fit JSON (written atomically; '-' is stdout)")
 @opts.seed_opt
-@click.option("--plot", type=click.Path(dir_okay=False, writable=True), default=None, callback=_check_png,
-              help="write a PNG of the data, the fit, its terms and the residuals")
+@opts.plot_opt(help="write a PNG of the data, the fit, its terms and the residuals")
 @_apply(fit_opts)
 def fit(input, out, seed, plot, terms, max_terms, criterion, rmse_tol, method, starts, agree):
     """Fit f(x) = sum a_i exp(-((x-b_i)/c_i)^2) to a contour CSV (eq. 2) and write the fit as JSON."""

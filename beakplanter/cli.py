@@ -82,6 +82,43 @@ threads_opt = click.option("--threads", type=click.IntRange(1, 1024), default=No
 input_arg = click.argument("input", type=click.Path(dir_okay=False, allow_dash=True))
 
 
+def plot_opt(kind: str = "file", help: str = "also draw the figure (PNG)", aliases: tuple[str, ...] = (),
+             dest: str = "plot") -> Callable:
+    """``--plot PATH``, the one figure option: a PNG file (``kind="file"``) or a folder of PNGs (``"dir"``).
+
+    ``aliases`` are the option's old names: accepted, hidden from --help, with a deprecation warning.
+    """
+    ptype = click.Path(dir_okay=False) if kind == "file" else click.Path(file_okay=False)
+    metavar = "PNG" if kind == "file" else "DIR"
+
+    def keep(ctx, param, value):
+        if value is None:
+            return ctx.params.get(dest)
+        if value == "-":
+            raise click.BadParameter("a figure needs a path, not '-' (stdout)")
+        if ctx.params.get(dest) is not None:
+            raise click.UsageError(f"--plot given twice (once by an old name); give --plot {metavar} once")
+        return value
+
+    def alias(ctx, param, value):
+        if value is None:
+            return
+        log.warning("%s is deprecated and will be removed; use --plot %s", param.opts[0], metavar)
+        if value == "-":
+            raise click.BadParameter("a figure needs a path, not '-' (stdout)")
+        if ctx.params.get(dest) is not None:
+            raise click.UsageError(f"--plot given twice (once as {param.opts[0]}); give --plot {metavar} once")
+        ctx.params[dest] = value
+
+    def deco(f: Callable) -> Callable:
+        for name in aliases:
+            f = click.option(name, "_old_" + name.lstrip("-").replace("-", "_"), type=ptype, default=None,
+                             hidden=True, expose_value=False, callback=alias)(f)
+        return click.option("--plot", dest, type=ptype, default=None, metavar=metavar, callback=keep, help=help)(f)
+
+    return deco
+
+
 def emit_summary(status: str = "ok", outputs: list[str] | None = None, metrics: dict | None = None) -> None:
     """Print ``{"status", "outputs", "metrics"}`` on stdout when --json was given."""
     if state.json_summary:

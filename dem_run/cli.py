@@ -189,8 +189,8 @@ def penetrate(bed_file, planter, out, seed, run_id, offset_seed, threads, overri
 @opts.out_opt(help="metrics JSON (schema dem_run.metrics/1); '-' is stdout")
 @click.option("--csv", "csv_path", type=click.Path(dir_okay=False), default=None,
               help="also write the force-depth curve as CSV")
-@click.option("--plot", "plot_dir", type=click.Path(file_okay=False), default=None,
-              help="also draw force_depth.png (Fig. 11a) and velocity_field.png (Fig. 10) into this folder")
+@opts.plot_opt("dir", help="also draw force_depth.png (Fig. 11a) and velocity_field.png (Fig. 10) into this "
+                           "folder", dest="plot_dir")
 def metrics(run_file, out, csv_path, plot_dir):
     """Peak resistance, adhered mass, energy and cost of a penetration run."""
     from dem_run import formats

@@ -136,7 +136,7 @@ def collect(input, sources, out):
 @opts.input_arg
 @opts.out_opt()
 @click.option("--response", "responses", multiple=True, help="response column (Y1/Y2 aliases); default: all")
-@click.option("--pareto", type=click.Path(dir_okay=False), default=None, help="standardized Pareto chart PNG")
+@opts.plot_opt(help="draw the standardized Pareto chart (PNG)", aliases=("--pareto",), dest="pareto")
 @_alpha_opt
 def effects(input, out, responses, pareto, alpha):
     """Main effects and percentage contributions of a two-level design's results (Table 5)."""
@@ -202,8 +202,8 @@ def _parse_points(values, where: str) -> list[dict[str, float]]:
               show_default=True, help="model order; auto = the fit summary's suggestion")
 @opts.out_opt()
 @click.option("--report", type=click.Path(dir_okay=False), default=None, help="Markdown ANOVA report")
-@click.option("--plots", type=click.Path(file_okay=False), default=None,
-              help="folder for diagnostic and response-surface PNGs (created)")
+@opts.plot_opt("dir", help="folder for diagnostic and response-surface PNGs (created)", aliases=("--plots",),
+               dest="plots")
 @click.option("--allow-constant", is_flag=True,
               help="a response that is the same in every run gives a constant model and a warning, not an error")
 @click.option("--predict", "points", multiple=True, metavar="a2=V,b2=V,...",

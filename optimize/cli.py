@@ -154,8 +154,7 @@ def solve(models, goal, limits, weight, importance, out, seed, starts, alpha, ma
 @click.argument("models", nargs=2, type=click.Path(dir_okay=False))
 @_goal_options
 @opts.out_opt(help="front CSV (written atomically)")
-@click.option("--plot", type=click.Path(dir_okay=False, writable=True), default=None,
-              help="also draw the front with the optimum and the design points (PNG)")
+@opts.plot_opt(help="also draw the front with the optimum and the design points (PNG)")
 @click.option("--points", type=click.IntRange(2, 10_000), default=40, show_default=True,
               help="epsilon-constraint levels along the front")
 @opts.seed_opt

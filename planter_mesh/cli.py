@@ -28,8 +28,7 @@ _MM = click.FloatRange(min=0, min_open=True)
               help="also write the two valves: DIR/<stem>_valve_a.stl (x>0) and _valve_b.stl (x<0)")
 @click.option("--info", type=click.Path(dir_okay=False), metavar="JSON",
               help="write mass, volume, area, bbox, triangles, wall thickness, plug seat, hash")
-@click.option("--preview", type=click.Path(dir_okay=False), metavar="PNG",
-              help="draw a 3-D view and the two sections")
+@opts.plot_opt(help="draw a 3-D view and the two sections (PNG)", aliases=("--preview",), dest="preview")
 @click.option("--max-edge", type=_MM, default=None, metavar="MM",
               help="longest triangle edge [mm]; a coarse mesh for DEM (chord/angle limits off unless given)")
 @click.option("--chord-tol", type=_MM, default=None, metavar="MM",

@@ -1,28 +1,38 @@
-"""Write the workflow's report (build/<preset>-s<seed>/report.md) from this run's files, beside the paper's values.
+"""Write the workflow's report (build/<preset>-s<seed>/report.md and report.html) from this run's files.
 
 Usage (the Makefile calls it):
     python workflow/report.py build BUILD_DIR --preset NAME --seed N -o report.md
     python workflow/report.py headline BUILD_DIR/verify.json
+    python workflow/report.py check BUILD_DIR/report.html [--browser]
 
 Every number in our columns is read from this run's files through the stages' own readers; the "paper" columns
-are the values printed in paper/000_fb58c28e78d9a363.txt, quoted for comparison only. A missing input is an
-error (exit 1), never a placeholder.
+are the values printed in the paper ("Optimal design and simulation-based validation of a tobacco planter based
+on multiple bird-beak characteristic curves"), quoted for comparison only. A missing table input is an error
+(exit 1), never a placeholder; a figure is shown wherever the run drew it (or has the data to draw it here).
+
+``report.html`` is the Markdown rendered by python-markdown (tables, inline HTML figures) with every figure
+embedded as a data URI, so the one file opens from any folder, on screen and on paper.
 """
 
 from __future__ import annotations
 
+import base64
 import datetime as _dt
 import html
 import json
+import mimetypes
 import os
+import re
 import sys
+from html.parser import HTMLParser
 from pathlib import Path
 
 import click
+import numpy as np
 
 from beakplanter import __version__
 from beakplanter import cli as opts
-from beakplanter.atomic import atomic_open
+from beakplanter.atomic import atomic_open, atomic_path
 from beakplanter.errors import InputError
 
 # The paper's printed values (Tables 1, 2, 5, 8, 9 and Fig. 11), for the side-by-side columns.
@@ -88,18 +98,258 @@ def _rel(ours: float, paper: float) -> str:
     return f"{100.0 * (ours - paper) / paper:+.1f} %" if paper else "n/a"
 
 
+class _Figures:
+    """Numbered ``<figure>`` blocks for the figures the run drew; the ones it did not draw are listed."""
+
+    def __init__(self, b: Path):
+        self.b = b
+        self.n = 0
+        self.missing: list[str] = []
+
+    def _img(self, rel: str, alt: str) -> str:
+        return f'<img src="{html.escape(rel)}" alt="{html.escape(alt)}" loading="lazy">'
+
+    def one(self, rel: str, caption: str) -> list[str]:
+        if not (self.b / rel).is_file():
+            self.missing.append(rel)
+            return []
+        self.n += 1
+        return ['<figure class="wide">', self._img(rel, caption),
+                f"<figcaption><b>Figure {self.n}.</b> {html.escape(caption)}</figcaption>", "</figure>", ""]
+
+    def row(self, items: list[tuple[str, str]], caption: str | None = None) -> list[str]:
+        """Several figures side by side (one caption each, or one caption under the row)."""
+        have = [(rel, cap) for rel, cap in items if (self.b / rel).is_file()]
+        self.missing += [rel for rel, _ in items if not (self.b / rel).is_file()]
+        if not have:
+            return []
+        out = ['<div class="row">']
+        if caption is None:
+            for rel, cap in have:
+                self.n += 1
+                out += ["<figure>", self._img(rel, cap),
+                        f"<figcaption><b>Figure {self.n}.</b> {html.escape(cap)}</figcaption>", "</figure>"]
+            return out + ["</div>", ""]
+        self.n += 1
+        for rel, cap in have:
+            out += ["<figure>", self._img(rel, cap), f"<figcaption>{html.escape(cap)}</figcaption>", "</figure>"]
+        return out + ["</div>", f'<p class="caption"><b>Figure {self.n}.</b> {html.escape(caption)}</p>', ""]
+
+    def plots_folder(self, folder: Path, what: str) -> list[str]:
+        """``doe fit --plot DIR``: the residual diagnostics (Fig. 8) and the response surfaces (Fig. 9)."""
+        if not folder.is_dir():
+            self.missing.append(str(folder.relative_to(self.b)) + "/")
+            return []
+        rel = folder.relative_to(self.b)
+        pngs = sorted(p.name for p in folder.glob("*.png"))
+        diag = [(f"{rel}/{n}", _DIAGNOSTIC_CAPTIONS[k].format(what=what)) for k in _DIAGNOSTIC_CAPTIONS
+                for n in pngs if n.endswith(f"_{k}.png")]
+        surf = [n for n in pngs if "_surface_" in n]
+        out = self.row(diag) if diag else []
+        for n in surf:
+            a, _, bb = n[:-4].partition("_surface_")[2].partition("_")
+            out += self.one(f"{rel}/{n}", f"Response surface of {what} over {a} and {bb} (Fig. 9), the third "
+                                          f"factor at its centre; dots: the design runs on this plane.")
+        return out
+
+
+_DIAGNOSTIC_CAPTIONS = {
+    "normal_probability": "{what}: normal probability plot of the residuals (Fig. 8a)",
+    "residuals_vs_predicted": "{what}: residuals against predicted values; dashed: the outlier limits (Fig. 8b)",
+    "cooks_distance": "{what}: Cook's distance of each run",
+}
+
+
+def _degenerate_notes(pb, eff: dict) -> list[str]:
+    """A visible note for a screening response that cannot rank the factors."""
+    out = []
+    for resp, r in eff["responses"].items():
+        y = pb.responses.get(resp)
+        contrib = [float(v.get("contribution_pct") or 0.0) for v in r["factors"].values()]
+        label = RESPONSES.get(resp, resp)
+        if y is not None and len(y) and float(max(y) - min(y)) == 0.0:
+            out.append(f"**Note:** {label} is {float(y[0]):g} in every screening run: its effects are all zero "
+                       f"and its chart ranks nothing.")
+        elif contrib and max(contrib) - min(contrib) < 1e-6 * max(1.0, max(contrib)):
+            out.append(f"**Note:** every factor contributes the same {contrib[0]:.2f} % to {label}: the screening "
+                       f"runs do not tell its factors apart (a degenerate response); its chart ranks nothing.")
+        else:
+            sig = [f for f, v in r["factors"].items() if v.get("significant")]
+            if "significant" in next(iter(r["factors"].values()), {}) and not sig:
+                out.append(f"**Note:** no factor has a significant effect on {label}; its ranking is not "
+                           f"evidence of an effect.")
+    return out + ([""] if out else [])
+
+
+def _model_notes(m, tag: str) -> list[str]:
+    """Notes on a fitted model that the reader of its figures must see: constant, not significant, outliers."""
+    doc = m.doc
+    out = []
+    label = RESPONSES.get(m.response, m.response)
+    p = (doc.get("anova") or {}).get("model", {}).get("p")
+    if m.model == "constant" or len(m.terms) <= 1:
+        out.append(f"**Note:** {label} is modelled as a constant: it did not vary over the design, so its "
+                   f"surface is flat and it cannot steer the optimum.")
+    elif p is not None and float(p) >= 0.05:
+        out.append(f"**Note:** the {m.model} model of {label} is not significant (p = {float(p):.3f}); its "
+                   f"surfaces and optimum are not supported by the data.")
+    diag = doc.get("diagnostics") or {}
+    r_ext = np.asarray([np.nan if v is None else v for v in diag.get("externally_studentized") or []], float)
+    n, df = len(r_ext), int(doc.get("df_resid") or 0)
+    if n and df > 1 and np.isfinite(r_ext).any():
+        from scipy import stats
+
+        lim = float(stats.t.ppf(1 - 0.05 / (2 * n), df - 1))
+        beyond = [f"{rid} ({v:+.2f})" for rid, v in zip(diag.get("run_id") or [], r_ext, strict=False)
+                  if np.isfinite(v) and abs(v) > lim]
+        if beyond:
+            out.append(f"**Warning:** in the {tag} fit, run{'s' if len(beyond) > 1 else ''} {', '.join(beyond)} "
+                       f"lie{'' if len(beyond) > 1 else 's'} beyond the ±{lim:.2f} outlier limit of the externally "
+                       f"studentized residuals (Bonferroni, α = 0.05): check {'them' if len(beyond) > 1 else 'it'} "
+                       f"before trusting the model.")
+    return [line for o in out for line in (o, "")]
+
+
+def _anova_details(path: Path, tag: str) -> list[str]:
+    """``doe fit --report``'s ANOVA tables, folded, with its headings moved below the report's."""
+    if not path.is_file():
+        return []
+    body = [("###" + line) if line.startswith("#") else line for line in path.read_text().splitlines()]
+    return [f'<details markdown="1"><summary>Full ANOVA report of {tag} ({html.escape(path.name)})</summary>', "",
+            *body, "", "</details>", ""]
+
+
+def _mpl():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _read_force_depth(path: Path) -> dict[str, np.ndarray]:
+    import csv
+
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        raise InputError(f"{path}: holds no rows; run 'dem-run metrics' again")
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+def _force_depth_figure(b: Path, cases: list[str]) -> tuple[str, str] | None:
+    """Fig. 11a: the resistance–depth curves of the compared planters, overlaid (drawn here from their CSVs)."""
+    from dem_run.formats import read_metrics
+
+    have = [c for c in cases if (b / "compare" / c / "force_depth.csv").is_file()]
+    if not have:
+        return None
+    plt = _mpl()
+    fig, ax = plt.subplots(figsize=(7.5, 4.6))
+    at_bottom = []
+    deepest = 0.0
+    for i, c in enumerate(have):
+        fd = _read_force_depth(b / "compare" / c / "force_depth.csv")
+        down = fd["descending"] > 0.5
+        depth, res = fd["depth_mm"][down], fd["resistance_N"][down]
+        style = dict(lw=2.0, zorder=3) if c in ("conventional", "optimum") else dict(lw=1.0, alpha=0.8)
+        ax.plot(depth, res, color=f"C{i}", label=c, **style)
+        m = read_metrics(b / "compare" / c / "metrics.json")
+        ax.plot([m.depth_at_peak_mm], [m.peak_resistance_N], "o", color=f"C{i}", ms=5, zorder=4)
+        if len(depth):
+            deepest = max(deepest, float(depth.max()))
+            if m.depth_at_peak_mm >= float(depth.max()) - 1.0:
+                at_bottom.append(c)
+    ax.axhline(0, color="k", lw=0.5)
+    ax.set_xlabel("depth of the tip below the bed surface [mm]")
+    ax.set_ylabel("penetration resistance [N]")
+    ax.set_title("penetration resistance of the compared planters (downward stroke; dots: peaks)", fontsize=10)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    out = b / "figures" / "force_depth_compared.png"
+    out.parent.mkdir(exist_ok=True)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    caption = "Penetration resistance against depth of the compared planters, overlaid (Fig. 11a)."
+    if at_bottom:
+        caption += (f" The peak of {', '.join(at_bottom)} is the value at the deepest point of the stroke "
+                    f"({deepest:.0f} mm): the resistance was still rising there, so that peak measures the stroke "
+                    f"depth as much as the planter.")
+    return str(out.relative_to(b)), caption
+
+
+def _desirability_figure(b: Path, opt, models: list, eff: dict, design=None) -> tuple[str, str] | None:
+    """The overall desirability over the two most important factors (largest summed PB contribution), the
+    others at the optimum; the optimum and the design runs marked."""
+    from optimize.desirability import Desirability, Goal
+
+    names = list(opt.factors)
+    if len(names) < 2 or not opt.goals or not opt.factor_ranges:
+        return None
+    by_resp = {m.response: m for m in models}
+    goals = []
+    for resp, g in opt.goals.items():
+        if resp not in by_resp:
+            return None
+        goals.append(Goal(resp, g["goal"], float(g["low"]), float(g["high"]), target=g.get("target"),
+                          weight=float(g.get("weight", 1.0)), weight_high=g.get("weight_high"),
+                          importance=float(g.get("importance", 3.0))))
+    desir = Desirability(tuple(goals))
+    score = {n: sum(float(r["factors"].get(n, {}).get("contribution_pct") or 0.0)
+                    for r in eff["responses"].values()) for n in names}
+    fa, fb = sorted(names, key=lambda n: -score[n])[:2]
+    (alo, ahi), (blo, bhi) = opt.factor_ranges[fa], opt.factor_ranges[fb]
+    ga, gb = np.meshgrid(np.linspace(alo, ahi, 81), np.linspace(blo, bhi, 81))
+    x = np.tile([float(opt.factors[n]) for n in names], (ga.size, 1))
+    x[:, names.index(fa)], x[:, names.index(fb)] = ga.ravel(), gb.ravel()
+    y = np.column_stack([np.asarray(by_resp[g.response].predict(x), float).reshape(-1) for g in goals])
+    D = desir(y).reshape(ga.shape)
+    plt = _mpl()
+    fig, ax = plt.subplots(figsize=(6.4, 5.0))
+    cs = ax.contourf(ga, gb, D, levels=np.linspace(0, 1, 11), cmap="viridis")
+    lines = ax.contour(ga, gb, D, levels=np.linspace(0.1, 0.9, 9), colors="k", linewidths=0.5)
+    ax.clabel(lines, fmt="%.1f", fontsize=7)
+    fig.colorbar(cs, ax=ax, label="overall desirability D")
+    ax.plot([opt.factors[fa]], [opt.factors[fb]], "*", ms=16, color="tab:red", mec="k",
+            label=f"optimum, D = {opt.D:.3f}")
+    if design is not None and fa in design.names and fb in design.names:
+        ca, cb = design.coded[:, design.names.index(fa)], design.coded[:, design.names.index(fb)]
+        ax.plot((alo + ahi) / 2 + ca * (ahi - alo) / 2, (blo + bhi) / 2 + cb * (bhi - blo) / 2, "o", ms=5,
+                mfc="white", mec="k", label="design runs (projected)")
+    ax.set_xlabel(f"{fa} (dimensionless profile parameter)")
+    ax.set_ylabel(f"{fb} (dimensionless profile parameter)")
+    held = ", ".join(f"{n} = {float(opt.factors[n]):.4g}" for n in names if n not in (fa, fb))
+    ax.set_title(f"desirability over {fa}, {fb}" + (f" ({held})" if held else ""), fontsize=10)
+    ax.legend(fontsize=8, loc="upper right")
+    fig.tight_layout()
+    out = b / "figures" / "desirability.png"
+    out.parent.mkdir(exist_ok=True)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    goals_txt = "; ".join(f"{RESPONSES.get(g.response, g.response)}: {g.kind} over [{g.low:.4g}, {g.high:.4g}]"
+                          for g in goals)
+    return (str(out.relative_to(b)), f"Overall desirability D over the two factors with the largest screening "
+            f"contributions, {fa} and {fb}" + (f", with {held}" if held else "") + f" (goals: {goals_txt}).")
+
+
 def build_report(b: Path, preset: str, seed: int) -> str:
+    """The report's Markdown (tables, and figures as inline HTML ``<figure>`` blocks with relative paths)."""
     from beakfit.formats import read_fit
     from dem_run.formats import read_metrics
     from doe.formats import read_design, read_effects, read_factors, read_model
     from optimize.formats import read_optimum
 
+    figs = _Figures(b)
     lines: list[str] = [f"# beakplanter workflow report — preset `{preset}`, seed {seed}", ""]
     lines += [f"Made by beakplanter {__version__} on {_dt.datetime.now(_dt.UTC).replace(microsecond=0).isoformat()} "
-              f"from the files in `{b}`. Our columns come from this run; the paper columns quote "
-              f"`paper/000_fb58c28e78d9a363.txt` for comparison. Differences are expected: the soil bin, particle "
-              f"count, speed and depth of the paper are partly unknown, and the `{preset}` preset is a measured "
-              f"trade of accuracy for speed (see docs/dem_run.md).", ""]
+              f"from the files in `{b}`. Our columns come from this run; the paper columns quote the values printed "
+              f"in the paper (Optimal design and simulation-based validation of a tobacco planter based on "
+              f"multiple bird-beak characteristic curves) for comparison. Differences are expected: the soil "
+              f"bin, particle count, speed and depth of the paper are partly unknown, and the `{preset}` preset "
+              f"is a measured trade of accuracy for speed (see docs/dem_run.md).", ""]
 
     # -- Table 1 analog ------------------------------------------------------------------------------------------
     fits = {p.stem: read_fit(p) for p in sorted((b / "fit").glob("*.json"))}
@@ -118,6 +368,9 @@ def build_report(b: Path, preset: str, seed: int) -> str:
               "profiles, so our parameters should match the paper's closely; the paper's R² and RMSE are not "
               "mutually consistent for 100 points, so ours differ (docs/beakfit.md).", ""]
     lines += _table(["beak", "a1", "b1", "c1", "a2", "b2", "c2", "R²", "RMSE √(SSE/(n−m))", "√(SSE/n)"], rows)
+    lines += figs.row([(f"contour/{n}.png", f"{n}: the contour traced on the photograph") for n in fits])
+    lines += figs.row([(f"fit/{n}.png", f"{n}: the fitted Gaussian sum against the contour, residuals below")
+                       for n in fits])
 
     # -- Table 2 ---------------------------------------------------------------------------------------------------
     space = read_factors(_need(b / "pb" / "factors.toml"))
@@ -152,8 +405,10 @@ def build_report(b: Path, preset: str, seed: int) -> str:
                     rows)
     selected = read_factors(_need(b / "bbd" / "factors.toml"))
     lines += [f"Selected for the Box–Behnken design: {', '.join(selected.names)} (paper: a2, b2, c2); fixed: "
-              + ", ".join(f"{k} = {_f(v)}" for k, v in selected.fixed.items()) + ".", "",
-              "![Pareto chart of standardized effects](pb/effects.png)", ""]
+              + ", ".join(f"{k} = {_f(v)}" for k, v in selected.fixed.items()) + ".", ""]
+    lines += _degenerate_notes(pb, eff)
+    lines += figs.one("pb/effects.png", "Standardized Pareto chart of the Plackett–Burman main effects (Fig. 7): "
+                      "bars beyond the dashed t limit are significant; the label on each bar is its contribution.")
 
     # -- Table 7 / 8 / eqs 3-4 ---------------------------------------------------------------------------------------
     bbd = read_design(_need(b / "bbd" / "results.csv"))
@@ -193,8 +448,11 @@ def build_report(b: Path, preset: str, seed: int) -> str:
         eq = " ".join(f"{'+' if v >= 0 else '−'} {abs(v):.3f}{'' if t == 'Intercept' else '·' + t}"
                       for t, v in m.coef_real.items())
         lines += [f"Real-unit equation (eqs. 3–4): {resp} = {eq.lstrip('+ ')}", ""]
-    lines += ["Full ANOVA tables: [Y1](bbd/anova_Y1.md), [Y2](bbd/anova_Y2.md); diagnostics and response surfaces "
-              "in `bbd/plots_Y1/`, `bbd/plots_Y2/` (Figs. 8–9).", ""]
+    for tag in ("Y1", "Y2"):
+        lines += _anova_details(b / "bbd" / f"anova_{tag}.md", tag)
+    for tag, (resp, m) in zip(("Y1", "Y2"), models.items(), strict=False):
+        lines += _model_notes(m, tag)
+        lines += figs.plots_folder(b / "bbd" / f"plots_{tag}", RESPONSES.get(resp, resp))
 
     # -- optimum, Table 9, Fig. 11 ---------------------------------------------------------------------------------
     opt = read_optimum(_need(b / "optimum.json"))
@@ -212,7 +470,12 @@ def build_report(b: Path, preset: str, seed: int) -> str:
     if opt.plateau:
         lines += [f"D reaches its maximum on a plateau, not a point: {json.dumps(opt.plateau)}", ""]
     lines += ["The paper's D = 0.893 cannot come from a minimize-both desirability of its own equations "
-              "(docs/optimize.md).", "", "![Pareto front](front.png)", ""]
+              "(docs/optimize.md).", ""]
+    drawn = _desirability_figure(b, opt, list(models.values()), eff, bbd)
+    if drawn:
+        lines += figs.one(drawn[0], drawn[1])
+    lines += figs.one("front.png", "Pareto front of the two response models over the design box, with the "
+                      "desirability optimum (star) and the design runs (circles).")
 
     ver = json.loads(_need(b / "verify.json").read_text())
     lines += ["## 8. Verification run (Table 9)", ""]
@@ -242,6 +505,16 @@ def build_report(b: Path, preset: str, seed: int) -> str:
                   for resp, r in ver["responses"].items() if r.get("reduction_pct") is not None]
     if reductions:
         lines += ["Reduction of the optimum against the conventional planter: " + "; ".join(reductions) + ".", ""]
+    cases = [d.name for d in sorted((b / "compare").iterdir()) if d.is_dir()]
+    drawn = _force_depth_figure(b, cases)
+    if drawn:
+        lines += figs.one(drawn[0], drawn[1])
+    lines += figs.row([(f"compare/{c}/plots/velocity_field.png", f"{c}: mid-plane soil velocity at the peak")
+                       for c in ("conventional", "optimum")],
+                      "Soil velocity field of the conventional and the optimum planter (Fig. 10), each at the "
+                      "time of its peak resistance; arrows in the plane of the planter's axis.")
+    lines += figs.row([(f"compare/{c}/planter.png", c) for c in cases],
+                      "The compared planters (planter-mesh previews: the body, its split valves and two sections).")
 
     # -- cost ------------------------------------------------------------------------------------------------------
     for metrics_path in list(b.glob("*/run/*/metrics.json")) + list(b.glob("compare/*/metrics.json")):
@@ -251,6 +524,8 @@ def build_report(b: Path, preset: str, seed: int) -> str:
     lines += ["## 10. Run settings and cost", "",
               f"- DEM preset `{preset}`, seed {seed}; {int(steps)} penetration runs, {wall:.0f} s of DEM wall time "
               f"in total (summed over runs; runs in parallel overlap).", ""]
+    if figs.missing:
+        lines += ["Figures this run did not draw: " + ", ".join(f"`{m}`" for m in figs.missing) + ".", ""]
     return "\n".join(lines) + "\n"
 
 
@@ -259,20 +534,199 @@ def cli():
     """Workflow report helpers."""
 
 
+_CSS = """
+body { font: 15px/1.45 system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; color: #1b1b1b;
+       max-width: 72rem; margin: 0 auto; padding: 1rem 1.5rem 3rem; }
+h1 { font-size: 1.6rem; } h2 { font-size: 1.25rem; margin-top: 2.2rem; border-bottom: 1px solid #ccc; }
+.scroll { overflow-x: auto; margin: 0.6rem 0 1rem; }
+table { border-collapse: collapse; font-size: 0.82rem; font-variant-numeric: tabular-nums; }
+th, td { border: 1px solid #d0d0d0; padding: 0.2rem 0.45rem; text-align: right; white-space: nowrap; }
+th { background: #f1f3f5; } td:first-child, th:first-child { text-align: left; }
+tr:nth-child(even) td { background: #fafafa; }
+figure { margin: 0.8rem 0; } figure img { max-width: 100%; height: auto; border: 1px solid #eee; }
+figcaption, .caption { font-size: 0.85rem; color: #444; margin-top: 0.25rem; }
+.row { display: flex; flex-wrap: wrap; gap: 0.8rem; align-items: flex-start; }
+.row figure { flex: 1 1 16rem; max-width: 36rem; margin: 0; }
+details { margin: 0.6rem 0; } summary { cursor: pointer; color: #0b5394; }
+code { font-size: 0.9em; }
+@media print {
+  body { max-width: none; font-size: 10pt; padding: 0; }
+  .scroll { overflow: visible; } table { font-size: 7.5pt; }
+  figure, .row, table { break-inside: avoid; } h2 { break-after: avoid; }
+  details { display: block; } details > summary { display: none; }
+}
+"""
+
+_IMG_SRC = re.compile(r'(<img\b[^>]*?\bsrc=")([^"]+)(")')
+
+
+def render_html(markdown_text: str, base: Path, title: str) -> str:
+    """The report's HTML: python-markdown (tables, Markdown inside HTML blocks), figures embedded as data URIs."""
+    import markdown
+
+    body = markdown.markdown(markdown_text, extensions=["tables", "md_in_html", "sane_lists"],
+                             output_format="html")
+    body = body.replace("<table>", '<div class="scroll"><table>').replace("</table>", "</table></div>")
+
+    def embed(match: re.Match) -> str:
+        src = html.unescape(match.group(2))
+        if src.startswith("data:"):
+            return match.group(0)
+        path = base / src
+        if not path.is_file():
+            raise InputError(f"{path}: a figure of the report is missing; run 'make B={base}' again")
+        mime = mimetypes.guess_type(path.name)[0] or "application/octet-stream"
+        return f"{match.group(1)}data:{mime};base64,{base64.b64encode(path.read_bytes()).decode()}{match.group(3)}"
+
+    body = _IMG_SRC.sub(embed, body)
+    return (f'<!doctype html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
+            f'<meta name="viewport" content="width=device-width, initial-scale=1">\n'
+            f"<title>{html.escape(title)}</title>\n<style>{_CSS}</style>\n</head>\n<body>\n{body}\n</body>\n</html>\n")
+
+
+class _Scan(HTMLParser):
+    def __init__(self):
+        super().__init__(convert_charrefs=True)
+        self.stack: list[str] = []
+        self.imgs: list[str] = []
+        self.tables = 0
+        self.text: list[str] = []
+        self.errors: list[str] = []
+
+    _VOID = {"img", "br", "hr", "meta", "link", "input", "source", "wbr", "col", "area", "base", "embed"}
+
+    def handle_starttag(self, tag, attrs):
+        if tag == "img":
+            self.imgs.append(dict(attrs).get("src") or "")
+        if tag == "table":
+            self.tables += 1
+        if tag not in self._VOID:
+            self.stack.append(tag)
+
+    def handle_endtag(self, tag):
+        if tag in self._VOID:
+            return
+        if tag not in self.stack:
+            self.errors.append(f"</{tag}> closes nothing (line {self.getpos()[0]})")
+            return
+        while self.stack and self.stack.pop() != tag:
+            pass
+
+    def handle_data(self, data):
+        if self.stack and self.stack[-1] not in ("style", "script"):
+            self.text.append(data)
+
+
+def check_html(path: Path) -> dict:
+    """What a reader of the HTML report would trip over: unbalanced tags, unresolved or broken ``<img>``, tables
+    left as pipe text, Markdown left unrendered. Returns ``{"images", "tables", "problems"}``."""
+    text = path.read_text(encoding="utf-8")
+    scan = _Scan()
+    scan.feed(text)
+    scan.close()
+    problems = list(scan.errors)
+    if [t for t in scan.stack if t not in ("html", "body", "head")]:
+        problems.append(f"tags left open at the end: {', '.join(scan.stack)}")
+    for src in scan.imgs:
+        if src.startswith("data:"):
+            head, _, data = src.partition(",")
+            try:
+                raw = base64.b64decode(data, validate=True)
+            except ValueError:
+                problems.append(f"an embedded image is not valid base64 ({head})")
+                continue
+            if head.startswith("data:image/png") and not raw.startswith(b"\x89PNG\r\n\x1a\n"):
+                problems.append(f"an embedded image is not a PNG ({head})")
+        elif not (path.parent / src).is_file():
+            problems.append(f"<img src={src!r}> does not resolve from {path.parent}")
+    plain = "".join(scan.text)
+    if re.search(r"!\[[^\]]*\]\([^)]*\)", plain):
+        problems.append("Markdown image syntax left as text")
+    if re.search(r"^\s*\|.*\|\s*$", plain, re.M):
+        problems.append("a Markdown table left as pipe text")
+    return {"images": len(scan.imgs), "tables": scan.tables, "problems": problems}
+
+
+def browser_render(html_path: Path, screenshot: Path, browser: str, timeout: float = 120.0) -> dict:
+    """Render the report in a headless Chromium: a screenshot, and how many images failed to load."""
+    import subprocess
+    import tempfile
+
+    page = html_path.read_text(encoding="utf-8")
+    probe = ("<script>addEventListener('load', () => { const bad = [...document.images].filter("
+             "i => !i.complete || i.naturalWidth === 0).length; document.body.setAttribute('data-broken', bad); "
+             "document.body.setAttribute('data-images', document.images.length); });</script>")
+    with tempfile.TemporaryDirectory() as tmp:
+        probe_page = Path(tmp) / "probe.html"
+        probe_page.write_text(page.replace("</body>", probe + "</body>"), encoding="utf-8")
+        base = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars",
+                f"--user-data-dir={tmp}/profile", "--virtual-time-budget=10000"]
+        try:
+            dom = subprocess.run(base + ["--dump-dom", probe_page.as_uri()], capture_output=True, text=True,
+                                 timeout=timeout)
+            shot = subprocess.run(base + ["--window-size=1280,4000", f"--screenshot={screenshot}",
+                                          html_path.resolve().as_uri()], capture_output=True, text=True,
+                                  timeout=timeout)
+        except (OSError, subprocess.TimeoutExpired) as exc:
+            raise InputError(f"{browser}: could not render {html_path} ({exc})") from None
+    broken = re.search(r'data-broken="(\d+)"', dom.stdout)
+    images = re.search(r'data-images="(\d+)"', dom.stdout)
+    return {"rc": dom.returncode or shot.returncode, "broken": int(broken.group(1)) if broken else None,
+            "images": int(images.group(1)) if images else None, "screenshot": screenshot.is_file(),
+            "stderr": (dom.stderr + shot.stderr)[-2000:]}
+
+
+def find_browser() -> str | None:
+    import shutil
+
+    for name in ("chromium", "chromium-browser", "google-chrome", "chrome"):
+        if shutil.which(name):
+            return shutil.which(name)
+    return None
+
+
 @cli.command()
 @click.argument("build_dir", type=click.Path(file_okay=False, exists=True))
 @click.option("--preset", required=True)
 @click.option("--seed", type=int, required=True)
-@opts.out_opt()
+@opts.out_opt(help="the Markdown report; the HTML report is written beside it (same name, .html)")
 def build(build_dir, preset, seed, out):
-    """Write the markdown report (and an HTML rendering beside it)."""
-    text = build_report(Path(build_dir), preset, seed)
+    """Write the Markdown report and its self-contained HTML rendering beside it."""
+    b = Path(build_dir)
+    text = build_report(b, preset, seed)
+    page = render_html(text, b, f"beakplanter report — {preset}, seed {seed}")
     with atomic_open(out) as fh:
         fh.write(text)
-    html_path = os.path.splitext(out)[0] + ".html"
-    with atomic_open(html_path) as fh:
-        fh.write("<!doctype html><meta charset='utf-8'><title>beakplanter report</title><pre>"
-                 + html.escape(text) + "</pre>\n")
+    if out != "-":
+        with atomic_open(os.path.splitext(out)[0] + ".html") as fh:
+            fh.write(page)
+
+
+@cli.command()
+@click.argument("html_file", type=click.Path(dir_okay=False, exists=True))
+@click.option("--browser", "use_browser", is_flag=True,
+              help="also render it in headless Chromium (a screenshot beside it, .png) and count broken images")
+def check(html_file, use_browser):
+    """Check an HTML report: it parses, every <img> resolves, no table or figure is left as Markdown text."""
+    path = Path(html_file)
+    res = check_html(path)
+    for p in res["problems"]:
+        click.echo(f"report: {path}: {p}", err=True)
+    click.echo(f"{path}: {res['tables']} tables, {res['images']} images, "
+               f"{len(res['problems'])} problem{'s' if len(res['problems']) != 1 else ''}")
+    if use_browser:
+        browser = find_browser()
+        if browser is None:
+            click.echo("report: no headless browser found; install Chromium (Debian/Ubuntu: apt-get install "
+                       "chromium) to render the report", err=True)
+        else:
+            r = browser_render(path, path.with_suffix(".png"), browser)
+            click.echo(f"{path}: rendered by {browser}: {r['images']} images, {r['broken']} failed to load; "
+                       f"screenshot {path.with_suffix('.png') if r['screenshot'] else 'not written'}")
+            if r["rc"] or r["broken"] is None or r["broken"] or not r["screenshot"]:
+                raise InputError(f"{path}: the browser did not render every image ({r['stderr'].strip()[-300:]})")
+    if res["problems"]:
+        raise InputError(f"{path}: {len(res['problems'])} problem(s) in the HTML report (listed above)")
 
 
 @cli.command()

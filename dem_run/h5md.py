@@ -33,7 +33,7 @@ import h5py
 import numpy as np
 
 from beakplanter import __version__
-from beakplanter.atomic import atomic_open
+from beakplanter.atomic import atomic_open, atomic_path
 from beakplanter.errors import InputError
 from beakplanter.provenance import check_schema
 
@@ -357,41 +357,134 @@ def open_run(path: str | os.PathLike, expect: str | tuple[str, ...] = (RUN_SCHEM
     return RunData(path, str(schema), scene, params, prov, obs, attrs)
 
 
-# --- XDMF sidecar ---------------------------------------------------------------------------------------
+# --- ParaView view: XDMF sidecar + its HDF5 -------------------------------------------------------------
 
-def write_xdmf(xmf_path: str | os.PathLike, h5_name: str, times, n_spheres: int) -> None:
-    """An XDMF 3 temporal collection of the sphere frames (Polyvertex + radius/body attributes) for ParaView.
+def view_path(h5_path: str | os.PathLike) -> Path:
+    """The HDF5 file the XDMF sidecar reads beside the run file (``run.h5`` -> ``run.view.h5``)."""
+    p = Path(h5_path)
+    return p.with_name(p.stem + ".view.h5")
 
-    ``h5_name`` is the HDF5 file name as seen from the sidecar's folder (the final name, not a temporary one).
+
+def sphere_velocities(body_pos, body_vel, body_omega, sphere_pos, sphere_body) -> np.ndarray:
+    """Velocity of each component sphere of a rigid clump: ``v_body + omega x (x_sphere - x_body)`` [m/s]."""
+    b = np.asarray(sphere_body, np.int64)
+    arm = np.asarray(sphere_pos, float) - np.asarray(body_pos, float)[b]
+    return np.asarray(body_vel, float)[b] + np.cross(np.asarray(body_omega, float)[b], arm)
+
+
+def _moving_surfaces(f: h5py.File) -> list[tuple[str, np.ndarray, np.ndarray, tuple]]:
+    """(name, vertices [m] as placed at t = 0, triangles, offset series) of every mesh the run moved."""
+    out = []
+    for name in f:
+        g = f[name]
+        if not (isinstance(g, h5py.Group) and {"vertices", "triangles"} <= set(g)):
+            continue
+        verts = g["vertices"][()].astype(float) + (g["place"][()].astype(float) if "place" in g else 0.0)
+        obs = f.get(f"observables/{name}_offset")
+        series = (obs["time"][()], obs["value"][()]) if obs is not None and obs["time"].shape[0] else None
+        out.append((name, verts, g["triangles"][()].astype(np.int64), series))
+    return out
+
+
+def write_view(h5_path: str | os.PathLike) -> Path:
+    """Write ``<stem>.view.h5`` beside a finished run or bed file: what ParaView shows, frame by frame.
+
+    Per frame ``/frames/<k>/``: ``position`` (a virtual dataset into the run file: no copy), ``velocity`` and
+    ``speed`` of every sphere (from its clump's velocity and spin), and for every moving mesh (the planter)
+    ``<name>/position``, its vertices in metres where the run had moved it then. ``/time``, and per mesh
+    ``/<name>/triangles``. Written atomically.
     """
-    times = np.asarray(times, float)
-    n = int(n_spheres)
-    t_all = len(times)
-    src = f"{h5_name}:/particles/spheres"
+    h5_path = Path(h5_path)
+    out = view_path(h5_path)
+    with h5py.File(h5_path, "r") as f:
+        soil, sph = f["particles/soil"], f["particles/spheres"]
+        times = sph["position/time"][()]
+        n_frames = len(times)
+        ns = int(sph["radius"].shape[0])
+        body = sph["body"][()]
+        surfaces = _moving_surfaces(f)
+        with atomic_path(out) as tmp, h5py.File(tmp, "w") as v:
+            v.attrs["schema"] = "dem_run.view/1"
+            v.attrs["source"] = h5_path.name
+            v.create_dataset("time", data=times).attrs["unit"] = "s"
+            v.create_dataset("sphere_index", data=np.arange(ns, dtype=np.int64))  # one vertex cell per sphere
+            for name, _, tris, _ in surfaces:
+                v.create_dataset(f"{name}/triangles", data=tris)
+            for k in range(n_frames):
+                fr = v.create_group(f"frames/{k}")
+                layout = h5py.VirtualLayout(shape=(ns, 3), dtype=np.float32)
+                layout[:] = h5py.VirtualSource(h5_path.name, "particles/spheres/position/value",
+                                               shape=sph["position/value"].shape, dtype=np.float32)[k]
+                fr.create_virtual_dataset("position", layout)
+                fr["position"].attrs["unit"] = "m"
+                vel = sphere_velocities(soil["position/value"][k], soil["velocity/value"][k],
+                                        soil["angular_velocity/value"][k], sph["position/value"][k], body)
+                fr.create_dataset("velocity", data=vel.astype(np.float32), **COMPRESSION).attrs["unit"] = "m s-1"
+                fr.create_dataset("speed", data=np.linalg.norm(vel, axis=1).astype(np.float32),
+                                  **COMPRESSION).attrs["unit"] = "m s-1"
+                for name, verts, _, series in surfaces:
+                    shift = np.zeros(3)
+                    if series is not None:
+                        st, sv = series
+                        shift = np.array([np.interp(times[k], st, sv[:, i]) for i in range(3)])
+                    fr.create_dataset(f"{name}/position", data=verts + shift).attrs["unit"] = "m"
+    return out
+
+
+def write_xdmf(xmf_path: str | os.PathLike, h5_name: str, times=None, n_spheres: int | None = None) -> None:
+    """The ParaView sidecar of a finished run or bed file: ``<stem>.xmf`` (XDMF 3) and ``<stem>.view.h5``.
+
+    ParaView's default XDMF reader (Xdmf3ReaderS/T) opens the ``.xmf`` as it is: two time series in one
+    multiblock, ``spheres`` (a vertex per sphere; ``radius`` [m], ``body`` (clump id), ``species``, ``velocity``
+    [m/s], ``speed`` [m/s]) and each mesh the run moved (``planter``: a triangle surface in metres, where it
+    was at each frame). Every array is read directly (Xdmf3 cannot read HyperSlab items): the frame positions
+    are virtual datasets of the run file, so nothing is copied. ``h5_name`` is the run file's name in the
+    sidecar's folder; ``times`` and ``n_spheres`` are read from that file (kept for callers that pass them).
+    """
+    xmf_path = Path(xmf_path)
+    h5_path = xmf_path.parent / h5_name
+    view = write_view(h5_path)
+    with h5py.File(h5_path, "r") as f:
+        times = f["particles/spheres/position/time"][()]
+        n = int(f["particles/spheres/radius"].shape[0])
+        surfaces = [(name, len(verts), len(tris)) for name, verts, tris, _ in _moving_surfaces(f)]
+    src, vsrc = f"{h5_name}:/particles/spheres", f"{view.name}:"
+
+    def item(dims: str, path: str, number: str = "Float", precision: int = 4) -> str:
+        return (f'<DataItem Dimensions="{dims}" NumberType="{number}" Precision="{precision}" Format="HDF">'
+                f"{path}</DataItem>")
+
+    def attribute(name: str, kind: str, dims: str, path: str, number: str = "Float", precision: int = 4) -> str:
+        return (f'          <Attribute Name="{name}" AttributeType="{kind}" Center="Node">'
+                f"{item(dims, path, number, precision)}</Attribute>")
+
     lines = ['<?xml version="1.0" ?>', '<Xdmf Version="3.0">', "  <Domain>",
              '    <Grid Name="spheres" GridType="Collection" CollectionType="Temporal">']
     for k, t in enumerate(times):
-        lines += [
-            f'      <Grid Name="frame{k}" GridType="Uniform">',
-            f'        <Time Value="{t:.9g}"/>',
-            f'        <Topology TopologyType="Polyvertex" NumberOfElements="{n}"/>',
-            '        <Geometry GeometryType="XYZ">',
-            f'          <DataItem ItemType="HyperSlab" Dimensions="1 {n} 3" Type="HyperSlab">',
-            f'            <DataItem Dimensions="3 3" Format="XML">{k} 0 0 1 1 1 1 {n} 3</DataItem>',
-            f'            <DataItem Dimensions="{t_all} {n} 3" NumberType="Float" Precision="4" '
-            f'Format="HDF">{src}/position/value</DataItem>',
-            "          </DataItem>",
-            "        </Geometry>",
-            '        <Attribute Name="radius" AttributeType="Scalar" Center="Node">',
-            f'          <DataItem Dimensions="{n}" NumberType="Float" Precision="8" Format="HDF">{src}/radius'
-            "</DataItem>",
-            "        </Attribute>",
-            '        <Attribute Name="body" AttributeType="Scalar" Center="Node">',
-            f'          <DataItem Dimensions="{n}" NumberType="Int" Precision="8" Format="HDF">{src}/body</DataItem>',
-            "        </Attribute>",
-            "      </Grid>",
-        ]
-    lines += ["    </Grid>", "  </Domain>", "</Xdmf>", ""]
+        lines += [f'      <Grid Name="spheres{k}" GridType="Uniform">',
+                  f'        <Time Value="{t:.9g}"/>',
+                  f'        <Topology TopologyType="Polyvertex" NumberOfElements="{n}" NodesPerElement="1">'
+                  f'{item(str(n), f"{vsrc}/sphere_index", "Int", 8)}</Topology>',
+                  f'        <Geometry GeometryType="XYZ">{item(f"{n} 3", f"{vsrc}/frames/{k}/position")}</Geometry>',
+                  attribute("radius", "Scalar", str(n), f"{src}/radius", precision=8),
+                  attribute("body", "Scalar", str(n), f"{src}/body", "Int", 8),
+                  attribute("species", "Scalar", str(n), f"{src}/species", "Int", 4),
+                  attribute("velocity", "Vector", f"{n} 3", f"{vsrc}/frames/{k}/velocity"),
+                  attribute("speed", "Scalar", str(n), f"{vsrc}/frames/{k}/speed"),
+                  "      </Grid>"]
+    lines += ["    </Grid>"]
+    for name, nv, nt in surfaces:
+        lines += [f'    <Grid Name="{name}" GridType="Collection" CollectionType="Temporal">']
+        for k, t in enumerate(times):
+            lines += [f'      <Grid Name="{name}{k}" GridType="Uniform">',
+                      f'        <Time Value="{t:.9g}"/>',
+                      f'        <Topology TopologyType="Triangle" NumberOfElements="{nt}">'
+                      f'{item(f"{nt} 3", f"{vsrc}/{name}/triangles", "Int", 8)}</Topology>',
+                      f'        <Geometry GeometryType="XYZ">'
+                      f'{item(f"{nv} 3", f"{vsrc}/frames/{k}/{name}/position", precision=8)}</Geometry>',
+                      "      </Grid>"]
+        lines += ["    </Grid>"]
+    lines += ["  </Domain>", "</Xdmf>", ""]
     with atomic_open(xmf_path) as fh:
         fh.write("\n".join(lines))
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import xml.etree.ElementTree as ET
 
 import h5py
 import numpy as np
@@ -128,16 +127,3 @@ def test_named_groups_round_trip(tmp_path):
     assert attrs["summary_json"] == {"surface_z_m": 0.1}
     with pytest.raises(InputError, match="no /adhesion group"):
         h5md.open_run(p).group("adhesion")
-
-
-def test_xdmf_sidecar_points_at_frames(tmp_path):
-    xmf = tmp_path / "run.xmf"
-    h5md.write_xdmf(xmf, "run.h5", [0.0, 0.01, 0.02], 7)
-    root = ET.parse(xmf).getroot()
-    grids = root.findall("./Domain/Grid/Grid")
-    assert len(grids) == 3
-    assert grids[1].find("Time").attrib["Value"] == "0.01"
-    items = [d.text for d in grids[2].iter("DataItem")]
-    assert "2 0 0 1 1 1 1 7 3" in items
-    assert "run.h5:/particles/spheres/position/value" in items
-    assert grids[0].find("Topology").attrib["NumberOfElements"] == "7"

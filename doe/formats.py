@@ -64,6 +64,28 @@ def resolve_response(name: str) -> str:
     return ALIASES.get(name, name)
 
 
+#: Unit suffixes of response columns (``peak_resistance_N``), as a figure's axis writes them.
+UNIT_SUFFIXES = {"N": "N", "g": "g", "kg": "kg", "mm": "mm", "m": "m", "s": "s", "J": "J", "pct": "%", "Pa": "Pa"}
+
+
+def response_label(name: str) -> str:
+    """An axis label for a response column: its alias, its name in words and its unit.
+
+    ``peak_resistance_N`` -> ``Y1, peak resistance [N]``; a name without a unit suffix is returned in words.
+    """
+    col = resolve_response(name)
+    alias = next((a for a, c in ALIASES.items() if c == col), None)
+    stem, _, suffix = col.rpartition("_")
+    words, unit = (stem, UNIT_SUFFIXES[suffix]) if stem and suffix in UNIT_SUFFIXES else (col, None)
+    text = words.replace("_", " ") + (f" [{unit}]" if unit else "")
+    return f"{alias}, {text}" if alias else text
+
+
+def factor_label(name: str, unit: str | None = None) -> str:
+    """An axis label for a design factor (the beak-profile parameters are dimensionless)."""
+    return f"{name} [{unit}]" if unit else f"{name} (profile parameter, dimensionless)"
+
+
 # --------------------------------------------------------------------------------------------- factors (TOML)
 
 

@@ -12,6 +12,7 @@ import numpy as np
 from scipy import stats
 
 from beakplanter.atomic import atomic_path
+from doe.formats import factor_label, response_label
 
 
 def _plt():
@@ -50,10 +51,36 @@ def pareto_chart(path: str | os.PathLike, results: list) -> str:
             ax.text(t[i], i, f" {r.contribution_pct[f]:.2f} %", va="center", fontsize=8)
         ax.set_xlabel(("|standardized effect|" + (" (Lenth PSE)" if r.method == "lenth" else "")) if standardized
                       else "|effect| (no error estimate)")
-        ax.set_title(f"{r.response}  (red +, blue -)", fontsize=10)
+        ax.set_title(f"{response_label(r.response)}  (red +, blue −)", fontsize=10)
         ax.set_xlim(0, max(t.max(), r.t_crit if standardized else 0.0) * 1.25 or 1.0)
+        note = _screening_note(r, t, standardized)
+        if note:
+            ax.text(0.98, 0.02, note, transform=ax.transAxes, ha="right", va="bottom", fontsize=8, color="#a00000",
+                    wrap=True, bbox=dict(boxstyle="round", fc="#fff3f3", ec="#a00000", lw=0.6))
     fig.suptitle("Standardized Pareto chart of main effects", fontsize=11)
     return _save(fig, path)
+
+
+def _screening_note(r, bars: np.ndarray, standardized: bool) -> str:
+    """The words a degenerate or non-significant screening response needs on its chart."""
+    eff = np.array([abs(v) for v in r.effects.values()], dtype=float)
+    if not np.any(eff > 0):
+        return "every effect is zero:\nthe response did not vary"
+    if np.ptp(eff) <= 1e-9 * eff.max():
+        return "every factor has the same |effect|:\na degenerate response, no ranking"
+    if standardized and not np.any(bars > r.t_crit):
+        return "no effect is significant\n(none beyond the t limit)"
+    return ""
+
+
+def _model_note(fit) -> str:
+    """A visible note for a model whose figures must not be read as evidence."""
+    if fit.model == "constant" or len(fit.terms) <= 1:
+        return "constant model: the response did not vary"
+    p = ((fit.anova or {}).get("model") or {}).get("p")
+    if p is not None and np.isfinite(p) and p >= fit.alpha:
+        return f"model not significant (p = {p:.3f})"
+    return ""
 
 
 def _resid_for_plots(fit) -> tuple[np.ndarray, str]:
@@ -89,7 +116,7 @@ def diagnostic_plots(folder: str | os.PathLike, fit) -> list[str]:
     ax.set_yticks(stats.norm.ppf(np.array(ticks) / 100.0), [str(t) for t in ticks])
     ax.set_xlabel(label)
     ax.set_ylabel("normal % probability")
-    ax.set_title(f"Normal plot of residuals: {stem}", fontsize=10)
+    ax.set_title(f"Normal plot of residuals: {response_label(stem)}", fontsize=10)
     out.append(_save(fig, folder / f"{stem}_normal_probability.png"))
 
     fig, ax = plt.subplots(figsize=(4.8, 4.2))
@@ -99,11 +126,16 @@ def diagnostic_plots(folder: str | os.PathLike, fit) -> list[str]:
         lim = stats.t.ppf(1 - 0.05 / (2 * n), fit.df_resid - 1)  # Bonferroni outlier limit, as Design-Expert
         for s in (-lim, lim):
             ax.axhline(s, color="r", ls="--", lw=1)
+        beyond = np.abs(r) > lim
+        if beyond.any():
+            ax.plot(fit.fitted[beyond], r[beyond], "o", color="#c0392b", ms=8, mfc="none", mew=1.5)
+            ax.text(0.02, 0.98, f"{int(beyond.sum())} run(s) beyond ±{lim:.2f}: check before trusting the model",
+                    transform=ax.transAxes, va="top", fontsize=7, color="#a00000")
     for i, rid in enumerate(fit.run_ids):
         ax.annotate(rid, (fit.fitted[i], r[i]), fontsize=6, xytext=(2, 2), textcoords="offset points")
-    ax.set_xlabel(f"predicted {stem}")
+    ax.set_xlabel(f"predicted {response_label(stem)}")
     ax.set_ylabel(label)
-    ax.set_title(f"Residuals vs predicted: {stem}", fontsize=10)
+    ax.set_title(f"Residuals vs predicted: {response_label(stem)}", fontsize=10)
     out.append(_save(fig, folder / f"{stem}_residuals_vs_predicted.png"))
 
     fig, ax = plt.subplots(figsize=(5.6, 4.2))
@@ -116,7 +148,8 @@ def diagnostic_plots(folder: str | os.PathLike, fit) -> list[str]:
     ax.set_xticks(runs, fit.run_ids, rotation=90, fontsize=6)
     ax.set_ylabel("Cook's distance")
     ax.legend(fontsize=8)
-    ax.set_title(f"Cook's distance: {stem}", fontsize=10)
+    ax.set_xlabel("design run")
+    ax.set_title(f"Cook's distance: {response_label(stem)}", fontsize=10)
     out.append(_save(fig, folder / f"{stem}_cooks_distance.png"))
     return out
 
@@ -136,22 +169,33 @@ def surface_plots(folder: str | os.PathLike, fit) -> list[str]:
         fig = plt.figure(figsize=(10.5, 4.4))
         fig.subplots_adjust(wspace=0.35)
         ax = fig.add_subplot(1, 2, 1, projection="3d")
-        ax.plot_surface(X, Y, s.z, cmap="viridis", linewidth=0, antialiased=True, alpha=0.9)
+        ax.plot_surface(X, Y, s.z, cmap="viridis", linewidth=0, antialiased=True, alpha=0.75)
         ax.set_xlabel(a)
         ax.set_ylabel(b)
-        ax.set_zlabel(fit.response, labelpad=8)
-        ax2 = fig.add_subplot(1, 2, 2)
-        cs = ax2.contourf(X, Y, s.z, levels=14, cmap="viridis")
-        ax2.contour(X, Y, s.z, levels=14, colors="k", linewidths=0.4)
-        fig.colorbar(cs, ax=ax2, label=fit.response)
+        ax.set_zlabel(response_label(fit.response), labelpad=8)
         ia, ib = fit.names.index(a), fit.names.index(b)
         at_centre = np.all(np.delete(pts, [ia, ib], axis=1) == 0, axis=1)
         real = np.column_stack([
             (lo + hi) / 2 + pts[:, j] * (hi - lo) / 2 for j, (lo, hi) in enumerate(fit.factors.values())])
-        ax2.plot(real[at_centre, ia], real[at_centre, ib], "wo", mec="k", ms=5)
-        ax2.set_xlabel(a)
-        ax2.set_ylabel(b)
+        # the design runs on this plane, at their observed values
+        ax.scatter(real[at_centre, ia], real[at_centre, ib], np.asarray(fit.observed)[at_centre], color="#c0392b",
+                   edgecolors="k", s=22, depthshade=False, label="design runs (observed)")
+        ax.legend(fontsize=7, loc="upper left")
+        ax2 = fig.add_subplot(1, 2, 2)
+        cs = ax2.contourf(X, Y, s.z, levels=14, cmap="viridis")
+        if np.ptp(s.z) > 0:
+            lines = ax2.contour(X, Y, s.z, levels=7, colors="k", linewidths=0.5)
+            ax2.clabel(lines, fmt="%.3g", fontsize=7)
+        fig.colorbar(cs, ax=ax2, label=response_label(fit.response))
+        ax2.plot(real[at_centre, ia], real[at_centre, ib], "wo", mec="k", ms=5, label="design runs")
+        ax2.legend(fontsize=7, loc="upper right")
+        ax2.set_xlabel(factor_label(a))
+        ax2.set_ylabel(factor_label(b))
         held = ", ".join(f"{k} = {v:.4g}" for k, v in s.held.items())
-        fig.suptitle(f"{fit.response} ({fit.model}) over {a}, {b}" + (f"; {held}" if held else ""), fontsize=10)
+        fig.suptitle(f"{response_label(fit.response)} ({fit.model} model) over {a}, {b}"
+                     + (f"; {held}" if held else ""), fontsize=10)
+        note = _model_note(fit)
+        if note:
+            fig.text(0.5, 0.01, "Note: " + note, ha="center", fontsize=9, color="#a00000")
         out.append(_save(fig, folder / f"{fit.response}_surface_{a}_{b}.png"))
     return out

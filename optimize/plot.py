@@ -8,6 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from beakplanter.atomic import atomic_path
+from doe.formats import response_label
 
 
 def plot_front(path: str | os.PathLike, names: Sequence[str], front_y: np.ndarray, front_d: np.ndarray,
@@ -23,6 +24,7 @@ def plot_front(path: str | os.PathLike, names: Sequence[str], front_y: np.ndarra
     try:
         obs0, obs1 = (np.asarray(o, dtype=float) for o in observed)
         by_name = {g.response: g for g in goals}
+        negative = [False, False]
         for n, ax in enumerate(axes):
             if cloud is not None and len(cloud):
                 ax.scatter(cloud[:, 0], cloud[:, 1], s=2, color="0.85", zorder=1, label="reachable (model, sampled)")
@@ -39,8 +41,8 @@ def plot_front(path: str | os.PathLike, names: Sequence[str], front_y: np.ndarra
                 if g is not None:
                     for lim in (g.low, g.high):
                         (ax.axvline if axis == 0 else ax.axhline)(lim, color="0.5", ls="--", lw=0.8, zorder=1)
-            ax.set_xlabel(names[0])
-            ax.set_ylabel(names[1])
+            ax.set_xlabel(response_label(names[0]))
+            ax.set_ylabel(response_label(names[1]))
             if n == 1:
                 lo, hi = front_y.min(axis=0), front_y.max(axis=0)
                 pad = np.maximum(0.15 * (hi - lo), 0.02 * np.maximum(np.abs(hi), 1e-9))
@@ -56,7 +58,20 @@ def plot_front(path: str | os.PathLike, names: Sequence[str], front_y: np.ndarra
             else:
                 ax.set_title("trade-off over the design box", fontsize=10)
                 ax.legend(fontsize=7, loc="upper left")
-        fig.tight_layout()
+            # a resistance or a mass cannot be negative: where the model predicts one, it is not shown
+            for axis, obs in enumerate((obs0, obs1)):
+                lim = ax.get_xlim if axis == 0 else ax.get_ylim
+                setter = ax.set_xlim if axis == 0 else ax.set_ylim
+                if obs.size and np.nanmin(obs) >= 0 and lim()[0] < 0:
+                    setter(0.0, max(lim()[1], 1e-12))
+                    negative[axis] = True
+        below = [response_label(names[a]) for a in (0, 1) if negative[a] and (
+            (cloud is not None and len(cloud) and np.nanmin(cloud[:, a]) < 0) or np.nanmin(front_y[:, a]) < 0)]
+        if below:
+            fig.text(0.5, 0.005, "Note: the model predicts negative values of " + " and ".join(below)
+                     + " over part of the design box (physically impossible; cut off at 0)", ha="center",
+                     fontsize=8, color="#a00000")
+        fig.tight_layout(rect=(0, 0.03, 1, 1))
         with atomic_path(path) as tmp:
             fig.savefig(tmp, format="png")
     finally:

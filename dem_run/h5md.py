@@ -391,8 +391,9 @@ def write_view(h5_path: str | os.PathLike) -> Path:
 
     Per frame ``/frames/<k>/``: ``position`` (a virtual dataset into the run file: no copy), ``velocity`` and
     ``speed`` of every sphere (from its clump's velocity and spin), and for every moving mesh (the planter)
-    ``<name>/position``, its vertices in metres where the run had moved it then. ``/time``, and per mesh
-    ``/<name>/triangles``. Written atomically.
+    ``<name>/position``, its vertices in metres where the run had moved it then, with its ``velocity`` and
+    ``speed`` (the rate of its recorded offset), so that one colour scale serves spheres and planter;
+    ``/time``, and per mesh ``/<name>/triangles``. Written atomically.
     """
     h5_path = Path(h5_path)
     out = view_path(h5_path)
@@ -423,11 +424,16 @@ def write_view(h5_path: str | os.PathLike) -> Path:
                 fr.create_dataset("speed", data=np.linalg.norm(vel, axis=1).astype(np.float32),
                                   **COMPRESSION).attrs["unit"] = "m s-1"
                 for name, verts, _, series in surfaces:
-                    shift = np.zeros(3)
+                    shift, move = np.zeros(3), np.zeros(3)
                     if series is not None:
                         st, sv = series
                         shift = np.array([np.interp(times[k], st, sv[:, i]) for i in range(3)])
+                        if len(st) > 1:
+                            rate = np.gradient(sv, st, axis=0)
+                            move = np.array([np.interp(times[k], st, rate[:, i]) for i in range(3)])
                     fr.create_dataset(f"{name}/position", data=verts + shift).attrs["unit"] = "m"
+                    fr.create_dataset(f"{name}/velocity", data=np.tile(move, (len(verts), 1))).attrs["unit"] = "m s-1"
+                    fr.create_dataset(f"{name}/speed", data=np.full(len(verts), np.linalg.norm(move)))
     return out
 
 
@@ -437,9 +443,10 @@ def write_xdmf(xmf_path: str | os.PathLike, h5_name: str, times=None, n_spheres:
     ParaView's default XDMF reader (Xdmf3ReaderS/T) opens the ``.xmf`` as it is: two time series in one
     multiblock, ``spheres`` (a vertex per sphere; ``radius`` [m], ``body`` (clump id), ``species``, ``velocity``
     [m/s], ``speed`` [m/s]) and each mesh the run moved (``planter``: a triangle surface in metres, where it
-    was at each frame). Every array is read directly (Xdmf3 cannot read HyperSlab items): the frame positions
-    are virtual datasets of the run file, so nothing is copied. ``h5_name`` is the run file's name in the
-    sidecar's folder; ``times`` and ``n_spheres`` are read from that file (kept for callers that pass them).
+    was at each frame, with its own ``velocity`` and ``speed``). Every array is read directly (Xdmf3 cannot
+    read HyperSlab items): the frame positions are virtual datasets of the run file, so nothing is copied.
+    ``h5_name`` is the run file's name in the sidecar's folder; ``times`` and ``n_spheres`` are read from that
+    file (kept for callers that pass them).
     """
     xmf_path = Path(xmf_path)
     h5_path = xmf_path.parent / h5_name
@@ -482,6 +489,8 @@ def write_xdmf(xmf_path: str | os.PathLike, h5_name: str, times=None, n_spheres:
                       f'{item(f"{nt} 3", f"{vsrc}/{name}/triangles", "Int", 8)}</Topology>',
                       f'        <Geometry GeometryType="XYZ">'
                       f'{item(f"{nv} 3", f"{vsrc}/frames/{k}/{name}/position", precision=8)}</Geometry>',
+                      attribute("velocity", "Vector", f"{nv} 3", f"{vsrc}/frames/{k}/{name}/velocity", precision=8),
+                      attribute("speed", "Scalar", str(nv), f"{vsrc}/frames/{k}/{name}/speed", precision=8),
                       "      </Grid>"]
         lines += ["    </Grid>"]
     lines += ["  </Domain>", "</Xdmf>", ""]

@@ -81,6 +81,8 @@ def test_view_holds_velocities_and_the_moving_planter(tmp_path):
             np.testing.assert_allclose(g["speed"][()], np.linalg.norm(g["velocity"][()], axis=1), rtol=1e-6)
             np.testing.assert_allclose(g["planter/position"][()],
                                        PLANTER_VERTS + PLACE + [0, 0, -0.5 * fr["t"]], atol=1e-12)
+            np.testing.assert_allclose(g["planter/velocity"][()], np.tile([0, 0, -0.5], (4, 1)), atol=1e-9)
+            np.testing.assert_allclose(g["planter/speed"][()], 0.5, atol=1e-9)
 
 
 def test_xdmf_reads_every_array_directly(tmp_path):
@@ -108,8 +110,8 @@ def test_xdmf_reads_every_array_directly(tmp_path):
 
 PVPYTHON_SCRIPT = r'''
 import json, sys
-from paraview.simple import (ColorBy, GetActiveViewOrCreate, OpenDataFile, Render, ResetCamera, SaveScreenshot, Show,
-                             Xdmf3ReaderT)
+from paraview.simple import (GetActiveViewOrCreate, GetColorTransferFunction, GetScalarBar, OpenDataFile,
+                             Render, ResetCamera, SaveScreenshot, Show, Xdmf3ReaderT)
 xmf, png = sys.argv[1], (sys.argv[2] if len(sys.argv) > 2 else "")
 
 
@@ -135,7 +137,7 @@ def describe(reader):
         for block in leaves(reader.GetClientSideObject().GetOutputDataObject(0)):
             pd = block.GetPointData()
             arrays = {pd.GetArrayName(i): pd.GetArray(i).GetNumberOfComponents() for i in range(pd.GetNumberOfArrays())}
-            name = "spheres" if "speed" in arrays else "surface"
+            name = "spheres" if "radius" in arrays else "surface"
             speed = pd.GetArray("speed")
             found["blocks"].setdefault(name, []).append({
                 "time": t, "points": block.GetNumberOfPoints(), "cells": block.GetNumberOfCells(),
@@ -146,8 +148,7 @@ def describe(reader):
 
 
 default = OpenDataFile(xmf)
-out = {"default": describe(default), "T": describe(Xdmf3ReaderT(FileName=[xmf]))}
-if png:
+if png:  # the picture first: in Debian's ParaView 5.11 a second reader before the first render loses the X display
     view = GetActiveViewOrCreate("RenderView")
     view.ViewSize = [1200, 900]
     view.Background = [1.0, 1.0, 1.0]
@@ -155,20 +156,28 @@ if png:
         view.UseColorPaletteForBackground = 0
     except AttributeError:
         pass
-    view.OrientationAxesVisibility = 1
     view.ViewTime = default.TimestepValues[len(default.TimestepValues) // 2]
+    default.UpdatePipeline(view.ViewTime)
     d = Show(default, view)
-    ColorBy(d, ("POINTS", "speed"))
+    lut = GetColorTransferFunction("speed")
+    d.ColorArrayName = ["POINTS", "speed"]
+    d.LookupTable = lut
+    d.RescaleTransferFunctionToDataRange(False, True)
+    lut.NanColor = [0.62, 0.62, 0.66]  # the planter has no speed: grey
     d.RenderPointsAsSpheres = 1
-    d.PointSize = 5
-    d.NanColor = [0.55, 0.55, 0.6]
+    d.PointSize = 9
     d.SetScalarBarVisibility(view, True)
-    view.CameraPosition = [0.0, -1.0, 0.1]
-    view.CameraFocalPoint = [0.0, 0.0, 0.1]
+    bar = GetScalarBar(lut, view)
+    bar.Title = "sphere speed [m/s]"
+    bar.ComponentTitle = ""
+    bar.TitleColor = bar.LabelColor = [0.1, 0.1, 0.1]
+    view.CameraPosition = [0.25, -0.9, 0.25]
+    view.CameraFocalPoint = [0.0, 0.0, 0.12]
     view.CameraViewUp = [0.0, 0.0, 1.0]
     ResetCamera(view)
     Render(view)
     SaveScreenshot(png, view, ImageResolution=[1200, 900])
+out = {"default": describe(default), "T": describe(Xdmf3ReaderT(FileName=[xmf]))}
 print("RESULT " + json.dumps(out))
 '''
 
@@ -204,6 +213,7 @@ def test_paraview_default_reader_opens_the_run(tmp_path):
         assert first["speed_range"][1] > 0
         p0, p1 = r["blocks"]["surface"]
         assert p0["points"] == 4 and p0["cells"] == 4 and p0["cell_types"] == [5]  # VTK_TRIANGLE
+        assert p0["arrays"] == {"velocity": 3, "speed": 1} and p1["speed_range"] == pytest.approx([0.5, 0.5])
         # the planter in metres, where the run had it: tip at the placed height less the offset at that time
         assert p0["bounds"][4] == pytest.approx(PLACE[2], abs=1e-9)
         assert p1["bounds"][4] == pytest.approx(PLACE[2] - 0.5 * 0.03, abs=1e-9)

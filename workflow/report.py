@@ -593,6 +593,7 @@ class _Scan(HTMLParser):
         self.text: list[str] = []
         self.errors: list[str] = []
 
+    _IMPLIED_END = {"p", "li", "td", "th", "tr", "thead", "tbody", "dt", "dd", "option"}
     _VOID = {"img", "br", "hr", "meta", "link", "input", "source", "wbr", "col", "area", "base", "embed"}
 
     def handle_starttag(self, tag, attrs):
@@ -609,8 +610,12 @@ class _Scan(HTMLParser):
         if tag not in self.stack:
             self.errors.append(f"</{tag}> closes nothing (line {self.getpos()[0]})")
             return
-        while self.stack and self.stack.pop() != tag:
-            pass
+        while self.stack:
+            top = self.stack.pop()
+            if top == tag:
+                break
+            if top not in self._IMPLIED_END:
+                self.errors.append(f"<{top}> left open inside <{tag}> (line {self.getpos()[0]})")
 
     def handle_data(self, data):
         if self.stack and self.stack[-1] not in ("style", "script"):

@@ -42,8 +42,20 @@ def _set_verbosity(ctx: click.Context, param: click.Parameter, value: int) -> in
     return value
 
 
+_BOTH_ON_STDOUT = "-o - and --json would both write to stdout; give -o FILE with --json (its summary is the one " \
+                  "document on stdout)"
+
+
 def _set_json(ctx: click.Context, param: click.Parameter, value: bool) -> bool:
     state.json_summary = state.json_summary or bool(value)
+    if value and ctx.params.get("out") == "-":
+        raise click.UsageError(_BOTH_ON_STDOUT)
+    return value
+
+
+def _check_out(ctx: click.Context, param: click.Parameter, value):
+    if value == "-" and state.json_summary:
+        raise click.UsageError(_BOTH_ON_STDOUT)
     return value
 
 
@@ -60,7 +72,7 @@ def common(f: Callable) -> Callable:
 
 def out_opt(required: bool = True, help: str = "output file (written atomically)") -> Callable:
     return click.option("-o", "--out", type=click.Path(dir_okay=False, writable=True), required=required,
-                        help=help)
+                        callback=_check_out, help=help)
 
 
 def path_out_opt(required: bool = True, help: str = "output file (written atomically; not stdout)") -> Callable:

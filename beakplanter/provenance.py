@@ -83,8 +83,13 @@ def read_tagged_json(path: str | os.PathLike, schema: str, hint: str, what: str 
 
     kind = f"{what} file" if what else "file"
     try:
-        with open(path, encoding="utf-8") as fh:
-            doc = json.load(fh)
+        if str(path) == "-":  # standard input, as for every text format
+            import sys
+
+            doc = json.loads(sys.stdin.read())
+        else:
+            with open(path, encoding="utf-8") as fh:
+                doc = json.load(fh)
     except FileNotFoundError as exc:
         raise InputError(f"{path}: no such {kind}; {hint}") from exc
     except IsADirectoryError as exc:

@@ -13,8 +13,11 @@ set_opt = click.option("--set", "overrides", multiple=True, metavar="SECTION.KEY
                        help="override a scene value (repeatable), e.g. --set solver.dt_fraction=0.1")
 
 
-def _progress():
-    """A progress printer for stderr (unless -q): a line every output.progress_interval_s of wall time."""
+def _progress(label: str = ""):
+    """A progress printer for stderr (unless -q): a line every output.progress_interval_s of wall time.
+
+    ``label`` names the run in every line (``[penetrate pb03]``), so that parallel runs' lines can be told apart.
+    """
     if opts.state.verbosity < 0:
         return None
 
@@ -23,7 +26,8 @@ def _progress():
     def show(p):
         total = f"/{p.total_steps}" if p.total_steps else ""
         eta = f", ETA {p.eta_s:.0f} s" if p.eta_s is not None else ""
-        line = (f"dem-run: [{p.phase}] step {p.step}{total}, t = {p.sim_time:.4f} s{eta}, "
+        tag = f"{p.phase} {label}" if label else p.phase
+        line = (f"dem-run: [{tag}] step {p.step}{total}, t = {p.sim_time:.4f} s{eta}, "
                 f"{p.particles_per_s:.3g} particle-steps/s")
         # a terminal gets one line rewritten in place; a log gets a line per report
         sys.stderr.write(f"\r{line}\x1b[K" if live else f"{line}\n")
@@ -105,7 +109,7 @@ def run(scene, out, resume, seed, threads, overrides):
     if resume is not None:
         if scene is not None or out is not None:
             raise click.UsageError("--resume RUN.h5 takes no SCENE and no -o (it continues RUN.h5)")
-        res = rn.resume_run(resume, threads=threads, progress=_progress())
+        res = rn.resume_run(resume, threads=threads, progress=_progress(_label(resume)))
         _done(res, "resumed")
         opts.emit_summary(outputs=[str(res.path)], metrics=_summary(res))
         return
@@ -113,9 +117,17 @@ def run(scene, out, resume, seed, threads, overrides):
         raise click.UsageError("give SCENE and -o RUN.h5 (or --resume RUN.h5)")
     prov = provenance.make(tool="dem-run", seed=seed, inputs=[] if _is_preset(scene) else [scene])
     res = rn.run_scene(scene, out, seed=seed, threads=threads, overrides=overrides, provenance=prov,
-                       progress=_progress())
+                       progress=_progress(_label(out)))
     _done(res, "wrote")
     opts.emit_summary(outputs=[out], metrics=_summary(res))
+
+
+def _label(path) -> str:
+    """A run's name for progress lines: its file's stem, or its folder's name for a generic stem (run.h5)."""
+    from pathlib import Path
+
+    p = Path(path)
+    return p.parent.name if p.stem in ("run", "out") and p.parent.name else p.stem
 
 
 def _is_preset(ref: str) -> bool:
@@ -144,7 +156,7 @@ def bed(scene, out, seed, threads, overrides, force):
 
     prov = provenance.make(tool="dem-run", seed=seed, inputs=[] if _is_preset(scene) else [scene])
     res = bd.make_bed(scene, out, seed=seed, threads=threads, overrides=overrides, provenance=prov,
-                      progress=_progress(), force=force)
+                      progress=_progress(_label(out)), force=force)
     if res is None:
         if opts.state.verbosity >= 0:
             sys.stderr.write(f"dem-run: {out}: bed with the same parameters and seed already there; reused\n")
@@ -178,7 +190,8 @@ def penetrate(bed_file, planter, out, seed, run_id, offset_seed, threads, overri
 
     prov = provenance.make(tool="dem-run", seed=seed, inputs=[bed_file, planter])
     res = pn.penetrate(bed_file, planter, out, seed=seed, offset_seed=offset_seed, run_id=run_id, threads=threads,
-                       overrides=overrides, provenance=prov, progress=_progress(), retry_unstable=retry_unstable)
+                       overrides=overrides, provenance=prov, progress=_progress(run_id or _label(out)),
+                       retry_unstable=retry_unstable)
     _done(res, "wrote")
     opts.emit_summary(outputs=[out], metrics=_summary(res))
 

@@ -203,8 +203,11 @@ def _number(v, where: str) -> float:
 
 def read_factors(path: str | os.PathLike) -> FactorSpace:
     try:
-        with open(path, "rb") as fh:
-            doc = tomllib.load(fh)
+        if str(path) == "-":  # standard input: 'doe levels ... -o - | doe pb - -o -'
+            doc = tomllib.loads(sys.stdin.read())
+        else:
+            with open(path, "rb") as fh:
+                doc = tomllib.load(fh)
     except FileNotFoundError as exc:
         raise InputError(f"{path}: no such factor file; write one or run 'doe levels FIT.json... -o {path}'") from exc
     except tomllib.TOMLDecodeError as exc:

@@ -110,8 +110,8 @@ def test_xdmf_reads_every_array_directly(tmp_path):
 
 PVPYTHON_SCRIPT = r'''
 import json, sys
-from paraview.simple import (GetActiveViewOrCreate, GetColorTransferFunction, GetScalarBar, OpenDataFile,
-                             Render, ResetCamera, SaveScreenshot, Show, Xdmf3ReaderT)
+from paraview.simple import (ColorBy, GetActiveViewOrCreate, GetColorTransferFunction, GetScalarBar,
+                             OpenDataFile, Render, ResetCamera, SaveScreenshot, Show, Xdmf3ReaderT)
 xmf, png = sys.argv[1], (sys.argv[2] if len(sys.argv) > 2 else "")
 
 
@@ -147,28 +147,29 @@ def describe(reader):
     return found
 
 
-default = OpenDataFile(xmf)
-if png:  # the picture first: in Debian's ParaView 5.11 a second reader before the first render loses the X display
+if png:  # the render view first: Debian's ParaView 5.11 under Xvfb loses the display if a reader comes first
     view = GetActiveViewOrCreate("RenderView")
     view.ViewSize = [1200, 900]
+    Render(view)
+default = OpenDataFile(xmf)
+readerT = Xdmf3ReaderT(FileName=[xmf])
+if png:  # coloured through Xdmf3ReaderT: one block per series (ReaderS merges them into pieces it does not colour)
     view.Background = [1.0, 1.0, 1.0]
     try:
         view.UseColorPaletteForBackground = 0
     except AttributeError:
         pass
-    view.ViewTime = default.TimestepValues[len(default.TimestepValues) // 2]
-    default.UpdatePipeline(view.ViewTime)
-    d = Show(default, view)
-    lut = GetColorTransferFunction("speed")
-    d.ColorArrayName = ["POINTS", "speed"]
-    d.LookupTable = lut
+    view.ViewTime = readerT.TimestepValues[len(readerT.TimestepValues) // 2]
+    readerT.UpdatePipeline(view.ViewTime)
+    d = Show(readerT, view)
+    ColorBy(d, ("POINTS", "speed"))
     d.RescaleTransferFunctionToDataRange(False, True)
-    lut.NanColor = [0.62, 0.62, 0.66]  # the planter has no speed: grey
+    lut = GetColorTransferFunction("speed")
     d.RenderPointsAsSpheres = 1
     d.PointSize = 9
     d.SetScalarBarVisibility(view, True)
     bar = GetScalarBar(lut, view)
-    bar.Title = "sphere speed [m/s]"
+    bar.Title = "speed [m/s]"
     bar.ComponentTitle = ""
     bar.TitleColor = bar.LabelColor = [0.1, 0.1, 0.1]
     view.CameraPosition = [0.25, -0.9, 0.25]
@@ -177,7 +178,7 @@ if png:  # the picture first: in Debian's ParaView 5.11 a second reader before t
     ResetCamera(view)
     Render(view)
     SaveScreenshot(png, view, ImageResolution=[1200, 900])
-out = {"default": describe(default), "T": describe(Xdmf3ReaderT(FileName=[xmf]))}
+out = {"default": describe(default), "T": describe(readerT)}
 print("RESULT " + json.dumps(out))
 '''
 

@@ -230,7 +230,8 @@ def _velocity_field(d: Path, m: Metrics, fd: ForceDepth, data: h5md.RunData, plt
     ax.set_aspect("equal")
     ax.set_xlabel("x [mm]")
     ax.set_ylabel("z [mm]")
-    ax.set_title(f"mid-plane soil velocity, t = {fr['time']:.3f} s", fontsize=10)
+    label = m.run_id or data.scene["scene"]["name"]
+    ax.set_title(f"mid-plane soil velocity ({label}) at the peak, t = {fr['time']:.3f} s", fontsize=10)
     fig.tight_layout()
     p = d / "velocity_field.png"
     with atomic_path(p) as tmp:

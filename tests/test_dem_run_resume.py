@@ -57,7 +57,8 @@ def test_resume_is_bit_identical(tmp_path, monkeypatch, sort):
     code, _, err = invoke(cli, "dem-run", ["-q", "run", "--resume", str(cut)])
     assert code == 0, err
     assert cut.exists() and not rn.work_path(cut).exists()
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.h5", "cut.xmf", "full.h5", "full.xmf"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.h5", "cut.view.h5", "cut.xmf", "full.h5", "full.view.h5",
+                                                         "full.xmf"]
     assert cut.with_suffix(".xmf").exists()
     a, b = _datasets(full), _datasets(cut)
     assert set(a) == set(b)

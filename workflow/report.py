@@ -312,12 +312,12 @@ def _desirability_figure(b: Path, opt, models: list, eff: dict, design=None) -> 
     lines = ax.contour(ga, gb, D, levels=np.linspace(0.1, 0.9, 9), colors="k", linewidths=0.5)
     ax.clabel(lines, fmt="%.1f", fontsize=7)
     fig.colorbar(cs, ax=ax, label="overall desirability D")
-    ax.plot([opt.factors[fa]], [opt.factors[fb]], "*", ms=16, color="tab:red", mec="k",
+    ax.plot([opt.factors[fa]], [opt.factors[fb]], "*", ms=16, color="tab:red", mec="k", clip_on=False, zorder=5,
             label=f"optimum, D = {opt.D:.3f}")
     if design is not None and fa in design.names and fb in design.names:
         ca, cb = design.coded[:, design.names.index(fa)], design.coded[:, design.names.index(fb)]
         ax.plot((alo + ahi) / 2 + ca * (ahi - alo) / 2, (blo + bhi) / 2 + cb * (bhi - blo) / 2, "o", ms=5,
-                mfc="white", mec="k", label="design runs (projected)")
+                mfc="white", mec="k", clip_on=False, zorder=4, label="design runs (projected)")
     ax.set_xlabel(f"{fa} (dimensionless profile parameter)")
     ax.set_ylabel(f"{fb} (dimensionless profile parameter)")
     held = ", ".join(f"{n} = {float(opt.factors[n]):.4g}" for n in names if n not in (fa, fb))
@@ -553,7 +553,6 @@ code { font-size: 0.9em; }
   body { max-width: none; font-size: 10pt; padding: 0; }
   .scroll { overflow: visible; } table { font-size: 7.5pt; }
   figure, .row, table { break-inside: avoid; } h2 { break-after: avoid; }
-  details { display: block; } details > summary { display: none; }
 }
 """
 

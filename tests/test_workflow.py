@@ -45,10 +45,18 @@ def test_report_is_complete(built):
         assert heading in report, heading
     # Every table row is filled from this run: no n/a in the run's own Y1/Y2 columns, no template markers.
     assert "TODO" not in report and "{" not in report.split("## 7.")[0]
-    rows = [line for line in report.splitlines() if re.match(r"\| (pb|bbd)\d+ ", line)]
+    main = re.sub(r"<details.*?</details>", "", report, flags=re.S)  # the folded ANOVA reports list runs too
+    rows = [line for line in main.splitlines() if re.match(r"\| (pb|bbd)\d+ ", line)]
     assert len(rows) == 12 + 17
     assert all("n/a" not in r for r in rows)
     assert "report:" in proc.stdout and "reduction" in proc.stdout
+    check = subprocess.run([sys.executable, str(ROOT / "workflow" / "report.py"), "check", str(build / "report.html")],
+                           capture_output=True, text=True)
+    assert check.returncode == 0, check.stdout + check.stderr
+    for figure in ("pb/effects.png", "figures/force_depth_compared.png", "compare/optimum/plots/velocity_field.png",
+                   "compare/conventional/planter.png"):
+        assert f'src="{figure}"' in report, figure
+    assert (build / "compare" / "optimum" / "log.txt").read_text().count("dem-run: ") >= 1
 
 
 def test_second_make_does_nothing(built):

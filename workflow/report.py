@@ -531,7 +531,7 @@ def build_report(b: Path, preset: str, seed: int) -> str:
 
 @click.group()
 def cli():
-    """Workflow report helpers."""
+    """The workflow report: build it, check it, print its headline."""
 
 
 _CSS = """

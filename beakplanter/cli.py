@@ -42,8 +42,20 @@ def _set_verbosity(ctx: click.Context, param: click.Parameter, value: int) -> in
     return value
 
 
+_BOTH_ON_STDOUT = "-o - and --json would both write to stdout; give -o FILE with --json (its summary is the one " \
+                  "document on stdout)"
+
+
 def _set_json(ctx: click.Context, param: click.Parameter, value: bool) -> bool:
     state.json_summary = state.json_summary or bool(value)
+    if value and ctx.params.get("out") == "-":
+        raise click.UsageError(_BOTH_ON_STDOUT)
+    return value
+
+
+def _check_out(ctx: click.Context, param: click.Parameter, value):
+    if value == "-" and state.json_summary:
+        raise click.UsageError(_BOTH_ON_STDOUT)
     return value
 
 
@@ -60,7 +72,7 @@ def common(f: Callable) -> Callable:
 
 def out_opt(required: bool = True, help: str = "output file (written atomically)") -> Callable:
     return click.option("-o", "--out", type=click.Path(dir_okay=False, writable=True), required=required,
-                        help=help)
+                        callback=_check_out, help=help)
 
 
 def path_out_opt(required: bool = True, help: str = "output file (written atomically; not stdout)") -> Callable:
@@ -80,6 +92,43 @@ seed_opt = click.option("--seed", type=int, default=0, show_default=True,
 threads_opt = click.option("--threads", type=click.IntRange(1, 1024), default=None,
                            help="threads for parallel kernels [default: all cores, or NUMBA_NUM_THREADS]")
 input_arg = click.argument("input", type=click.Path(dir_okay=False, allow_dash=True))
+
+
+def plot_opt(kind: str = "file", help: str = "also draw the figure (PNG)", aliases: tuple[str, ...] = (),
+             dest: str = "plot") -> Callable:
+    """``--plot PATH``, the one figure option: a PNG file (``kind="file"``) or a folder of PNGs (``"dir"``).
+
+    ``aliases`` are the option's old names: accepted, hidden from --help, with a deprecation warning.
+    """
+    ptype = click.Path(dir_okay=False) if kind == "file" else click.Path(file_okay=False)
+    metavar = "PNG" if kind == "file" else "DIR"
+
+    def keep(ctx, param, value):
+        if value is None:
+            return ctx.params.get(dest)
+        if value == "-":
+            raise click.BadParameter("a figure needs a path, not '-' (stdout)")
+        if ctx.params.get(dest) is not None:
+            raise click.UsageError(f"--plot given twice (once by an old name); give --plot {metavar} once")
+        return value
+
+    def alias(ctx, param, value):
+        if value is None:
+            return
+        log.warning("%s is deprecated and will be removed; use --plot %s", param.opts[0], metavar)
+        if value == "-":
+            raise click.BadParameter("a figure needs a path, not '-' (stdout)")
+        if ctx.params.get(dest) is not None:
+            raise click.UsageError(f"--plot given twice (once as {param.opts[0]}); give --plot {metavar} once")
+        ctx.params[dest] = value
+
+    def deco(f: Callable) -> Callable:
+        for name in aliases:
+            f = click.option(name, "_old_" + name.lstrip("-").replace("-", "_"), type=ptype, default=None,
+                             hidden=True, expose_value=False, callback=alias)(f)
+        return click.option("--plot", dest, type=ptype, default=None, metavar=metavar, callback=keep, help=help)(f)
+
+    return deco
 
 
 def emit_summary(status: str = "ok", outputs: list[str] | None = None, metrics: dict | None = None) -> None:

@@ -267,9 +267,10 @@ def _velocity_field(d: Path, m: Metrics, fd: ForceDepth, data: h5md.RunData, plt
     ax.set_aspect("equal")
     ax.set_xlabel("x [mm]")
     ax.set_ylabel("z [mm]")
-    what = (f", valves open {m.extra['valves']['max_open_angle_deg']:.1f} deg" if opened and "valves" in m.extra
-            else "")
-    ax.set_title(f"mid-plane soil velocity, t = {fr['time']:.3f} s{what}", fontsize=10)
+    label = m.run_id or data.scene["scene"]["name"]
+    when = (f"valves open {m.extra['valves']['max_open_angle_deg']:.1f} deg" if opened and "valves" in m.extra
+            else "at the peak")
+    ax.set_title(f"mid-plane soil velocity ({label}) {when}, t = {fr['time']:.3f} s", fontsize=10)
     fig.tight_layout()
     p = d / "velocity_field.png"
     with atomic_path(p) as tmp:

@@ -5,22 +5,30 @@
 - ``-v/-q`` counted: log level = max(10, 30 - 10*(v - q)); ``-vv`` also shows tracebacks.
 - ``--json`` prints one summary object on stdout; logs always go to stderr.
 - Errors: one line on stderr, ``<prog>: error: <what failed, where, what to do>``; exit 1 for data and
-  runtime failures, 2 for usage. SIGPIPE ends quietly.
+  runtime failures, 2 for usage. SIGPIPE ends quietly; SIGTERM removes every temporary output and exits 130.
+- Before any work a command refuses an output that is one of its inputs (same path, same file through a symlink
+  or a hard link), two outputs on one file, and an output whose folder is missing or not writable.
+- All outputs of one command are written to temporary names and renamed together when it succeeds
+  (:func:`beakplanter.atomic.output_batch`): a failure leaves none of them.
+- Numbers from the user go through :class:`Finite`: NaN and infinities are refused, and the range is in the message.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import signal
 import sys
+import threading
 import traceback
 from collections.abc import Callable
 
 import click
 
 from beakplanter import __version__
+from beakplanter.atomic import TERMINATE_REQUESTED, Terminated, output_batch
 from beakplanter.errors import BeakplanterError
 
 log = logging.getLogger("beakplanter")
@@ -45,6 +53,107 @@ def _set_verbosity(ctx: click.Context, param: click.Parameter, value: int) -> in
 def _set_json(ctx: click.Context, param: click.Parameter, value: bool) -> bool:
     state.json_summary = state.json_summary or bool(value)
     return value
+
+
+class Finite(click.FloatRange):
+    """A float that must be finite and, when bounds are given, inside them; a refusal states the range."""
+
+    name = "number"
+
+    def __init__(self, min: float | None = None, max: float | None = None, min_open: bool = False,
+                 max_open: bool = False) -> None:
+        super().__init__(min=min, max=max, min_open=min_open, max_open=max_open, clamp=False)
+
+    def range_text(self) -> str:
+        if self.min is None and self.max is None:
+            return "a finite number"
+        lo = "" if self.min is None else f"{self.min:g} {'<' if self.min_open else '<='} "
+        hi = "" if self.max is None else f" {'<' if self.max_open else '<='} {self.max:g}"
+        return f"{lo}x{hi}"
+
+    def convert(self, value, param, ctx):
+        try:
+            rv = float(value)
+        except (TypeError, ValueError):
+            self.fail(f"{value!r} is not a number (expected {self.range_text()})", param, ctx)
+        if not math.isfinite(rv):
+            self.fail(f"{value!r} is not a finite number (expected {self.range_text()})", param, ctx)
+        lo_bad = self.min is not None and (rv <= self.min if self.min_open else rv < self.min)
+        hi_bad = self.max is not None and (rv >= self.max if self.max_open else rv > self.max)
+        if lo_bad or hi_bad:
+            self.fail(f"{value!r} is out of range (expected {self.range_text()})", param, ctx)
+        return rv
+
+    def __repr__(self) -> str:
+        return f"Finite({self.range_text()})"
+
+
+#: parameter names that are output files, and output folders, in every stage (besides click.Path(writable=True))
+OUTPUT_FILE_PARAMS = {"out", "truth", "overlay", "plot", "info", "preview", "csv_path", "report", "pareto"}
+OUTPUT_DIR_PARAMS = {"valves", "plot_dir", "plots"}
+
+
+def _strings(value) -> list[str]:
+    if isinstance(value, (str, os.PathLike)):
+        return [os.fspath(value)]
+    if isinstance(value, (tuple, list)):
+        return [os.fspath(v) for v in value if isinstance(v, (str, os.PathLike))]
+    return []
+
+
+def _same_file(a: str, b: str) -> bool:
+    if os.path.realpath(a) == os.path.realpath(b):
+        return True
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def check_paths(ctx: click.Context) -> None:
+    """Refuse, before any work, outputs that would destroy an input or each other, or that cannot be written.
+
+    Outputs are the parameters named in :data:`OUTPUT_FILE_PARAMS` / :data:`OUTPUT_DIR_PARAMS` and any
+    ``click.Path(writable=True)``; every other parameter value that names an existing file is an input.
+    """
+    outputs: list[tuple[str, str]] = []  # (option, path)
+    inputs: list[str] = []
+    for p in ctx.command.params:
+        values = [v for v in _strings(ctx.params.get(p.name)) if v != "-"]
+        if not values:
+            continue
+        opt = max(p.opts, key=len) if p.opts else p.name
+        is_dir = p.name in OUTPUT_DIR_PARAMS
+        if is_dir or p.name in OUTPUT_FILE_PARAMS or (isinstance(p.type, click.Path) and p.type.writable):
+            if not is_dir:
+                outputs += [(opt, v) for v in values]
+        else:
+            inputs += [v for v in values if os.path.isfile(v)]
+    seen: list[tuple[str, str]] = []
+    for opt, out in outputs:
+        for inp in inputs:
+            if os.path.exists(out) and _same_file(out, inp) or os.path.realpath(out) == os.path.realpath(inp):
+                same = "" if os.path.abspath(out) == os.path.abspath(inp) else f" (the same file as {inp})"
+                raise click.BadParameter(f"{out} is an input of this command{same}; writing it would destroy "
+                                         f"that input: choose another output name", ctx=ctx, param_hint=opt)
+        for other_opt, other in seen:
+            if os.path.realpath(out) == os.path.realpath(other) or os.path.exists(out) and _same_file(out, other):
+                raise click.BadParameter(f"{out} is also the output of {other_opt}; give each output its own "
+                                         f"file", ctx=ctx, param_hint=opt)
+        seen.append((opt, out))
+        folder = os.path.dirname(out) or "."
+        if not os.path.isdir(folder):
+            raise BeakplanterError(f"{out}: folder {folder} does not exist; create it first")
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise BeakplanterError(f"{out}: folder {folder} is not writable; choose another output folder")
+
+
+class Command(click.Command):
+    """A click command that runs :func:`check_paths` before its callback."""
+
+    def invoke(self, ctx: click.Context):
+        check_paths(ctx)
+        return super().invoke(ctx)
 
 
 def common(f: Callable) -> Callable:
@@ -108,6 +217,7 @@ def group(name: str, help: str | None = None, cls: type[click.Group] | None = No
     def deco(f: Callable) -> click.Group:
         g = click.group(name=name, help=help or f.__doc__, cls=cls,
                         context_settings={"help_option_names": ["-h", "--help"]})(f)
+        g.command_class = Command
         g = click.version_option(__version__, "--version", prog_name=name, message="%(prog)s %(version)s")(g)
         return common(g)
 
@@ -149,10 +259,18 @@ def run(cli: click.Command, prog: str, args: list[str] | None = None) -> int:
     if hasattr(signal, "SIGPIPE"):
         signal.signal(signal.SIGPIPE, signal.SIG_DFL)
     argv = sys.argv[1:] if args is None else args
+    TERMINATE_REQUESTED.clear()
+    old_term = None
+    if threading.current_thread() is threading.main_thread():
+        old_term = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
-        cli.main(args=argv, prog_name=prog, standalone_mode=False)
+        with output_batch():
+            cli.main(args=argv, prog_name=prog, standalone_mode=False)
         sys.stdout.flush()
         return 0
+    except Terminated:
+        sys.stderr.write(f"{prog}: error: terminated (SIGTERM); no output written\n")
+        return 130
     except click.exceptions.Exit as exc:
         return exc.exit_code
     except click.exceptions.Abort:
@@ -191,6 +309,19 @@ def run(cli: click.Command, prog: str, args: list[str] | None = None) -> int:
         sys.stderr.write(f"{prog}: error: internal error ({type(exc).__name__}: {_one_line(str(exc))}); "
                          f"rerun with -vv and report it\n")
         return 1
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
+        TERMINATE_REQUESTED.clear()
+
+
+def _on_sigterm(signum, frame) -> None:
+    """SIGTERM: unwind from where the program is (temporary outputs are removed on the way), exit 130.
+
+    The flag catches a signal whose exception was swallowed (in a destructor, say): the batch then commits nothing.
+    """
+    TERMINATE_REQUESTED.set()
+    raise Terminated()
 
 
 def _one_line(text: str) -> str:

@@ -15,7 +15,7 @@ log = logging.getLogger(__name__)
 _MM = click.FloatRange(min=0, min_open=True)
 
 
-@click.command("planter-mesh", context_settings={"help_option_names": ["-h", "--help"]})
+@click.command("planter-mesh", cls=opts.Command, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, "--version", prog_name="planter-mesh", message="%(prog)s %(version)s")
 @opts.common
 @click.argument("input", required=False, type=click.Path(dir_okay=False))

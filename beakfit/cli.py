@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import os
 
 import click
@@ -20,11 +21,38 @@ def cli():
     """beakfit: bird photo -> upper-beak contour -> Gaussian multi-peak fit (paper eqs. 1-3, Table 1)."""
 
 
-def _read_image(path: str):
+#: the largest photo the extraction handles, in pixels at its working resolution (after --downscale)
+MAX_WORKING_PIXELS = 40_000_000
+#: the largest photo read at all (the decoded photo alone is 3 bytes a pixel)
+MAX_PHOTO_PIXELS = 400_000_000
+
+
+def _check_photo_size(path: str, downscale: float) -> None:
+    """Refuse, from the header alone and before decoding, a photo too large for memory; say what --downscale fits."""
+    try:
+        from PIL import Image
+
+        Image.MAX_IMAGE_PIXELS = None  # the limit is checked here, with a hint
+        with Image.open(path) as im:
+            w, h = im.size
+    except Exception:  # not a format PIL knows: OpenCV decides below
+        return
+    if w * h > MAX_PHOTO_PIXELS:
+        raise InputError(f"{path}: the photo is {w} x {h} px ({w * h / 1e6:.0f} MP), above the "
+                         f"{MAX_PHOTO_PIXELS / 1e6:.0f} MP read at all; shrink it (e.g. to 8000 px across) first")
+    need = (w * h / MAX_WORKING_PIXELS) ** 0.5
+    if need > downscale:
+        hint = f"pass --downscale {min(8.0, float(int(need * 10) + 1) / 10):g}" if need <= 8 else "shrink it first"
+        raise InputError(f"{path}: the photo is {w} x {h} px ({w * h / 1e6:.0f} MP); the extraction handles "
+                         f"{MAX_WORKING_PIXELS / 1e6:.0f} MP after --downscale {downscale:g}; {hint}")
+
+
+def _read_image(path: str, downscale: float = 1.0):
     import cv2
 
     if not os.path.isfile(path):
         raise InputError(f"{path}: no such image; check the path")
+    _check_photo_size(path, downscale)
     img = cv2.imread(path, cv2.IMREAD_COLOR)
     if img is None:
         raise InputError(f"{path}: cannot read the image (not a PNG/JPEG/TIFF/BMP file?); convert it to PNG")
@@ -50,7 +78,7 @@ terms_opt = click.option("--terms", default="2", show_default=True, metavar="N|a
 extract_opts = [
     click.option("--points", type=click.IntRange(8, 100000), default=100, show_default=True,
                  help="points resampled equally along the arc length"),
-    click.option("--downscale", type=click.FloatRange(1.0, 8.0), default=1.0, show_default=True,
+    click.option("--downscale", type=opts.Finite(1.0, 8.0), default=1.0, show_default=True,
                  help="shrink the photo by this factor before extraction (coordinates stay in input pixels)"),
     click.option("--subpixel/--no-subpixel", default=True, show_default=True,
                  help="move edge points to the sub-pixel grey-level crossing"),
@@ -63,7 +91,7 @@ fit_opts = [
                  help="largest term count tried by --terms auto"),
     click.option("--criterion", type=click.Choice(["bic", "aic", "rmse"]), default="bic", show_default=True,
                  help="how --terms auto chooses: lowest BIC/AIC, or the fewest terms with RMSE <= --rmse-tol"),
-    click.option("--rmse-tol", type=click.FloatRange(0, 1), default=0.01, show_default=True,
+    click.option("--rmse-tol", type=opts.Finite(0, 1), default=0.01, show_default=True,
                  help="RMSE target of --criterion rmse"),
     click.option("--method", type=click.Choice(["trf", "dogbox", "lm"]), default="trf", show_default=True,
                  help="least-squares method of each start (lm is unbounded; its results are checked against "
@@ -124,21 +152,22 @@ def _fit(x, y, where, terms, max_terms, criterion, rmse_tol, method, starts, agr
 @opts.path_out_opt(help="output PNG (written atomically)")
 @click.option("--truth", type=click.Path(dir_okay=False, writable=True), default=None,
               help="write the ground truth (tip, base, axis, normalised curve, expected fit) as JSON")
-@click.option("--roll", "roll_deg", type=float, default=None, help="beak roll [deg] (default: drawn from the seed)")
-@click.option("--scale", type=click.FloatRange(0.1, 3.0), default=None,
+@click.option("--roll", "roll_deg", type=opts.Finite(-180.0, 180.0), default=None,
+              help="beak roll [deg] (default: drawn from the seed)")
+@click.option("--scale", type=opts.Finite(0.1, 3.0), default=None,
               help="beak length / 400 px (default: drawn; shrunk to fit the frame)")
 @click.option("--facing", type=click.Choice(["left", "right"]), default=None, help="tip on the left or right")
-@click.option("--noise", type=click.FloatRange(0, 100), default=None, help="sensor noise s.d. [grey levels]")
-@click.option("--blur", type=click.FloatRange(0, 20), default=None, help="optical blur s.d. [px]")
+@click.option("--noise", type=opts.Finite(0, 100), default=None, help="sensor noise s.d. [grey levels]")
+@click.option("--blur", type=opts.Finite(0, 20), default=None, help="optical blur s.d. [px]")
 @click.option("--clutter", type=click.IntRange(0, 50), default=0, show_default=True,
               help="dark blobs in the background")
-@click.option("--clutter-contrast", type=click.FloatRange(0, 1.5), default=1.0, show_default=True,
+@click.option("--clutter-contrast", type=opts.Finite(0, 1.5), default=1.0, show_default=True,
               help="blob darkness relative to the bird's feathers (1 = as dark)")
 @click.option("--twig", is_flag=True, help="draw a twig across the frame below the head")
 @click.option("--jpeg", type=click.IntRange(5, 100), default=None, help="pass the render through JPEG at this quality")
-@click.option("--aspect", type=click.FloatRange(0.02, 1.0), default=None,
+@click.option("--aspect", type=opts.Finite(0.02, 1.0), default=None,
               help="beak height/length H/L (default: per bird, 0.18 for custom curves)")
-@click.option("--mandible", type=click.FloatRange(0.0, 2.0), default=1.0, show_default=True,
+@click.option("--mandible", type=opts.Finite(0.0, 2.0), default=1.0, show_default=True,
               help="lower/upper edge ratio (1: mirror-symmetric beak)")
 @click.option("--size", default="1200x800", show_default=True, help="image size WxH [px]")
 def synth(curve, seed, out, truth, roll_deg, scale, facing, noise, blur, clutter, clutter_contrast, twig, jpeg,
@@ -152,8 +181,12 @@ def synth(curve, seed, out, truth, roll_deg, scale, facing, noise, blur, clutter
         width, height = (int(v) for v in size.lower().split("x"))
     except ValueError as exc:
         raise click.BadParameter(str(exc)) from exc
-    if width < 200 or height < 150:
-        raise click.BadParameter("--size must be at least 200x150")
+    for k, v in enumerate(params):
+        if not (math.isfinite(v) and abs(v) <= 1e3):
+            raise click.BadParameter(f"{curve!r}: value {k + 1} ({v!r}) must be a finite number with |x| <= 1000",
+                                     param_hint="--curve")
+    if not (200 <= width <= 8000 and 150 <= height <= 8000):
+        raise click.BadParameter(f"{size!r}: expected 200x150 up to 8000x8000", param_hint="--size")
     spec = synth_mod.SynthSpec(params=params, name=name, seed=seed, width=width, height=height, aspect=aspect,
                                scale=scale, roll_deg=roll_deg, facing=facing, noise=noise, blur=blur,
                                clutter=clutter, clutter_contrast=clutter_contrast, twig=twig, jpeg=jpeg,
@@ -182,7 +215,7 @@ def contour(input, out, overlay, points, downscale, subpixel, tip_repair):
     from beakfit import contour as contour_mod
     from beakfit import formats
 
-    img = _read_image(input)
+    img = _read_image(input, downscale)
     ex = contour_mod.extract(img, points, where=input, downscale=downscale, subpixel=subpixel,
                              tip_repair=tip_repair)
     for wgt in ex.warnings:
@@ -246,7 +279,7 @@ def run(images, out, seed, keep_going, points, downscale, subpixel, tip_repair, 
     failed = 0
     for path in images:
         try:
-            ex = contour_mod.extract(_read_image(path), points, where=path, downscale=downscale,
+            ex = contour_mod.extract(_read_image(path, downscale), points, where=path, downscale=downscale,
                                      subpixel=subpixel, tip_repair=tip_repair)
             res = _fit(ex.contour.x_norm, ex.contour.y_norm, path, terms, max_terms, criterion, rmse_tol, method,
                        starts, agree, seed)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import os
 from pathlib import Path
 
@@ -14,7 +15,7 @@ from beakplanter.errors import InputError
 
 log = logging.getLogger(__name__)
 
-_alpha_opt = click.option("--alpha", type=click.FloatRange(0, 1, min_open=True, max_open=True), default=0.05,
+_alpha_opt = click.option("--alpha", type=opts.Finite(0, 1, min_open=True, max_open=True), default=0.05,
                           show_default=True, help="significance level")
 
 
@@ -190,6 +191,9 @@ def _parse_points(values, where: str) -> list[dict[str, float]]:
                 pt[name.strip()] = float(num)
             except ValueError:
                 raise click.BadParameter(f"{v!r}: expected NAME=VALUE,NAME=VALUE", param_hint=where) from None
+            if not (math.isfinite(pt[name.strip()]) and abs(pt[name.strip()]) <= 1e12):
+                raise click.BadParameter(f"{v!r}: {name.strip()}={num.strip()} must be a finite number with "
+                                         f"|x| <= 1e12", param_hint=where)
         pts.append(pt)
     return pts
 

@@ -20,7 +20,6 @@ import json
 import math
 import os
 import re
-import sys
 import tomllib
 from dataclasses import dataclass, field
 
@@ -28,6 +27,7 @@ import numpy as np
 from scipy import stats
 
 from beakplanter.atomic import atomic_open
+from beakplanter.checks import read_text
 from beakplanter.errors import InputError
 from beakplanter.provenance import check_schema, read_tagged_json
 
@@ -180,15 +180,17 @@ def _number(v, where: str) -> float:
 
 
 def read_factors(path: str | os.PathLike) -> FactorSpace:
+    text = read_text(path, "factor file", f"write one or run 'doe levels FIT.json... -o {path}'")
     try:
-        with open(path, "rb") as fh:
-            doc = tomllib.load(fh)
-    except FileNotFoundError as exc:
-        raise InputError(f"{path}: no such factor file; write one or run 'doe levels FIT.json... -o {path}'") from exc
+        doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{path}: not valid TOML ({exc}); fix the file") from exc
     if "schema" in doc:
         check_schema(doc["schema"], FACTORS_SCHEMA, str(path))
+    unknown = sorted(set(doc) - {"schema", "factors", "fixed", "provenance"})
+    if unknown:
+        raise InputError(f"{path}: unknown section or key {', '.join(unknown)}; allowed: [factors.<name>], [fixed], "
+                         f"[provenance], schema")
     raw = doc.get("factors")
     if not isinstance(raw, dict) or not raw:
         raise InputError(f"{path}: no [factors.<name>] tables; add one per factor with low and high")
@@ -335,14 +337,7 @@ def _parse_float(text: str) -> float:
 def read_design(path: str | os.PathLike) -> DesignTable:
     """Read a design or results table written by `doe` (or by hand in the same layout)."""
     where = str(path)
-    try:
-        if where == "-":
-            text = sys.stdin.read()
-        else:
-            with open(path, encoding="utf-8-sig", newline="") as fh:
-                text = fh.read()
-    except FileNotFoundError as exc:
-        raise InputError(f"{path}: no such design table; make one with 'doe pb' or 'doe bbd'") from exc
+    text = read_text(path, "design table", "make one with 'doe pb' or 'doe bbd'")
     rows = [r for r in csv.reader(io.StringIO(text)) if r and any(c.strip() for c in r)]
     if not rows:
         raise InputError(f"{where}: empty file; expected a design table with columns run_id,std_order,...")
@@ -412,7 +407,7 @@ def read_design(path: str | os.PathLike) -> DesignTable:
         check_name(h, where)
         vals = np.array([_parse_float(s) for s in cols[h]])
         constant = bool(np.all(np.isfinite(vals))) and bool(np.all(vals == vals[0]))
-        if in_fixed and constant and h not in RESPONSES and n > 1:
+        if in_fixed and constant and h not in RESPONSES and h not in ALIASES and n > 1:
             fixed[h] = float(vals[0])
             continue
         in_fixed = False
@@ -422,6 +417,12 @@ def read_design(path: str | os.PathLike) -> DesignTable:
             raise InputError(f"{where}: response {h} is not a number for run {run_ids[k]} ({cols[h][k]!r}); "
                              f"fix the value or leave the cell empty")
         responses[h] = vals
+    for alias, long in ALIASES.items():  # the paper's Y1/Y2 columns are the contracted responses
+        if alias in responses:
+            if long in responses:
+                raise InputError(f"{where}: columns {alias} and {long} are both present and {alias} means {long}; "
+                                 f"keep one of them")
+            responses = {long if k == alias else k: v for k, v in responses.items()}
     return DesignTable(run_ids, std_order, factors, coded, real, fixed, responses, source=where)
 
 

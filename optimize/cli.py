@@ -7,6 +7,7 @@ any first argument that is not a subcommand name to ``solve``.
 from __future__ import annotations
 
 import logging
+import math
 import re
 
 import click
@@ -54,10 +55,20 @@ def _split(value: str, opt: str) -> tuple[str, str]:
     return name.strip(), rest.strip()
 
 
+#: the documented range of each option's numbers (Design-Expert's: importance 1..5, weight 0.1..10)
+_RANGES = {"--importance": (1.0, 5.0), "--weight": (0.1, 10.0)}
+_LIMIT = 1e12  # any limit or target: finite and |x| <= this
+
+
 def _float(text: str, value: str, opt: str) -> float:
     if not re.fullmatch(_NUM, text.strip()):
         raise click.BadParameter(f"{value!r}: {text!r} is not a number", param_hint=opt)
-    return float(text)
+    v = float(text)
+    lo, hi = _RANGES.get(opt, (-_LIMIT, _LIMIT))
+    if not (math.isfinite(v) and lo <= v <= hi):
+        raise click.BadParameter(f"{value!r}: {text} is out of range (expected {lo:g} <= x <= {hi:g})",
+                                 param_hint=opt)
+    return v
 
 
 def _goals(ctx, param, values):
@@ -102,9 +113,9 @@ def _pairs(ctx, param, values):
 
 def _goal_options(f):
     f = click.option("--importance", multiple=True, callback=_pairs, metavar="NAME=I",
-                     help="relative importance of a response (Design-Expert: 1..5) [default: 3 for all]")(f)
+                     help="relative importance of a response, 1..5 (Design-Expert's scale) [default: 3 for all]")(f)
     f = click.option("--weight", multiple=True, callback=_pairs, metavar="NAME=W",
-                     help="ramp exponent (W1:W2 for the two sides of a target) [default: 1]")(f)
+                     help="ramp exponent, 0.1..10 (W1:W2 for the two sides of a target) [default: 1]")(f)
     f = click.option("--limits", multiple=True, callback=_pairs, metavar="NAME=L:U",
                      help="desirability limits [default: the observed min and max of the design runs]")(f)
     f = click.option("--goal", multiple=True, callback=_goals, metavar="NAME=min|max|target:T|range",
@@ -127,7 +138,7 @@ def _read_models(paths):
 @opts.seed_opt
 @click.option("--starts", type=click.IntRange(0, 10_000), default=32, show_default=True,
               help="Latin-hypercube starting points for the local searches (plus a 3-level grid)")
-@click.option("--alpha", type=click.FloatRange(0, 1, min_open=True, max_open=True), default=0.05,
+@click.option("--alpha", type=opts.Finite(0, 1, min_open=True, max_open=True), default=0.05,
               show_default=True, help="prediction intervals are 100(1-alpha) %")
 @click.option("--solutions", "max_solutions", type=click.IntRange(1, 1000), default=20, show_default=True,
               help="how many distinct solutions to list")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 from pathlib import Path
 
 import click
@@ -12,7 +13,7 @@ from beakplanter import cli as opts
 
 log = logging.getLogger(__name__)
 
-_MM = click.FloatRange(min=0, min_open=True)
+_MM = opts.Finite(min=0, max=10_000, min_open=True)
 
 
 @click.command("planter-mesh", cls=opts.Command, context_settings={"help_option_names": ["-h", "--help"]})
@@ -34,7 +35,7 @@ _MM = click.FloatRange(min=0, min_open=True)
               help="longest triangle edge [mm]; a coarse mesh for DEM (chord/angle limits off unless given)")
 @click.option("--chord-tol", type=_MM, default=None, metavar="MM",
               help="chord deviation [mm]  [default: 0.154 without --max-edge]")
-@click.option("--angle-tol", type=click.FloatRange(0, 90, min_open=True), default=None, metavar="DEG",
+@click.option("--angle-tol", type=opts.Finite(0, 90, min_open=True), default=None, metavar="DEG",
               help="tangent turn per facet [deg]  [default: 10 without --max-edge]")
 @click.option("--width-x", type=_MM, default=110.0, show_default=True, help="width across the split plane [mm]")
 @click.option("--width-y", type=_MM, default=100.0, show_default=True, help="width along the hinge [mm]")
@@ -42,7 +43,8 @@ _MM = click.FloatRange(min=0, min_open=True)
 @click.option("--bill-length", type=_MM, default=238.0, show_default=True,
               help="length the beak profile spans from the tip [mm] (above it the wall is vertical)")
 @click.option("--wall", type=_MM, default=2.0, show_default=True, help="wall thickness [mm]")
-@click.option("--density", type=_MM, default=7850.0, show_default=True, help="material density [kg/m^3]")
+@click.option("--density", type=opts.Finite(0, 100_000, min_open=True), default=7850.0, show_default=True,
+              help="material density [kg/m^3]")
 def cli(input, params, design, run_id, conventional, out, valves, info, preview, max_edge, chord_tol, angle_tol,
         width_x, width_y, height, bill_length, wall, density):
     """Build a watertight duckbill planter STL from a beak profile.
@@ -83,9 +85,11 @@ def cli(input, params, design, run_id, conventional, out, valves, info, preview,
         profile = inputs.profile_from_file(input)
         read.append(input)
 
+    _check_profile(profile, read[0] if read else "--params")
     geometry = Geometry(width_x_mm=width_x, width_y_mm=width_y, height_mm=height, bill_length_mm=bill_length,
                         wall_mm=wall, density_kg_m3=density)
     resolution = Resolution.make(chord_tol, angle_tol, max_edge)
+    _check_triangle_budget(resolution, geometry)
     planter = make_planter(profile, geometry, resolution)
     digest = formats.params_sha256(profile, geometry, resolution)
 
@@ -129,6 +133,49 @@ def cli(input, params, design, run_id, conventional, out, valves, info, preview,
         "mass_kg": planter.mass_kg, "volume_mm3": planter.volume_mm3, "triangles": planter.body.n_triangles,
         "wall_min_mm": planter.wall_thickness_mm["min"], "plug_bottom_z_mm": plug.bottom_z_mm,
         "params_sha256": digest})
+
+
+#: the largest |a|, |b|, |c| of a profile term (profiles are on the normalised beak, x and f in [0, 1])
+MAX_PROFILE_COEF = 1000.0
+
+
+def _check_profile(profile, where: str) -> None:
+    from beakplanter.checks import finite
+
+    for i, term in enumerate(profile.terms, start=1):
+        for name, v in zip("abc", term, strict=True):
+            finite(v, f"{where}: {name}{i}", -MAX_PROFILE_COEF, MAX_PROFILE_COEF)
+
+
+#: the most triangles a body may have (about 500 MB of binary STL); finer tolerances are refused before meshing
+MAX_TRIANGLES = 10_000_000
+
+
+def _estimated_triangles(resolution, geometry) -> tuple[float, str, float]:
+    """(triangles the tolerances imply, the option that sets them, its smallest allowed value) - an upper estimate.
+
+    Measured on the default body: the count goes as 1/chord (520 800 / (chord/0.01 mm)), and as (360/angle)^2 x 4
+    for the angle limit; scaled by the height and the square root of the width.
+    """
+    size = geometry.height_mm / 250.0 * math.sqrt(max(geometry.width_x_mm, geometry.width_y_mm) / 110.0)
+    est = []
+    if resolution.chord_tol_mm is not None:
+        k = 521.0 * size
+        est.append((k / resolution.chord_tol_mm, "--chord-tol", k / MAX_TRIANGLES))
+    if resolution.angle_tol_deg is not None:
+        k = 4 * 360.0**2 * size
+        est.append((k / resolution.angle_tol_deg**2, "--angle-tol", math.sqrt(k / MAX_TRIANGLES)))
+    return max(est) if est else (0.0, "", 0.0)
+
+
+def _check_triangle_budget(resolution, geometry) -> None:
+    from beakplanter.errors import InputError
+
+    n, opt, least = _estimated_triangles(resolution, geometry)
+    if n > MAX_TRIANGLES:
+        raise InputError(f"{opt} {getattr(resolution, 'chord_tol_mm' if opt == '--chord-tol' else 'angle_tol_deg'):g}"
+                         f" implies about {n:.3g} triangles, above the {MAX_TRIANGLES:,} a body may have; use "
+                         f"{opt} >= {least:.3g} for this size")
 
 
 main = opts.entry(cli, "planter-mesh")

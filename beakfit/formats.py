@@ -22,10 +22,12 @@ import numpy as np
 
 from beakplanter.atomic import atomic_open
 from beakplanter.errors import InputError
-from beakplanter.provenance import read_tagged_json
+from beakplanter.provenance import check_csv, csv_out, read_tagged_json
 
 FIT_SCHEMA = "beakfit.fit/1"
 TRUTH_SCHEMA = "beakfit.truth/1"
+CONTOUR_SCHEMA = "beakfit.contour/1"
+TABLE_SCHEMA = "beakfit.table/1"
 
 #: The paper's Table 1: name -> (a1, b1, c1, a2, b2, c2); term 1 is the broad base-side rise.
 TABLE1: dict[str, tuple[float, float, float, float, float, float]] = {
@@ -210,7 +212,7 @@ class Contour:
 def write_contour(path: str | os.PathLike, contour: Contour) -> None:
     """Write the contour CSV (atomically; ``-`` is stdout)."""
     cols = [np.asarray(getattr(contour, name), dtype=float) for name in CONTOUR_COLUMNS]
-    with atomic_open(path) as fh:
+    with csv_out(path, CONTOUR_SCHEMA) as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(CONTOUR_COLUMNS)
         for row in zip(*cols, strict=True):
@@ -219,14 +221,13 @@ def write_contour(path: str | os.PathLike, contour: Contour) -> None:
 
 def read_contour(path: str | os.PathLike) -> Contour:
     """Read a contour CSV; needs at least ``x_norm,y_norm``, other columns default to NaN."""
-    import sys
+    import io
 
-    try:
-        fh = sys.stdin if str(path) == "-" else open(path, encoding="utf-8", newline="")
-    except FileNotFoundError as exc:
-        raise InputError(f"{path}: no such contour file; run 'beakfit contour IMAGE -o {path}'") from exc
-    with fh:
-        rows = list(csv.reader(fh))
+    from beakplanter.checks import read_text
+
+    text = read_text(path, "contour file", f"run 'beakfit contour IMAGE -o {path}'")
+    check_csv(path, text, CONTOUR_SCHEMA)
+    rows = list(csv.reader(io.StringIO(text)))
     if not rows:
         raise InputError(f"{path}: empty file; expected a header {','.join(CONTOUR_COLUMNS)}")
     header = [h.strip() for h in rows[0]]
@@ -260,7 +261,7 @@ def table_columns(n_terms: int) -> list[str]:
 def write_table(path: str | os.PathLike, rows: list[dict], n_terms: int) -> None:
     """One row per photo: image, a1, b1, c1, ..., r2, rmse, rmse_n, sse, n_points, converged, status, warnings."""
     cols = table_columns(n_terms)
-    with atomic_open(path) as fh:
+    with csv_out(path, TABLE_SCHEMA) as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(cols)
         for row in rows:
@@ -273,11 +274,13 @@ def write_table(path: str | os.PathLike, rows: list[dict], n_terms: int) -> None
 
 def read_table(path: str | os.PathLike) -> list[dict]:
     """Read a ``beakfit run`` table; numeric columns become floats (empty cells NaN)."""
-    try:
-        with open(path, encoding="utf-8", newline="") as fh:
-            rows = list(csv.DictReader(fh))
-    except FileNotFoundError as exc:
-        raise InputError(f"{path}: no such table; run 'beakfit run IMAGE... -o {path}'") from exc
+    import io
+
+    from beakplanter.checks import read_text
+
+    text = read_text(path, "table", f"run 'beakfit run IMAGE... -o {path}'")
+    check_csv(path, text, TABLE_SCHEMA)
+    rows = list(csv.DictReader(io.StringIO(text)))
     text = {"image", "status", "warnings", "converged"}
     out = []
     for r in rows:

@@ -112,3 +112,30 @@ def sniff_stl(path: str | os.PathLike) -> None:
             return
     raise InputError(f"{p}: not an STL file ({size} bytes: neither a binary STL of 84 + 50 x triangles bytes nor "
                      f"ASCII text starting with 'solid'); export the mesh as STL")
+
+
+def json_nulls(doc, path: str = "") -> tuple[object, dict[str, str]]:
+    """``doc`` with every NaN or infinity replaced by ``null``, and ``{dotted key: why}`` for each one.
+
+    JSON has no NaN: a bare ``NaN`` makes the file unreadable to strict parsers. The writer stores the reasons
+    beside the values (a ``nulls`` object) so a reader knows a null is "not defined", not "missing".
+    """
+    import numpy as np
+
+    nulls: dict[str, str] = {}
+
+    def walk(v, where):
+        if isinstance(v, dict):
+            return {k: walk(x, f"{where}.{k}" if where else str(k)) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [walk(x, f"{where}[{i}]") for i, x in enumerate(v)]
+        if isinstance(v, np.ndarray):
+            return walk(v.tolist(), where)
+        if isinstance(v, (float, np.floating)) and not math.isfinite(float(v)):
+            nulls[where] = f"{float(v)!r}: not defined for this run"
+            return None
+        if isinstance(v, np.generic):
+            return v.item()
+        return v
+
+    return walk(doc, path), nulls

@@ -96,3 +96,86 @@ def read_tagged_json(path: str | os.PathLike, schema: str, hint: str, what: str 
         raise InputError(f"{path}: expected a JSON object with schema {schema!r}")
     check_schema(doc.get("schema"), schema, str(path))
     return doc
+
+
+# ------------------------------------------------------------------------------------- CSV provenance sidecars
+#: A CSV has no place for a schema tag that every spreadsheet and ``csv`` reader would skip, so each CSV the
+#: project writes to a file gets a sidecar ``<name>.csv.prov.json``: the table's schema, its row count, the
+#: sha256 of its bytes and the provenance record. Readers check it when it is there; a CSV without one is a
+#: user's own table and is read by its header alone.
+CSV_META_SCHEMA = "beakplanter.csv_meta/1"
+CSV_SIDECAR_SUFFIX = ".prov.json"
+
+
+def csv_sidecar(path: str | os.PathLike) -> str:
+    return os.fspath(path) + CSV_SIDECAR_SUFFIX
+
+
+def write_csv(path: str | os.PathLike, text: str, schema: str, provenance: dict | None = None, **extra) -> None:
+    """Write CSV ``text`` to ``path`` (atomically; ``-`` is stdout) and, for a file, its provenance sidecar."""
+    import json
+
+    from beakplanter.atomic import atomic_open
+
+    with atomic_open(path) as fh:
+        fh.write(text)
+    if os.fspath(path) == "-":
+        return
+    rows = max(sum(1 for line in text.splitlines() if line.strip()) - 1, 0)
+    doc = {"schema": CSV_META_SCHEMA, "table": schema, "rows": rows,
+           "sha256": hashlib.sha256(text.encode("utf-8")).hexdigest(), **extra,
+           "provenance": provenance if provenance is not None else make()}
+    with atomic_open(csv_sidecar(path)) as fh:
+        json.dump(doc, fh, indent=2, allow_nan=False)
+        fh.write("\n")
+
+
+def check_csv(path: str | os.PathLike, data: bytes | str, schema: str) -> dict | None:
+    """The sidecar of the CSV ``path`` whose content is ``data``, checked; None when it has none (a user's table).
+
+    Refuses a sidecar of another schema and a CSV whose bytes are not those recorded (truncated or edited).
+    """
+    import json
+
+    where = os.fspath(path)
+    side = csv_sidecar(path)
+    if where == "-" or not os.path.isfile(side):
+        return None
+    name = os.path.basename(side)
+    try:
+        with open(side, encoding="utf-8") as fh:
+            doc = json.load(fh)
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        raise InputError(f"{where}: its provenance {name} is not valid JSON; regenerate the table, or delete "
+                         f"{name} to read it as your own table") from None
+    if not isinstance(doc, dict):
+        raise InputError(f"{where}: its provenance {name} is not a JSON object; delete it or regenerate the table")
+    check_schema(doc.get("schema"), CSV_META_SCHEMA, side)
+    check_schema(doc.get("table"), schema, f"{where} (per {name})")
+    raw = data.encode("utf-8") if isinstance(data, str) else data
+    if raw.startswith(b"\xef\xbb\xbf"):
+        raw = raw[3:]
+    if hashlib.sha256(raw).hexdigest() != doc.get("sha256"):
+        rows = max(sum(1 for line in raw.decode("utf-8", "replace").splitlines() if line.strip()) - 1, 0)
+        raise InputError(f"{where}: does not match its provenance {name} ({rows} rows, {doc.get('rows')} "
+                         f"recorded: truncated or edited?); regenerate it, or delete {name} to read it as your "
+                         f"own table")
+    return doc
+
+
+class csv_out:  # noqa: N801 - used as a context manager like open()
+    """``with csv_out(path, schema) as fh:`` collects the CSV text, then :func:`write_csv` writes it and its sidecar."""
+
+    def __init__(self, path: str | os.PathLike, schema: str, provenance: dict | None = None, **extra):
+        import io
+
+        self.path, self.schema, self.provenance, self.extra = path, schema, provenance, extra
+        self.buf = io.StringIO(newline="")
+
+    def __enter__(self):
+        return self.buf
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc_type is None:
+            write_csv(self.path, self.buf.getvalue(), self.schema, self.provenance, **self.extra)
+        return False

@@ -10,6 +10,7 @@ import os
 from dataclasses import dataclass, field
 
 from beakplanter.atomic import atomic_open
+from beakplanter.checks import finite, json_nulls
 from beakplanter.errors import InputError
 from beakplanter.provenance import read_tagged_json
 
@@ -47,17 +48,21 @@ def write_metrics(path: str | os.PathLike, metrics: Metrics, provenance: dict) -
         **metrics.extra,
         "provenance": provenance,
     }
+    doc, nulls = json_nulls(doc)
+    if nulls:
+        doc["nulls"] = nulls
     with atomic_open(path) as fh:
-        json.dump(doc, fh, indent=2)
+        json.dump(doc, fh, indent=2, allow_nan=False)
         fh.write("\n")
 
 
 def read_metrics(path: str | os.PathLike) -> Metrics:
     doc = read_tagged_json(path, METRICS_SCHEMA, f"run 'dem-run metrics RUN.h5 -o {path}'", what="metrics")
     try:
-        peak = float(doc.pop("peak_resistance_N"))
-        depth = float(doc.pop("depth_at_peak_mm"))
-        adhered = {k: float(v) for k, v in dict(doc.pop("adhered_mass_g")).items()}
+        peak = finite(doc.pop("peak_resistance_N"), f"{path}: peak_resistance_N")
+        depth = finite(doc.pop("depth_at_peak_mm"), f"{path}: depth_at_peak_mm")
+        adhered = {k: finite(v, f"{path}: adhered_mass_g.{k}", 0.0)
+                   for k, v in dict(doc.pop("adhered_mass_g")).items()}
     except (KeyError, TypeError, ValueError) as exc:
         raise InputError(f"{path}: missing or non-numeric field {exc}; regenerate with 'dem-run metrics'") from exc
     if "contact" not in adhered:

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from beakplanter.atomic import atomic_open, atomic_path
+from beakplanter.atomic import atomic_path
 from beakplanter.errors import InputError
 from dem_run import h5md
 from dem_run.formats import Metrics
@@ -151,7 +151,9 @@ def _mean_diameter(scene: dict) -> float:
 
 
 def write_force_depth_csv(path, fd: ForceDepth) -> None:
-    with atomic_open(path) as fh:
+    from beakplanter.provenance import csv_out
+
+    with csv_out(path, "dem_run.force_depth/1") as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(["time_s", "tip_z_mm", "depth_mm", "resistance_N", "force_x_N", "force_y_N", "force_z_N",
                     "descending"])

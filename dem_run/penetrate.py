@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from beakplanter.checks import sniff_stl
 from beakplanter.errors import InputError, SimulationError
 from beakplanter.provenance import sha256_file
 from dem_run import bed as bd
@@ -52,6 +53,7 @@ def load_stl(path, check_planter: bool = True) -> tuple[np.ndarray, np.ndarray]:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: no such STL file; make it with 'planter-mesh'")
+    sniff_stl(path)
     try:
         mesh = trimesh.load(path, file_type="stl", force="mesh", process=True)
     except Exception as exc:  # trimesh raises many types on bad files

@@ -141,6 +141,8 @@ def collect(input, sources, out):
 @_alpha_opt
 def effects(input, out, responses, pareto, alpha):
     """Main effects and percentage contributions of a two-level design's results (Table 5)."""
+    import numpy as np
+
     from doe import effects as eff
     from doe import formats
 
@@ -148,6 +150,8 @@ def effects(input, out, responses, pareto, alpha):
     names = list(responses) or list(table.responses)
     if not names:
         raise InputError(f"{input}: no response columns; join the results first with 'doe collect'")
+    if np.all(np.isin(table.coded, (-1.0, 1.0))):  # other levels: main_effects says why
+        formats.check_two_level_complete(table)
     results = [eff.main_effects(table, r, alpha=alpha) for r in names]
     doc = eff.effects_document(table, results, alpha)
     formats.write_json(out, {"schema": formats.EFFECTS_SCHEMA, **doc, "provenance": _prov(inputs=[input])})

@@ -89,11 +89,11 @@ def records_from_metrics(path: str | os.PathLike, run_ids: list[str]) -> Record:
 
 def records_from_csv(path: str | os.PathLike, table: DesignTable) -> list[Record]:
     """Rows of any CSV with a ``run_id`` column; its other columns (design columns aside) are responses."""
-    try:
-        with open(path, encoding="utf-8-sig", newline="") as fh:
-            rows = list(csv.reader(fh))
-    except FileNotFoundError as exc:
-        raise InputError(f"{path}: no such results file") from exc
+    import io
+
+    from beakplanter.checks import read_text
+
+    rows = list(csv.reader(io.StringIO(read_text(path, "results file", "give a CSV with a run_id column"))))
     rows = [r for r in rows if r and any(c.strip() for c in r)]
     if not rows or "run_id" not in [h.strip() for h in rows[0]]:
         raise InputError(f"{path}: a results CSV needs a run_id column; add it")
@@ -115,5 +115,7 @@ def records_from_csv(path: str | os.PathLike, table: DesignTable) -> list[Record
                 vals[h] = float(s)
             except ValueError:
                 raise InputError(f"{path}: line {k}: {h} = {s!r} is not a number; fix it or leave it empty") from None
+            if not math.isfinite(vals[h]):
+                raise InputError(f"{path}: line {k}: {h} = {s!r} is not a finite number; fix it or leave it empty")
         out.append(Record(str(path), r[header.index("run_id")].strip(), vals))
     return out

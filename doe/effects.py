@@ -41,7 +41,7 @@ class ResponseEffects:
 
     def ranked(self) -> list[str]:
         # ties (an exact fit makes every t infinite) are broken by the size of the effect
-        return sorted(self.effects, key=lambda f: (-abs(self.t[f]), -abs(self.effects[f])))
+        return sorted(self.effects, key=lambda f: (-abs(np.nan_to_num(self.t[f])), -abs(self.effects[f])))
 
 
 def _lenth_pse(c: np.ndarray) -> float:
@@ -77,12 +77,15 @@ def main_effects(table: DesignTable, response: str, alpha: float = 0.05) -> Resp
     resid = y - X @ beta
     df_resid = n - k - 1
     ss_total = float(np.sum((y - y.mean()) ** 2))
+    # the same value in every run (to round-off): no effect is estimable against anything, so no t or p
+    constant = ss_total <= n * (1e-12 * float(np.max(np.abs(y)))) ** 2
     xtx_inv = np.linalg.inv(X.T @ X)
     coef = {f: float(beta[j + 1]) for j, f in enumerate(names)}
     if df_resid > 0:
         ms = float(resid @ resid / df_resid)
-        if ms * df_resid <= 1e-24 * ss_total:  # round-off of an exact fit, not an error estimate
+        if ms * df_resid <= 1e-24 * ss_total or constant:  # round-off of an exact fit, not an error estimate
             ms = 0.0
+        if ms == 0.0 and not constant:
             log.warning("%s: %s: the main effects reproduce every run exactly; standardized effects are undefined",
                         table.source, col)
         se = np.sqrt(ms * np.diag(xtx_inv)[1:])
@@ -101,6 +104,11 @@ def main_effects(table: DesignTable, response: str, alpha: float = 0.05) -> Resp
         method = "lenth"
         log.warning("%s: %s: no residual degrees of freedom; standardized effects use Lenth's pseudo standard error",
                     table.source, col)
+    if constant:
+        log.warning("%s: %s is the same in every run; it has no effects, and no t or p is reported", table.source, col)
+        effects = {f: 0.0 for f in names}
+        contribution = {f: 0.0 for f in names}
+        t = p = np.full(k, np.nan)
     return ResponseEffects(col, effects, contribution, coef, {f: float(v) for f, v in zip(names, t, strict=True)},
                            {f: float(v) for f, v in zip(names, p, strict=True)}, df_resid, ms, ss_total, t_crit,
                            method)

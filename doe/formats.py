@@ -29,9 +29,10 @@ from scipy import stats
 from beakplanter.atomic import atomic_open
 from beakplanter.checks import read_text
 from beakplanter.errors import InputError
-from beakplanter.provenance import check_schema, read_tagged_json
+from beakplanter.provenance import check_csv, check_schema, csv_out, read_tagged_json
 
 FACTORS_SCHEMA = "doe.factors/1"
+DESIGN_SCHEMA = "doe.design/1"
 EFFECTS_SCHEMA = "doe.effects/1"
 MODEL_SCHEMA = "doe.model/1"
 
@@ -303,7 +304,7 @@ def write_design(path: str | os.PathLike, table: DesignTable) -> None:
     if len(set(header)) != len(header):
         dup = sorted({h for h in header if header.count(h) > 1})
         raise InputError(f"{path}: column name(s) {', '.join(dup)} used twice; rename the factor or response")
-    with atomic_open(path) as fh:
+    with csv_out(path, DESIGN_SCHEMA, design_sha256=design_digest(table), runs=table.n_runs) as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(header)
         for i, rid in enumerate(table.run_ids):
@@ -338,6 +339,7 @@ def read_design(path: str | os.PathLike) -> DesignTable:
     """Read a design or results table written by `doe` (or by hand in the same layout)."""
     where = str(path)
     text = read_text(path, "design table", "make one with 'doe pb' or 'doe bbd'")
+    meta = check_csv(path, text, DESIGN_SCHEMA)
     rows = [r for r in csv.reader(io.StringIO(text)) if r and any(c.strip() for c in r)]
     if not rows:
         raise InputError(f"{where}: empty file; expected a design table with columns run_id,std_order,...")
@@ -423,7 +425,43 @@ def read_design(path: str | os.PathLike) -> DesignTable:
                 raise InputError(f"{where}: columns {alias} and {long} are both present and {alias} means {long}; "
                                  f"keep one of them")
             responses = {long if k == alias else k: v for k, v in responses.items()}
-    return DesignTable(run_ids, std_order, factors, coded, real, fixed, responses, source=where)
+    table = DesignTable(run_ids, std_order, factors, coded, real, fixed, responses, source=where)
+    if meta is not None and meta.get("design_sha256") not in (None, design_digest(table)):
+        raise InputError(f"{where}: its runs do not make the design recorded in its provenance (a run added, "
+                         f"removed or changed); regenerate it with 'doe pb'/'doe bbd' and 'doe collect'")
+    return table
+
+
+def check_two_level_complete(table: DesignTable) -> None:
+    """Refuse a two-level table whose rows are not a whole design: every factor as often at -1 as at +1, and every
+    two factor columns orthogonal. A run missing or duplicated breaks both, and would shift every effect."""
+    x = np.asarray(table.coded, dtype=float)
+    for j, name in enumerate(table.names):
+        hi, lo = int(np.sum(x[:, j] == 1.0)), int(np.sum(x[:, j] == -1.0))
+        if hi != lo:
+            raise InputError(f"{table.source}: factor {name} is at +1 in {hi} runs and at -1 in {lo}; the "
+                             f"{table.n_runs} rows are not a complete two-level design (a run missing or "
+                             f"duplicated?); collect every run of the design")
+    gram = x.T @ x
+    off = np.abs(gram - np.diag(np.diag(gram)))
+    if off.size and off.max() > 1e-9:
+        i, j = np.unravel_index(int(np.argmax(off)), off.shape)
+        raise InputError(f"{table.source}: factor columns {table.names[i]} and {table.names[j]} are not orthogonal; "
+                         f"the rows are not a complete two-level design (a run missing or duplicated?)")
+
+
+def design_digest(table: DesignTable) -> str:
+    """sha256 of what makes a design: run ids, standard order, factors, coded and real settings, fixed values.
+
+    Responses are not part of it: 'doe collect' keeps the digest of the design it joined the results to.
+    """
+    import hashlib
+
+    doc = {"runs": list(table.run_ids), "std_order": [int(v) for v in table.std_order], "factors": table.names,
+           "coded": [[_fmt(v, coded=True) for v in row] for row in np.asarray(table.coded)],
+           "real": [[_fmt(v) for v in row] for row in np.asarray(table.real)],
+           "fixed": {k: _fmt(v) for k, v in table.fixed.items()}}
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
 
 def _mode(values: np.ndarray) -> float:
@@ -628,6 +666,14 @@ def read_model(path: str | os.PathLike) -> ResponseModel:
         model = str(doc["model"])
     except (KeyError, TypeError, ValueError) as exc:
         raise InputError(f"{path}: model file lacks or garbles field {exc}; regenerate it with 'doe fit'") from exc
+    bad = [f"coefficients.coded.{t}" for t, v in coded.items() if not math.isfinite(v)]
+    bad += [f"coefficients.real.{t}" for t, v in real.items() if not math.isfinite(v)]
+    bad += [f"factors.{k}" for k, (lo, hi) in factors.items() if not (math.isfinite(lo) and math.isfinite(hi))]
+    bad += [f"fixed.{k}" for k, v in fixed.items() if not math.isfinite(v)]
+    bad += ["xtx_inv"] * (not np.all(np.isfinite(xtx_inv))) + ["observed"] * (not np.all(np.isfinite(observed)))
+    if bad or sigma2 < 0 or math.isinf(sigma2):
+        raise InputError(f"{path}: {(bad or ['sigma2'])[0]} is not a finite number (expected finite coefficients, "
+                         f"levels and sigma2 >= 0); regenerate the model with 'doe fit'")
     for t in terms:
         for f in parse_term(t):
             if f not in factors:

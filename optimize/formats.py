@@ -26,10 +26,11 @@ import numpy as np
 
 from beakplanter.atomic import atomic_open
 from beakplanter.errors import InputError
-from beakplanter.provenance import read_tagged_json
+from beakplanter.provenance import csv_out, read_tagged_json
 
 OPTIMUM_SCHEMA = "optimize.optimum/1"
 VERIFY_SCHEMA = "optimize.verify/1"
+FRONT_SCHEMA = "optimize.front/1"
 
 
 @dataclass
@@ -193,7 +194,7 @@ def read_verify(path: str | os.PathLike) -> Verification:
 def write_front_csv(path: str | os.PathLike, factor_names: list[str], response_names: list[str],
                     x: np.ndarray, y: np.ndarray, desirability: np.ndarray, refined: np.ndarray) -> None:
     """One row per front point, sorted by the first response; ``refined`` is 1 for epsilon-constraint points."""
-    with atomic_open(path) as fh:
+    with csv_out(path, FRONT_SCHEMA) as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow([*factor_names, *response_names, "desirability", "refined"])
         for xi, yi, di, ri in zip(x, y, desirability, refined, strict=True):
@@ -202,11 +203,14 @@ def write_front_csv(path: str | os.PathLike, factor_names: list[str], response_n
 
 def read_front_csv(path: str | os.PathLike) -> tuple[list[str], np.ndarray]:
     """The header and the numeric rows of a front CSV (for tests and plotting scripts)."""
-    try:
-        with open(path, encoding="utf-8", newline="") as fh:
-            rows = list(csv.reader(fh))
-    except FileNotFoundError as exc:
-        raise InputError(f"{path}: no such front file; run 'optimize pareto'") from exc
+    import io
+
+    from beakplanter.checks import read_text
+    from beakplanter.provenance import check_csv
+
+    text = read_text(path, "front file", "run 'optimize pareto'")
+    check_csv(path, text, FRONT_SCHEMA)
+    rows = list(csv.reader(io.StringIO(text)))
     if not rows or "desirability" not in rows[0]:
         raise InputError(f"{path}: not a Pareto front CSV (no 'desirability' column); run 'optimize pareto'")
     try:

@@ -63,6 +63,7 @@ def test_contour_round_trip_and_short_contour(tmp_path):
     assert path.read_text().splitlines()[0] == "s_px,x_norm,y_norm,u_px,v_px,x_px,y_px"
     back = formats.read_contour(path)
     np.testing.assert_allclose(back.y_norm, c.y_norm)
+    path = tmp_path / "hand.csv"  # a table typed by hand: no provenance sidecar
     path.write_text("x_norm,y_norm\n0,0\n1,1\n")
     with pytest.raises(InputError, match="contour too short"):
         formats.read_contour(path)

@@ -32,7 +32,10 @@ all: $(B)/report.md
 	@$(BIN)/python workflow/report.py headline $(B)/verify.json
 
 # -- the run lists are made from the design tables, then make restarts with them ------------------------------
-ifeq (,$(filter clean distclean venv test test-slow lint warm,$(MAKECMDGOALS)))
+# Only for the goals that need them (the default goal, `replicates`, files under $(B)): any other goal, a typo
+# included, gets make's own "No rule to make target" at once instead of the design tables and runs first.
+RUN_LIST_GOALS := all replicates $(B)/%
+ifneq (,$(if $(MAKECMDGOALS),$(filter $(RUN_LIST_GOALS),$(MAKECMDGOALS)),all))
 include $(B)/pb/runs.mk
 ifdef PB_RUNS
 include $(B)/bbd/runs.mk

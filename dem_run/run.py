@@ -16,6 +16,7 @@ write can leave the working file unreadable; the resume then says so.)
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import logging
 import math
@@ -29,6 +30,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
+from beakplanter.checks import inside_folder, read_text
 from beakplanter.errors import InputError, SimulationError
 from dem_run import h5md
 from dem_run import materials as mt
@@ -416,11 +418,15 @@ def execute(out: str | os.PathLike, *, schema: str, setup: Setup, eng, protocol:
     if resume:
         try:
             rf = h5md.RunFile(work, "r+")
-        except OSError as exc:
-            raise InputError(f"{work}: the interrupted run's file is unreadable ({exc}); it was probably killed "
-                             f"mid-write: start the run again") from None
+        except OSError:
+            raise InputError(f"{work}: the interrupted run's file is unreadable (truncated or torn: the process was "
+                             f"probably killed mid-write); start the run again") from None
         try:
-            step, t, state, driver = rf.read_checkpoint()
+            try:
+                step, t, state, driver = rf.read_checkpoint()
+            except (OSError, KeyError, ValueError):
+                raise InputError(f"{rf.ckpt_path}: the checkpoint is unreadable (truncated or torn: the process was "
+                                 f"probably killed mid-write); start the run again") from None
             eng.set_state(state)
             protocol.state = driver["protocol"]
             wall_before = float(driver.get("wall_s", 0.0))
@@ -517,15 +523,22 @@ def resume_info(out: str | os.PathLike) -> tuple[Path, dict]:
 
 # --- `dem-run run`: fill a bin and run for solver.duration_s --------------------------------------------
 
+def scene_path(scene: sc.Scene, name: str, key: str) -> Path:
+    """A file a scene names: relative to the scene file's folder only, and refused if it leaves that folder.
+
+    A preset names no files; a path given to a preset with --set is the user's own, relative to the working folder.
+    """
+    if scene.source.startswith("preset:") or not scene.source or scene.source.startswith("<"):
+        return Path(name)
+    return inside_folder(name, Path(scene.source).parent, f"{scene.source}: {key}")
+
+
 def load_meshes(scene: sc.Scene, pa: mt.PairArrays) -> list:
     from dem_run.penetrate import load_stl
 
-    base = Path(scene.source).parent if not scene.source.startswith("preset:") else Path(".")
     meshes = []
     for i, m in enumerate(scene.meshes):
-        path = Path(m.file)
-        if not path.is_absolute() and not path.exists():
-            path = base / m.file
+        path = scene_path(scene, m.file, f"meshes[{i}].file")
         verts, tris = load_stl(path, check_planter=False)
         verts = verts + np.asarray(m.position_mm) * 1e-3
         meshes.append((verts, tris, pa.index(m.material), np.asarray(m.motion_times_s),
@@ -540,15 +553,10 @@ def read_particle_list(scene: sc.Scene) -> dict:
     """The explicit particle list of ``particles.file``: positions [m], templates, component radii [m], quaternions."""
     import csv
 
-    base = Path(scene.source).parent if not scene.source.startswith("preset:") else Path(".")
-    path = Path(scene.particles.file)
-    if not path.is_absolute() and not path.exists():
-        path = base / path
-    try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            rows = list(csv.reader(fh))
-    except FileNotFoundError:
-        raise InputError(f"{scene.source}: particles.file = {scene.particles.file!r}: no such file") from None
+    path = scene_path(scene, scene.particles.file, "particles.file")
+    if not path.is_file():
+        raise InputError(f"{scene.source}: particles.file = {scene.particles.file!r}: no such file ({path})")
+    rows = list(csv.reader(io.StringIO(read_text(path, "particle list", "list x_mm,y_mm,z_mm,template,radius_mm"))))
     if not rows or rows[0][:5] != PARTICLE_COLUMNS or len(rows[0]) not in (5, 9):
         raise InputError(f"{path}: expected the header {','.join(PARTICLE_COLUMNS)}[,qw,qx,qy,qz]; got "
                          f"{','.join(rows[0]) if rows else 'an empty file'}")

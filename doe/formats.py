@@ -5,10 +5,13 @@
 - Design and results tables (CSV): ``run_id``, ``std_order``, then per factor ``<name>_coded`` and ``<name>``
   (real units), then one column per fixed parameter, then one column per response. The row order of the file
   is the run order (``doe pb --randomize`` shuffles the rows; ``std_order`` and ``run_id`` stay with the run).
-  A CSV has no place for a schema tag, so the header is the contract: the reader recognises a factor by its
+  The schema tag (``doe.design/1``), the design's digest and the provenance are in the sidecar
+  ``<name>.csv.prov.json`` (:func:`beakplanter.provenance.write_csv`), checked when present; a table without one
+  (typed in by hand) is read by its header alone: the reader recognises a factor by its
   ``<name>_coded`` partner, takes the numeric columns after the factors that hold one value in every row as
   fixed parameters, and everything from the first other column on as responses (a known response name,
-  ``peak_resistance_N`` or ``adhered_mass_g``, is always a response).
+  ``peak_resistance_N`` or ``adhered_mass_g``, is always a response, and so are the paper's ``Y1``/``Y2``, read
+  as those two; a table with both ``Y1`` and ``peak_resistance_N`` is ambiguous and refused).
 - Effects (JSON, ``doe.effects/1``) and models (JSON, ``doe.model/1``, read by ``optimize``).
 """
 

@@ -28,7 +28,36 @@ class Terminated(BaseException):
 #: set by the shared CLI's SIGTERM handler; a batch that sees it at its end commits nothing
 TERMINATE_REQUESTED = threading.Event()
 
-_batches: list[list[tuple[Path, Path]]] = []
+class _Batch(list):
+    """Pending (temporary, target) renames, and the outputs whose renames wait (the command's declared outputs)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.files: set[str] = set()
+        self.folders: set[str] = set()
+
+    def holds(self, target: Path) -> bool:
+        """A declared output, a sidecar of one (``r.xmf`` for ``r.h5``, ``t.csv.prov.json``), or a file in an
+        output folder."""
+        real = os.path.realpath(target)
+        if real in self.files or os.path.dirname(real) in self.folders:
+            return True
+        stem = os.path.splitext(real)[0]
+        return any(real.startswith(f + ".") or stem == os.path.splitext(f)[0] for f in self.files)
+
+
+_batches: list[_Batch] = []
+
+
+def declare_outputs(files=(), folders=()) -> None:
+    """Name the outputs of the running command: inside :func:`output_batch` only their renames wait for its end.
+
+    Other atomic writes (scratch files a library writes and reads back, in a folder it then removes) are renamed
+    at once, as outside a batch.
+    """
+    if _batches:
+        _batches[-1].files.update(os.path.realpath(f) for f in files)
+        _batches[-1].folders.update(os.path.realpath(d) for d in folders)
 
 
 def _umask() -> int:
@@ -73,7 +102,7 @@ def atomic_path(target: str | os.PathLike, suffix: str | None = None) -> Iterato
         yield tmp
         # mkstemp creates the file 0600; give the result the permissions a plain open() would (umask).
         os.chmod(tmp, 0o666 & ~_umask())
-        if _batches:
+        if _batches and _batches[-1].holds(target):
             _batches[-1].append((tmp, target))
         else:
             os.replace(tmp, target)
@@ -104,7 +133,7 @@ def atomic_open(target: str | os.PathLike, mode: str = "w", **kwargs) -> Iterato
 
 @contextlib.contextmanager
 def output_batch() -> Iterator[list[tuple[Path, Path]]]:
-    """Hold back the renames of every :func:`atomic_path` inside; do them all when the block succeeds.
+    """Hold back the renames of the declared outputs (:func:`declare_outputs`); do them all when the block succeeds.
 
     On an exception, or when SIGTERM was received (:data:`TERMINATE_REQUESTED`), every temporary file is removed
     and no target changes. A rename that fails at the end removes the temporaries not yet renamed.
@@ -112,7 +141,7 @@ def output_batch() -> Iterator[list[tuple[Path, Path]]]:
     if _batches:  # nested: the outer batch commits
         yield _batches[-1]
         return
-    pending: list[tuple[Path, Path]] = []
+    pending = _Batch()
     _batches.append(pending)
     try:
         yield pending

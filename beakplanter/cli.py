@@ -28,7 +28,7 @@ from collections.abc import Callable
 import click
 
 from beakplanter import __version__
-from beakplanter.atomic import TERMINATE_REQUESTED, Terminated, output_batch
+from beakplanter.atomic import TERMINATE_REQUESTED, Terminated, declare_outputs, output_batch
 from beakplanter.errors import BeakplanterError
 
 log = logging.getLogger("beakplanter")
@@ -113,10 +113,14 @@ def _same_file(a: str, b: str) -> bool:
 def check_paths(ctx: click.Context) -> None:
     """Refuse, before any work, outputs that would destroy an input or each other, or that cannot be written.
 
+    The outputs found are declared to the running :func:`~beakplanter.atomic.output_batch`: their renames wait
+    for the command's end.
+
     Outputs are the parameters named in :data:`OUTPUT_FILE_PARAMS` / :data:`OUTPUT_DIR_PARAMS` and any
     ``click.Path(writable=True)``; every other parameter value that names an existing file is an input.
     """
     outputs: list[tuple[str, str]] = []  # (option, path)
+    folders: list[str] = []
     inputs: list[str] = []
     for p in ctx.command.params:
         values = [v for v in _strings(ctx.params.get(p.name)) if v != "-"]
@@ -125,10 +129,13 @@ def check_paths(ctx: click.Context) -> None:
         opt = max(p.opts, key=len) if p.opts else p.name
         is_dir = p.name in OUTPUT_DIR_PARAMS
         if is_dir or p.name in OUTPUT_FILE_PARAMS or (isinstance(p.type, click.Path) and p.type.writable):
-            if not is_dir:
+            if is_dir:
+                folders += values
+            else:
                 outputs += [(opt, v) for v in values]
         else:
             inputs += [v for v in values if os.path.isfile(v)]
+    declare_outputs([out for _, out in outputs], folders)
     seen: list[tuple[str, str]] = []
     for opt, out in outputs:
         for inp in inputs:

@@ -211,6 +211,11 @@ def _build(bed_path, planter_path, seed: int, offset_seed: bool, threads, run_id
     if np.linalg.norm(tip[:2]) > 5e-3:
         log.warning("%s: the lowest vertex is %.1f mm off the z axis; the contract puts the tip at the origin",
                     planter_path, 1e3 * np.linalg.norm(tip[:2]))
+    half_l, half_w = scene.bin.length_mm / 2, scene.bin.width_mm / 2
+    if abs(1e3 * tip[0]) > half_l or abs(1e3 * tip[1]) > half_w:
+        raise InputError(f"{planter_path}: the tip is at x = {1e3 * tip[0]:.1f}, y = {1e3 * tip[1]:.1f} mm, outside "
+                         f"the {2 * half_l:g} x {2 * half_w:g} mm bin: the planter would miss the soil; put the tip "
+                         f"at the origin (the planter contract)")
     off = draw_offset(spec, scene, seed, offset_seed, run_id)
     place = np.array([off[0], off[1], st["tip_start_z"] - verts[:, 2].min()])
     depth, up = spec.depth_mm * 1e-3, spec.withdraw_above_mm * 1e-3

@@ -18,6 +18,7 @@
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import math
@@ -173,8 +174,23 @@ def write_factors(path: str | os.PathLike, space: FactorSpace, provenance: dict 
                 continue
             lines.append(f"{_toml_key(k)} = {_toml_value(v)}")
         lines.append("")
+    text = "\n".join(lines)
+    # the digest of every other line, on line 2: a truncated or edited file no longer matches it
+    digest = hashlib.sha256(text.encode("utf-8")).hexdigest()
     with atomic_open(path) as fh:
-        fh.write("\n".join(lines))
+        fh.write(text.replace("\n", f"\ncontent_sha256 = {_toml_str(digest)}\n", 1))
+
+
+def _check_content(text: str, doc: dict, path) -> None:
+    """A factor file doe wrote carries ``content_sha256``, the digest of all its other lines; check it."""
+    recorded = doc.get("content_sha256")
+    if recorded is None:
+        return
+    lines = text.split("\n")
+    rest = "\n".join(ln for ln in lines if not ln.startswith("content_sha256 ="))
+    if hashlib.sha256(rest.encode("utf-8")).hexdigest() != recorded:
+        raise InputError(f"{path}: does not match its content_sha256 (truncated or edited?); regenerate it, or delete "
+                         f"the content_sha256 line to use it as your own factor file")
 
 
 def _number(v, where: str) -> float:
@@ -191,10 +207,11 @@ def read_factors(path: str | os.PathLike) -> FactorSpace:
         raise InputError(f"{path}: not valid TOML ({exc}); fix the file") from exc
     if "schema" in doc:
         check_schema(doc["schema"], FACTORS_SCHEMA, str(path))
-    unknown = sorted(set(doc) - {"schema", "factors", "fixed", "provenance"})
+    _check_content(text, doc, path)
+    unknown = sorted(set(doc) - {"schema", "content_sha256", "factors", "fixed", "provenance"})
     if unknown:
         raise InputError(f"{path}: unknown section or key {', '.join(unknown)}; allowed: [factors.<name>], [fixed], "
-                         f"[provenance], schema")
+                         f"[provenance], schema, content_sha256")
     raw = doc.get("factors")
     if not isinstance(raw, dict) or not raw:
         raise InputError(f"{path}: no [factors.<name>] tables; add one per factor with low and high")

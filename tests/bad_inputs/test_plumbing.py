@@ -49,6 +49,34 @@ def two(out, info, fail):
             raise OSError(28, "No space left on device", fh.name)
 
 
+@demo.command()
+@opts.common
+@opts.out_opt()
+@click.option("--fail", is_flag=True)
+def table(out, fail):
+    """A CSV with its provenance sidecar, then a scratch file the command writes and reads back itself."""
+    import tempfile
+
+    from beakplanter.provenance import csv_out
+
+    with csv_out(out, "demo.table/1") as fh:
+        fh.write("a,b\n1,2\n")
+    with tempfile.TemporaryDirectory() as scratch:
+        with atomic_open(Path(scratch) / "s.txt") as fh:  # not an output: renamed at once
+            fh.write("scratch\n")
+        assert (Path(scratch) / "s.txt").read_text() == "scratch\n"
+    if fail:
+        raise BeakplanterError("failed after the table")
+
+
+def test_a_table_and_its_sidecar_appear_together_or_not_at_all(tmp_path):
+    code, _, err = invoke(demo, "demo", ["table", "-o", str(tmp_path / "t.csv"), "--fail"])
+    assert code == 1 and snapshot(tmp_path) == {}
+    code, _, err = invoke(demo, "demo", ["table", "-o", str(tmp_path / "t.csv")])
+    assert code == 0, err
+    assert sorted(snapshot(tmp_path)) == ["t.csv", "t.csv.prov.json"]
+
+
 @pytest.mark.parametrize("fail", ["second", "between"])
 def test_a_failure_leaves_none_of_the_outputs(tmp_path, fail):
     (tmp_path / "old.txt").write_text("before\n")

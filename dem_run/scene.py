@@ -268,6 +268,10 @@ def load(ref: str | os.PathLike, overrides: list[str] = ()) -> Scene:
                 from exc
         except UnicodeDecodeError as exc:
             raise InputError(f"{ref}: not a text (TOML) scene file") from exc
+        except IsADirectoryError as exc:
+            raise InputError(f"{ref}: is a folder, not a scene file") from exc
+        if not text.strip():
+            raise InputError(f"{ref}: empty scene file; start from a preset with 'dem-run presets --show default'")
         source = ref
     return loads(text, source, overrides)
 

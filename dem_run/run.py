@@ -515,7 +515,12 @@ def resume_info(out: str | os.PathLike) -> tuple[Path, dict]:
         raise InputError(f"{out}: no interrupted run found ({work.name} is missing); start it with 'dem-run run'")
     import h5py
 
-    with h5py.File(work, "r") as f:
+    try:
+        f = h5py.File(work, "r")
+    except OSError:
+        raise InputError(f"{work}: the interrupted run's file is unreadable (truncated or torn: the process was "
+                         f"probably killed mid-write); start the run again") from None
+    with f:
         if "resume_json" not in f.attrs or not work.with_name(work.name + ".ckpt").is_file():
             raise InputError(f"{work}: has no checkpoint to resume from; start the run again")
         return work, json.loads(f.attrs["resume_json"])

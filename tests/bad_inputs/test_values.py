@@ -84,6 +84,24 @@ def _scene_naming(value: str, key: str = "particles.file"):
     return setup
 
 
+def _moved(src: str, dst: str, dx_mm: float):
+    def setup(d):
+        import trimesh
+
+        mesh = trimesh.load(d / src, file_type="stl", force="mesh")
+        mesh.apply_translation([dx_mm, 0.0, 0.0])
+        mesh.export(d / dst)
+    return setup
+
+
+def _doe_written_factors_truncated(d):
+    from doe import formats
+
+    formats.write_factors(d / "w.toml", formats.read_factors(d / "factors.toml"), {"tool": "doe"})
+    text = (d / "w.toml").read_text()
+    (d / "w.toml").write_text(text[: text.index("[fixed]")])  # [fixed] and [provenance] lost
+
+
 TABLE7_Y = _edit("t7.csv", "peak_resistance_N,adhered_mass_g", "Y1,Y2")
 
 ROWS = [
@@ -168,6 +186,15 @@ ROWS = [
         setup=_png_header("huge.png", 20000, 20000)),
     Row("beakfit-photo-garbage", "beakfit", "contour bin.png -o c2.csv", r"cannot read the image", 1,
         setup=_garbage("bin.png")),
+    # 5. messages that mislead no more
+    Row("dem-run-resume-torn-working-file", "dem-run", "run --resume r.h5",
+        r"\.r\.h5\.partial: the interrupted run's file is unreadable \(truncated or torn", 1, ("run.h5",),
+        lambda d: (d / ".r.h5.partial").write_bytes((d / "run.h5").read_bytes()[:4096])),
+    Row("dem-run-planter-outside-bin", "dem-run", "penetrate bed.h5 far.stl -o r.h5",
+        r"far.stl: the tip is at x = 500.0, y = -?0.0 mm, outside the 150 x 150 mm bin", 1, ("bed.h5", "cone.stl"),
+        _moved("cone.stl", "far.stl", 500.0)),
+    Row("doe-factors-truncated", "doe", "bbd w.toml -o d.csv", r"w.toml: does not match its content_sha256", 1,
+        ("factors.toml",), _doe_written_factors_truncated),
     # 8. paths named in scene files
     Row("dem-run-scene-particles-outside", "dem-run", "run scene/s.toml -o r.h5",
         r"particles.file: '../outside.csv' leaves the scene file's folder", 1, setup=_scene_naming("../outside.csv")),

@@ -191,8 +191,8 @@ def path_out_opt(required: bool = True, help: str = "output file (written atomic
                         callback=check, help=help)
 
 
-seed_opt = click.option("--seed", type=int, default=0, show_default=True,
-                        help="random seed (recorded in provenance)")
+seed_opt = click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+                        help="random seed, a whole number >= 0 (recorded in provenance)")
 threads_opt = click.option("--threads", type=click.IntRange(1, 1024), default=None,
                            help="threads for parallel kernels [default: all cores, or NUMBA_NUM_THREADS]")
 input_arg = click.argument("input", type=click.Path(dir_okay=False, allow_dash=True))

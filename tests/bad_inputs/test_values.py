@@ -187,6 +187,9 @@ ROWS = [
     Row("beakfit-photo-garbage", "beakfit", "contour bin.png -o c2.csv", r"cannot read the image", 1,
         setup=_garbage("bin.png")),
     # 5. messages that mislead no more
+    Row("dem-run-penetrate-negative-seed", "dem-run", "penetrate bed.h5 cone.stl -o r.h5 --run-id S1 --seed -1",
+        r"Invalid value for '--seed': -1 is not in the range x>=0", 2, ("bed.h5", "cone.stl")),
+    Row("beakfit-synth-negative-seed", "beakfit", "synth --curve S1 --seed -3 -o x.png", r"not in the range x>=0", 2),
     Row("dem-run-resume-torn-working-file", "dem-run", "run --resume r.h5",
         r"\.r\.h5\.partial: the interrupted run's file is unreadable \(truncated or torn", 1, ("run.h5",),
         lambda d: (d / ".r.h5.partial").write_bytes((d / "run.h5").read_bytes()[:4096])),

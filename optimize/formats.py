@@ -140,9 +140,13 @@ def _floats(doc: dict, key: str, path) -> dict[str, float]:
     if not isinstance(value, dict):
         raise InputError(f"{path}: '{key}' must be an object of numbers; regenerate with 'optimize'")
     try:
-        return {str(k): float(v) for k, v in value.items()}
+        out = {str(k): float(v) for k, v in value.items()}
     except (TypeError, ValueError) as exc:
         raise InputError(f"{path}: '{key}' has a non-numeric value ({exc}); regenerate with 'optimize'") from exc
+    bad = [k for k, v in out.items() if not math.isfinite(v)]
+    if bad:
+        raise InputError(f"{path}: {key}.{bad[0]} is not a finite number; regenerate with 'optimize'")
+    return out
 
 
 def read_optimum(path: str | os.PathLike) -> Optimum:

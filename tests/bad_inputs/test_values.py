@@ -146,6 +146,9 @@ ROWS = [
     Row("dem-run-metrics-json-nan", "optimize", "verify opt.json mn.json -o v.json", r"not a finite number", 1,
         ("opt.json", "m.json"), lambda d: (d / "mn.json").write_text(
             (d / "m.json").read_text().replace('"peak_resistance_N": ', '"peak_resistance_N": NaN, "x_": ', 1))),
+    Row("optimize-optimum-factor-nan", "planter-mesh", "on.json -o x.stl", r"factors.a2 is not a finite number", 1,
+        ("opt.json",), lambda d: (d / "on.json").write_text(
+            (d / "opt.json").read_text().replace('"a2": ', '"a2": NaN, "x_": ', 1))),
     # a factor TOML with a typo'd section, an unknown key
     Row("doe-factors-typo-section", "doe", "pb typo.toml -o d.csv", r"unknown section or key fixd", 1,
         setup=_write("typo.toml", "[factors.a]\nlow = 0\nhigh = 1\n[fixd]\nb = 1\n")),

@@ -329,8 +329,10 @@ def open_run(path: str | os.PathLike, expect: str | tuple[str, ...] = (RUN_SCHEM
     """Read a dem-run HDF5 file, refusing files of another schema (one-line InputError/SchemaError)."""
     path = Path(path)
     expect = (expect,) if isinstance(expect, str) else tuple(expect)
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder, not a dem-run HDF5 file")
     if not path.is_file():
-        raise InputError(f"{path}: no such file")
+        raise InputError(f"{path}: no such file; give a file written by dem-run")
     try:
         f = h5py.File(path, "r")
     except OSError as exc:

@@ -225,6 +225,7 @@ def fit(input, response, model, out, report, plots, points, alpha, allow_constan
     from doe import anova, formats
 
     table = formats.read_design(input)
+    formats.check_box_behnken_complete(table)
     if allow_constant and np.ptp(table.response(table.response_name(response))) == 0:
         doc = anova.constant_model_document(table, response, alpha=alpha)
         formats.write_model(out, doc, _prov(inputs=[input]))

@@ -470,6 +470,31 @@ def check_two_level_complete(table: DesignTable) -> None:
                          f"the rows are not a complete two-level design (a run missing or duplicated?)")
 
 
+def check_box_behnken_complete(table: DesignTable) -> None:
+    """A table laid out as a Box-Behnken design (every run at the centre or with exactly two factors at +-1, the
+    rest at 0) must hold every edge point equally often: a run missing or duplicated is refused, not fitted."""
+    x = np.asarray(table.coded, dtype=float)
+    k = x.shape[1]
+    nonzero = np.count_nonzero(x, axis=1)
+    if k < 3 or not np.all(np.isin(x, (-1.0, 0.0, 1.0))) or not np.all(np.isin(nonzero, (0, 2))):
+        return  # not a Box-Behnken layout
+    counts: dict[tuple, int] = {}
+    for i in range(k):
+        for j in range(i + 1, k):
+            for a in (-1.0, 1.0):
+                for b in (-1.0, 1.0):
+                    counts[(i, a, j, b)] = 0
+    for row in x[nonzero == 2]:
+        i, j = np.flatnonzero(row)
+        counts[(int(i), float(row[i]), int(j), float(row[j]))] += 1
+    if len(set(counts.values())) > 1:
+        (i, a, j, b), n = min(counts.items(), key=lambda kv: kv[1])
+        most = max(counts.values())
+        raise InputError(f"{table.source}: the edge point {table.names[i]}={a:+g}, {table.names[j]}={b:+g} appears "
+                         f"{n} time(s), others {most}; the rows are not a complete Box-Behnken design (a run missing "
+                         f"or duplicated?); collect every run of the design")
+
+
 def design_digest(table: DesignTable) -> str:
     """sha256 of what makes a design: run ids, standard order, factors, coded and real settings, fixed values.
 

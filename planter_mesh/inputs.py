@@ -37,6 +37,8 @@ def profile_from_file(path: str | os.PathLike) -> Profile:
     try:
         with open(path, encoding="utf-8") as fh:
             doc = json.load(fh)
+    except FileNotFoundError:
+        raise InputError(f"{where}: no such file; give a beakfit fit or optimize optimum JSON") from None
     except UnicodeDecodeError:
         raise InputError(f"{where}: not a text file; give a fit or optimum JSON, or a design CSV with --run") from None
     except json.JSONDecodeError:

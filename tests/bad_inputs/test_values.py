@@ -160,6 +160,10 @@ ROWS = [
     Row("doe-effects-pb-run-twice", "doe", "effects t4d.csv -o e.json", r"not a complete two-level design", 1,
         ("t4.csv",), lambda d: (d / "t4d.csv").write_text(
             (d / "t4.csv").read_text() + (d / "t4.csv").read_text().splitlines()[1].replace("pb01", "pb13") + "\n")),
+    Row("doe-fit-bbd-16-of-17", "doe", "fit t7_16.csv --response Y1 -o y.json",
+        r"the edge point a2=-1, b2=-1 appears 0 time\(s\), others 1; the rows are not a complete Box-Behnken", 1,
+        ("t7.csv",), lambda d: (d / "t7_16.csv").write_text(
+            "".join(ln for k, ln in enumerate((d / "t7.csv").read_text().splitlines(True)) if k != 1))),
     Row("doe-collect-design-truncated", "doe", "collect pb.csv m.json -o r.csv",
         r"does not match its provenance pb.csv.prov.json \(11 rows, 12 recorded", 1, ("pb.csv", "pb.csv.prov.json",
                                                                                        "m.json"),

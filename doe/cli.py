@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import os
 from pathlib import Path
 
@@ -16,7 +17,7 @@ log = logging.getLogger(__name__)
 
 _replicates_opt = click.option("--replicates", type=click.IntRange(1, 100), default=1, show_default=True,
                                help="K blocks, each a full copy of the design (run ids <id>r<k>, a block column)")
-_alpha_opt = click.option("--alpha", type=click.FloatRange(0, 1, min_open=True, max_open=True), default=0.05,
+_alpha_opt = click.option("--alpha", type=opts.Finite(0, 1, min_open=True, max_open=True), default=0.05,
                           show_default=True, help="significance level")
 
 
@@ -156,6 +157,8 @@ def collect(input, sources, out):
 @_alpha_opt
 def effects(input, out, responses, pareto, alpha):
     """Main effects and percentage contributions of a two-level design's results (Table 5)."""
+    import numpy as np
+
     from doe import effects as eff
     from doe import formats
 
@@ -163,6 +166,8 @@ def effects(input, out, responses, pareto, alpha):
     names = list(responses) or list(table.responses)
     if not names:
         raise InputError(f"{input}: no response columns; join the results first with 'doe collect'")
+    if np.all(np.isin(table.coded, (-1.0, 1.0))):  # other levels: main_effects says why
+        formats.check_two_level_complete(table)
     results = [eff.main_effects(table, r, alpha=alpha) for r in names]
     doc = eff.effects_document(table, results, alpha)
     formats.write_json(out, {"schema": formats.EFFECTS_SCHEMA, **doc, "provenance": _prov(inputs=[input])})
@@ -230,6 +235,9 @@ def _parse_points(values, where: str) -> list[dict[str, float]]:
                 pt[name.strip()] = float(num)
             except ValueError:
                 raise click.BadParameter(f"{v!r}: expected NAME=VALUE,NAME=VALUE", param_hint=where) from None
+            if not (math.isfinite(pt[name.strip()]) and abs(pt[name.strip()]) <= 1e12):
+                raise click.BadParameter(f"{v!r}: {name.strip()}={num.strip()} must be a finite number with "
+                                         f"|x| <= 1e12", param_hint=where)
         pts.append(pt)
     return pts
 
@@ -257,6 +265,7 @@ def fit(input, response, model, out, report, plots, points, alpha, allow_constan
     from doe import anova, formats
 
     table = formats.read_design(input)
+    formats.check_box_behnken_complete(table)
     if allow_constant and np.ptp(table.response(table.response_name(response))) == 0:
         doc = anova.constant_model_document(table, response, alpha=alpha)
         formats.write_model(out, doc, _prov(inputs=[input]))

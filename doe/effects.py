@@ -51,7 +51,7 @@ class ResponseEffects:
 
     def ranked(self) -> list[str]:
         # ties (an exact fit makes every t infinite) are broken by the size of the effect
-        return sorted(self.effects, key=lambda f: (-abs(self.t[f]), -abs(self.effects[f])))
+        return sorted(self.effects, key=lambda f: (-abs(np.nan_to_num(self.t[f])), -abs(self.effects[f])))
 
 
 def _lenth_pse(c: np.ndarray) -> float:
@@ -91,6 +91,8 @@ def main_effects(table: DesignTable, response: str, alpha: float = 0.05) -> Resp
     resid = y - X @ beta
     df_resid = n - X.shape[1]
     ss_total = float(np.sum((y - y.mean()) ** 2))
+    # the same value in every run (to round-off): no effect is estimable against anything, so no t or p
+    constant = ss_total <= n * (1e-12 * float(np.max(np.abs(y)))) ** 2
     xtx_inv = np.linalg.inv(X.T @ X)
     b = beta[1:k + 1]
     coef = {f: float(beta[j + 1]) for j, f in enumerate(names)}
@@ -101,10 +103,11 @@ def main_effects(table: DesignTable, response: str, alpha: float = 0.05) -> Resp
             ms, df_err, method = ss_pe / df_pe, df_pe, "pure_error"
         else:
             ms, df_err, method = ms_resid, df_resid, "residual"
-        if ms * df_err <= 1e-24 * ss_total:  # round-off of an exact fit, not an error estimate
+        if ms * df_err <= 1e-24 * ss_total or constant:  # round-off of an exact fit, not an error estimate
             ms = 0.0
-            log.warning("%s: %s: the %s is zero; standardized effects are undefined", table.source, col,
-                        method.replace("_", " "))
+            if not constant:
+                log.warning("%s: %s: the %s is zero; standardized effects are undefined", table.source, col,
+                            method.replace("_", " "))
         se = np.sqrt(ms * np.diag(xtx_inv)[1:k + 1])
         with np.errstate(divide="ignore", invalid="ignore"):
             t = b / se if ms > 0 else np.where(b == 0, 0.0, np.inf * np.sign(b))
@@ -121,6 +124,11 @@ def main_effects(table: DesignTable, response: str, alpha: float = 0.05) -> Resp
         method = "lenth"
         log.warning("%s: %s: no residual degrees of freedom; standardized effects use Lenth's pseudo standard error",
                     table.source, col)
+    if constant:
+        log.warning("%s: %s is the same in every run; it has no effects, and no t or p is reported", table.source, col)
+        effects = {f: 0.0 for f in names}
+        contribution = {f: 0.0 for f in names}
+        t = p = np.full(k, np.nan)
     return ResponseEffects(col, effects, contribution, coef, {f: float(v) for f, v in zip(names, t, strict=True)},
                            {f: float(v) for f, v in zip(names, p, strict=True)}, df_resid, ms_resid, ss_total,
                            t_crit, method, se={f: float(2.0 * v) for f, v in zip(names, se, strict=True)},

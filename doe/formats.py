@@ -6,22 +6,25 @@
   replicate a run belongs to), then per factor ``<name>_coded`` and ``<name>``
   (real units), then one column per fixed parameter, then one column per response. The row order of the file
   is the run order (``doe pb --randomize`` shuffles the rows; ``std_order`` and ``run_id`` stay with the run).
-  A CSV has no place for a schema tag, so the header is the contract: the reader recognises a factor by its
+  The schema tag (``doe.design/1``), the design's digest and the provenance are in the sidecar
+  ``<name>.csv.prov.json`` (:func:`beakplanter.provenance.write_csv`), checked when present; a table without one
+  (typed in by hand) is read by its header alone: the reader recognises a factor by its
   ``<name>_coded`` partner, takes the numeric columns after the factors that hold one value in every row as
   fixed parameters, and everything from the first other column on as responses (a known response name,
-  ``peak_resistance_N`` or ``adhered_mass_g``, is always a response).
+  ``peak_resistance_N`` or ``adhered_mass_g``, is always a response, and so are the paper's ``Y1``/``Y2``, read
+  as those two; a table with both ``Y1`` and ``peak_resistance_N`` is ambiguous and refused).
 - Effects (JSON, ``doe.effects/1``) and models (JSON, ``doe.model/1``, read by ``optimize``).
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import math
 import os
 import re
-import sys
 import tomllib
 from dataclasses import dataclass, field
 
@@ -29,10 +32,12 @@ import numpy as np
 from scipy import stats
 
 from beakplanter.atomic import atomic_open
+from beakplanter.checks import read_text
 from beakplanter.errors import InputError
-from beakplanter.provenance import check_schema, read_tagged_json
+from beakplanter.provenance import check_csv, check_schema, csv_out, read_tagged_json
 
 FACTORS_SCHEMA = "doe.factors/1"
+DESIGN_SCHEMA = "doe.design/1"
 EFFECTS_SCHEMA = "doe.effects/1"
 MODEL_SCHEMA = "doe.model/1"
 
@@ -193,8 +198,23 @@ def write_factors(path: str | os.PathLike, space: FactorSpace, provenance: dict 
                 continue
             lines.append(f"{_toml_key(k)} = {_toml_value(v)}")
         lines.append("")
+    text = "\n".join(lines)
+    # the digest of every other line, on line 2: a truncated or edited file no longer matches it
+    digest = hashlib.sha256(text.encode("utf-8")).hexdigest()
     with atomic_open(path) as fh:
-        fh.write("\n".join(lines))
+        fh.write(text.replace("\n", f"\ncontent_sha256 = {_toml_str(digest)}\n", 1))
+
+
+def _check_content(text: str, doc: dict, path) -> None:
+    """A factor file doe wrote carries ``content_sha256``, the digest of all its other lines; check it."""
+    recorded = doc.get("content_sha256")
+    if recorded is None:
+        return
+    lines = text.split("\n")
+    rest = "\n".join(ln for ln in lines if not ln.startswith("content_sha256 ="))
+    if hashlib.sha256(rest.encode("utf-8")).hexdigest() != recorded:
+        raise InputError(f"{path}: does not match its content_sha256 (truncated or edited?); regenerate it, or delete "
+                         f"the content_sha256 line to use it as your own factor file")
 
 
 def _number(v, where: str) -> float:
@@ -204,18 +224,18 @@ def _number(v, where: str) -> float:
 
 
 def read_factors(path: str | os.PathLike) -> FactorSpace:
+    text = read_text(path, "factor file", f"write one or run 'doe levels FIT.json... -o {path}'")
     try:
-        if str(path) == "-":  # standard input: 'doe levels ... -o - | doe pb - -o -'
-            doc = tomllib.loads(sys.stdin.read())
-        else:
-            with open(path, "rb") as fh:
-                doc = tomllib.load(fh)
-    except FileNotFoundError as exc:
-        raise InputError(f"{path}: no such factor file; write one or run 'doe levels FIT.json... -o {path}'") from exc
+        doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{path}: not valid TOML ({exc}); fix the file") from exc
     if "schema" in doc:
         check_schema(doc["schema"], FACTORS_SCHEMA, str(path))
+    _check_content(text, doc, path)
+    unknown = sorted(set(doc) - {"schema", "content_sha256", "factors", "fixed", "provenance"})
+    if unknown:
+        raise InputError(f"{path}: unknown section or key {', '.join(unknown)}; allowed: [factors.<name>], [fixed], "
+                         f"[provenance], schema, content_sha256")
     raw = doc.get("factors")
     if not isinstance(raw, dict) or not raw:
         raise InputError(f"{path}: no [factors.<name>] tables; add one per factor with low and high")
@@ -334,7 +354,7 @@ def write_design(path: str | os.PathLike, table: DesignTable) -> None:
     if len(set(header)) != len(header):
         dup = sorted({h for h in header if header.count(h) > 1})
         raise InputError(f"{path}: column name(s) {', '.join(dup)} used twice; rename the factor or response")
-    with atomic_open(path) as fh:
+    with csv_out(path, DESIGN_SCHEMA, design_sha256=design_digest(table), runs=table.n_runs) as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(header)
         for i, rid in enumerate(table.run_ids):
@@ -370,14 +390,8 @@ def _parse_float(text: str) -> float:
 def read_design(path: str | os.PathLike) -> DesignTable:
     """Read a design or results table written by `doe` (or by hand in the same layout)."""
     where = str(path)
-    try:
-        if where == "-":
-            text = sys.stdin.read()
-        else:
-            with open(path, encoding="utf-8-sig", newline="") as fh:
-                text = fh.read()
-    except FileNotFoundError as exc:
-        raise InputError(f"{path}: no such design table; make one with 'doe pb' or 'doe bbd'") from exc
+    text = read_text(path, "design table", "make one with 'doe pb' or 'doe bbd'")
+    meta = check_csv(path, text, DESIGN_SCHEMA)
     rows = [r for r in csv.reader(io.StringIO(text)) if r and any(c.strip() for c in r)]
     if not rows:
         raise InputError(f"{where}: empty file; expected a design table with columns run_id,std_order,...")
@@ -457,7 +471,7 @@ def read_design(path: str | os.PathLike) -> DesignTable:
         check_name(h, where)
         vals = np.array([_parse_float(s) for s in cols[h]])
         constant = bool(np.all(np.isfinite(vals))) and bool(np.all(vals == vals[0]))
-        if in_fixed and constant and h not in RESPONSES and n > 1:
+        if in_fixed and constant and h not in RESPONSES and h not in ALIASES and n > 1:
             fixed[h] = float(vals[0])
             continue
         in_fixed = False
@@ -467,7 +481,75 @@ def read_design(path: str | os.PathLike) -> DesignTable:
             raise InputError(f"{where}: response {h} is not a number for run {run_ids[k]} ({cols[h][k]!r}); "
                              f"fix the value or leave the cell empty")
         responses[h] = vals
-    return DesignTable(run_ids, std_order, factors, coded, real, fixed, responses, source=where, blocks=blocks)
+    for alias, long in ALIASES.items():  # the paper's Y1/Y2 columns are the contracted responses
+        if alias in responses:
+            if long in responses:
+                raise InputError(f"{where}: columns {alias} and {long} are both present and {alias} means {long}; "
+                                 f"keep one of them")
+            responses = {long if k == alias else k: v for k, v in responses.items()}
+    table = DesignTable(run_ids, std_order, factors, coded, real, fixed, responses, source=where,
+                        blocks=blocks)
+    if meta is not None and meta.get("design_sha256") not in (None, design_digest(table)):
+        raise InputError(f"{where}: its runs do not make the design recorded in its provenance (a run added, "
+                         f"removed or changed); regenerate it with 'doe pb'/'doe bbd' and 'doe collect'")
+    return table
+
+
+def check_two_level_complete(table: DesignTable) -> None:
+    """Refuse a two-level table whose rows are not a whole design: every factor as often at -1 as at +1, and every
+    two factor columns orthogonal. A run missing or duplicated breaks both, and would shift every effect."""
+    x = np.asarray(table.coded, dtype=float)
+    for j, name in enumerate(table.names):
+        hi, lo = int(np.sum(x[:, j] == 1.0)), int(np.sum(x[:, j] == -1.0))
+        if hi != lo:
+            raise InputError(f"{table.source}: factor {name} is at +1 in {hi} runs and at -1 in {lo}; the "
+                             f"{table.n_runs} rows are not a complete two-level design (a run missing or "
+                             f"duplicated?); collect every run of the design")
+    gram = x.T @ x
+    off = np.abs(gram - np.diag(np.diag(gram)))
+    if off.size and off.max() > 1e-9:
+        i, j = np.unravel_index(int(np.argmax(off)), off.shape)
+        raise InputError(f"{table.source}: factor columns {table.names[i]} and {table.names[j]} are not orthogonal; "
+                         f"the rows are not a complete two-level design (a run missing or duplicated?)")
+
+
+def check_box_behnken_complete(table: DesignTable) -> None:
+    """A table laid out as a Box-Behnken design (every run at the centre or with exactly two factors at +-1, the
+    rest at 0) must hold every edge point equally often: a run missing or duplicated is refused, not fitted."""
+    x = np.asarray(table.coded, dtype=float)
+    k = x.shape[1]
+    nonzero = np.count_nonzero(x, axis=1)
+    if k < 3 or not np.all(np.isin(x, (-1.0, 0.0, 1.0))) or not np.all(np.isin(nonzero, (0, 2))):
+        return  # not a Box-Behnken layout
+    counts: dict[tuple, int] = {}
+    for i in range(k):
+        for j in range(i + 1, k):
+            for a in (-1.0, 1.0):
+                for b in (-1.0, 1.0):
+                    counts[(i, a, j, b)] = 0
+    for row in x[nonzero == 2]:
+        i, j = np.flatnonzero(row)
+        counts[(int(i), float(row[i]), int(j), float(row[j]))] += 1
+    if len(set(counts.values())) > 1:
+        (i, a, j, b), n = min(counts.items(), key=lambda kv: kv[1])
+        most = max(counts.values())
+        raise InputError(f"{table.source}: the edge point {table.names[i]}={a:+g}, {table.names[j]}={b:+g} appears "
+                         f"{n} time(s), others {most}; the rows are not a complete Box-Behnken design (a run missing "
+                         f"or duplicated?); collect every run of the design")
+
+
+def design_digest(table: DesignTable) -> str:
+    """sha256 of what makes a design: run ids, standard order, factors, coded and real settings, fixed values.
+
+    Responses are not part of it: 'doe collect' keeps the digest of the design it joined the results to.
+    """
+    import hashlib
+
+    doc = {"runs": list(table.run_ids), "std_order": [int(v) for v in table.std_order], "factors": table.names,
+           "coded": [[_fmt(v, coded=True) for v in row] for row in np.asarray(table.coded)],
+           "real": [[_fmt(v) for v in row] for row in np.asarray(table.real)],
+           "fixed": {k: _fmt(v) for k, v in table.fixed.items()}}
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
 
 def _mode(values: np.ndarray) -> float:
@@ -684,6 +766,14 @@ def read_model(path: str | os.PathLike) -> ResponseModel:
         model = str(doc["model"])
     except (KeyError, TypeError, ValueError) as exc:
         raise InputError(f"{path}: model file lacks or garbles field {exc}; regenerate it with 'doe fit'") from exc
+    bad = [f"coefficients.coded.{t}" for t, v in coded.items() if not math.isfinite(v)]
+    bad += [f"coefficients.real.{t}" for t, v in real.items() if not math.isfinite(v)]
+    bad += [f"factors.{k}" for k, (lo, hi) in factors.items() if not (math.isfinite(lo) and math.isfinite(hi))]
+    bad += [f"fixed.{k}" for k, v in fixed.items() if not math.isfinite(v)]
+    bad += ["xtx_inv"] * (not np.all(np.isfinite(xtx_inv))) + ["observed"] * (not np.all(np.isfinite(observed)))
+    if bad or sigma2 < 0 or math.isinf(sigma2):
+        raise InputError(f"{path}: {(bad or ['sigma2'])[0]} is not a finite number (expected finite coefficients, "
+                         f"levels and sigma2 >= 0); regenerate the model with 'doe fit'")
     for t in terms:
         for f in parse_term(t):
             if f not in factors:

@@ -30,10 +30,11 @@ import numpy as np
 
 from beakplanter.atomic import atomic_open
 from beakplanter.errors import InputError
-from beakplanter.provenance import read_tagged_json
+from beakplanter.provenance import csv_out, read_tagged_json
 
 OPTIMUM_SCHEMA = "optimize.optimum/1"
 VERIFY_SCHEMA = "optimize.verify/1"
+FRONT_SCHEMA = "optimize.front/1"
 
 
 @dataclass
@@ -156,9 +157,13 @@ def _floats(doc: dict, key: str, path) -> dict[str, float]:
     if not isinstance(value, dict):
         raise InputError(f"{path}: '{key}' must be an object of numbers; regenerate with 'optimize'")
     try:
-        return {str(k): float(v) for k, v in value.items()}
+        out = {str(k): float(v) for k, v in value.items()}
     except (TypeError, ValueError) as exc:
         raise InputError(f"{path}: '{key}' has a non-numeric value ({exc}); regenerate with 'optimize'") from exc
+    bad = [k for k, v in out.items() if not math.isfinite(v)]
+    if bad:
+        raise InputError(f"{path}: {key}.{bad[0]} is not a finite number; regenerate with 'optimize'")
+    return out
 
 
 def read_optimum(path: str | os.PathLike) -> Optimum:
@@ -211,7 +216,7 @@ def read_verify(path: str | os.PathLike) -> Verification:
 def write_front_csv(path: str | os.PathLike, factor_names: list[str], response_names: list[str],
                     x: np.ndarray, y: np.ndarray, desirability: np.ndarray, refined: np.ndarray) -> None:
     """One row per front point, sorted by the first response; ``refined`` is 1 for epsilon-constraint points."""
-    with atomic_open(path) as fh:
+    with csv_out(path, FRONT_SCHEMA) as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow([*factor_names, *response_names, "desirability", "refined"])
         for xi, yi, di, ri in zip(x, y, desirability, refined, strict=True):
@@ -220,11 +225,14 @@ def write_front_csv(path: str | os.PathLike, factor_names: list[str], response_n
 
 def read_front_csv(path: str | os.PathLike) -> tuple[list[str], np.ndarray]:
     """The header and the numeric rows of a front CSV (for tests and plotting scripts)."""
-    try:
-        with open(path, encoding="utf-8", newline="") as fh:
-            rows = list(csv.reader(fh))
-    except FileNotFoundError as exc:
-        raise InputError(f"{path}: no such front file; run 'optimize pareto'") from exc
+    import io
+
+    from beakplanter.checks import read_text
+    from beakplanter.provenance import check_csv
+
+    text = read_text(path, "front file", "run 'optimize pareto'")
+    check_csv(path, text, FRONT_SCHEMA)
+    rows = list(csv.reader(io.StringIO(text)))
     if not rows or "desirability" not in rows[0]:
         raise InputError(f"{path}: not a Pareto front CSV (no 'desirability' column); run 'optimize pareto'")
     try:

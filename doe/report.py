@@ -13,16 +13,29 @@ def _p(p) -> str:
     return "< 0.0001" if p < 1e-4 else f"{p:.4f}"
 
 
+def fixed(v: float, digits: int) -> str:
+    """``v`` with ``digits`` decimals, a tie rounded half away from zero as Design-Expert prints it.
+
+    Sums of squares and coefficients of data given to two decimals are often exact ties (the Table 7 fit's c2^2 is
+    -11479/4000 = -2.86975); the float that carries one lies a few ulps either side, so plain formatting would
+    print either neighbour depending on the BLAS. The value is first cut to 12 significant digits, far below any
+    printed digit and far above round-off, then rounded.
+    """
+    from decimal import ROUND_HALF_UP, Decimal
+
+    return str(Decimal(f"{float(v):.12g}").quantize(Decimal(1).scaleb(-digits), rounding=ROUND_HALF_UP))
+
+
 def _f(v, digits: int = 4) -> str:
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return ""
-    return f"{v:.{digits}f}"
+    return fixed(v, digits)
 
 
 def _F(v) -> str:
     if v is None or not math.isfinite(v):
         return ""
-    return f"{v:.2f}" if abs(v) >= 1 else f"{v:.4f}"
+    return fixed(v, 2) if abs(v) >= 1 else fixed(v, 4)
 
 
 def _sig(p, alpha: float) -> str:

@@ -35,15 +35,23 @@ class ParetoFront:
     n_evaluations: int
 
 
-def nondominated(y_min: np.ndarray) -> np.ndarray:
-    """Indices of the non-dominated rows of ``y_min`` (n, 2), both columns minimised, sorted by column 0."""
+def nondominated(y_min: np.ndarray, rtol: float = 1e-9) -> np.ndarray:
+    """Indices of the non-dominated rows of ``y_min`` (n, 2), both columns minimised, sorted by column 0.
+
+    Responses equal to ``rtol`` (relative) count as equal: a refined point that matches a grid point to round-off
+    replaces it rather than standing beside it as a second point that no printed digit tells apart."""
     order = np.lexsort((y_min[:, 1], y_min[:, 0]))
     keep = []
     best2 = np.inf
     for i in order:
-        if y_min[i, 1] < best2:
+        a, b = y_min[i, 0], y_min[i, 1]
+        if not b < best2 - rtol * max(1.0, abs(b)):
+            continue
+        if keep and abs(a - y_min[keep[-1], 0]) <= rtol * max(1.0, abs(a)):
+            keep[-1] = i  # the same first response: this one is better in the second
+        else:
             keep.append(i)
-            best2 = y_min[i, 1]
+        best2 = b
     return np.asarray(keep, dtype=int)
 
 

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 from beakplanter.errors import FitError, InputError
 from doe import anova, formats
 from doe.formats import DesignTable
+from doe.report import fixed
 
 DATA = Path(__file__).parent / "data"
 T4 = DATA / "doe_table4.csv"
@@ -84,7 +85,8 @@ def test_equation4_real_units(y2):
 
 def test_coded_coefficients_and_table7_text(y1, t7):
     assert round(y1.coef["Intercept"], 3) == 24.142 and y1.coef["a2"] == pytest.approx(6.24)
-    assert round(y1.coef["a2^2"], 4) == 4.0603 and round(y1.coef["c2^2"], 4) == -2.8698
+    # exact ties (16241/4000 and -11479/4000), printed half away from zero as the paper's Design-Expert does
+    assert fixed(y1.coef["a2^2"], 4) == "4.0603" and fixed(y1.coef["c2^2"], 4) == "-2.8698"
     # "a mean value of 24.14 N and a standard deviation of 0.13 N" for the five centre runs
     centre = t7.response("Y1")[12:]
     assert f"{centre.mean():.2f}" == "24.14" and f"{centre.std(ddof=1):.2f}" == "0.13"

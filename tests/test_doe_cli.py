@@ -112,7 +112,7 @@ def test_fit_cli_report_plots_and_model(tmp_path):
     assert m.doc["predictions"][0]["in_design_space"] is False
     text = report.read_text()
     for needle in ("| Model | 452.1404 | 9 | 50.2378 | 91.62 | < 0.0001 | significant |",
-                   "| Lack of fit | 3.7673 | 3 | 1.2558 | 70.67 | 0.0006 | significant |",
+                   "| Lack of fit | 3.7674 | 3 | 1.2558 | 70.67 | 0.0006 | significant |",  # 75347/20000, a tie
                    "| Adeq precision | 30.7602 |", "| PRESS | 60.39 |", "- 63.2738"[2:], "**warning:** influential",
                    "| quadratic | 63.24 | < 0.0001 |"):
         assert needle in text, needle

@@ -23,7 +23,7 @@ SELF = "tests/test_repository_hygiene.py"
 
 #: (what it catches, pattern); case-insensitive except where a pattern says (?-i:...)
 PATTERNS = [
-    ("a work period", r"\bsessions?\b"),
+    ("a work period", r"(?<!test )(?<!scope=\")\bsessions?\b"),  # pytest's session scope is not one
     ("an issue number", r"\bissues?\s*(?:no\.?\s*)?#?\s*\d+"),
     ("an issue number", r"(?<![\w/#&])#\d{1,5}\b"),
     ("a person", r"\bengineers?\b"),

@@ -637,7 +637,7 @@ th, td { border: 1px solid #d0d0d0; padding: 0.2rem 0.45rem; text-align: right; 
 th { background: #f1f3f5; } td:first-child, th:first-child { text-align: left; }
 tr:nth-child(even) td { background: #fafafa; }
 figure { margin: 0.8rem 0; } figure img { max-width: 100%; height: auto; border: 1px solid #eee; }
-figcaption, .caption { font-size: 0.85rem; color: #444; margin-top: 0.25rem; }
+figcaption, .caption { font-size: 0.85rem; color: dimgray; margin-top: 0.25rem; }
 .row { display: flex; flex-wrap: wrap; gap: 0.8rem; align-items: flex-start; }
 .row figure { flex: 1 1 16rem; max-width: 36rem; margin: 0; }
 details { margin: 0.6rem 0; } summary { cursor: pointer; color: #0b5394; }

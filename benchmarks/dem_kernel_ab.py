@@ -60,8 +60,10 @@ def run_tree(tree: Path, steps: int, reps: int, threads: int = 1, scene: str = "
                DEM_BENCH_PEERS=os.environ.get("DEM_BENCH_PEERS", str(ROOT / "benchmarks" / "peers")))
     env.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
     argv = [sys.executable, "-c", CHILD, str(steps), str(reps), str(threads), scene, str(spheres), str(int(cone))]
-    out = subprocess.run(argv, cwd=tree, env=env, capture_output=True, text=True, check=True).stdout
-    return json.loads(out.strip().splitlines()[-1])
+    res = subprocess.run(argv, cwd=tree, env=env, capture_output=True, text=True)
+    if res.returncode != 0:
+        raise SystemExit(f"dem_kernel_ab: {tree}: the timing process failed:\n{res.stderr.strip()[-3000:]}")
+    return json.loads(res.stdout.strip().splitlines()[-1])
 
 
 def main(argv=None) -> int:

@@ -32,7 +32,16 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -m "not slow" $(PYTEST_ARGS)
 
 test-slow: $(STAMP)
-	$(BIN)/python -m pytest -m slow $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -m "slow and not slurm" $(PYTEST_ARGS)
+
+# The workflow under a one-node SLURM that the test starts and stops itself (tests/cluster/). Run as root, it first
+# installs slurm-wlm and munge with apt-get where they are missing; without them the test says why it is skipped.
+test-cluster: $(STAMP)
+	@if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null && \
+	  ! { command -v slurmctld && command -v slurmd && command -v munged; } >/dev/null; then \
+	  echo "test-cluster: installing slurm-wlm and munge with apt-get"; \
+	  DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends slurm-wlm munge; fi
+	$(BIN)/python -m pytest -m slurm -rA $(PYTEST_ARGS)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
@@ -45,4 +54,4 @@ clean:
 distclean: clean
 	rm -rf $(VENV) .numba_cache
 
-.PHONY: all venv test test-slow lint clean distclean
+.PHONY: all venv test test-slow test-cluster lint clean distclean

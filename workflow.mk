@@ -32,7 +32,7 @@ all: $(B)/report.md
 	@$(BIN)/python workflow/report.py headline $(B)/verify.json
 
 # -- the run lists are made from the design tables, then make restarts with them ------------------------------
-ifeq (,$(filter clean distclean venv test test-slow lint warm,$(MAKECMDGOALS)))
+ifeq (,$(filter clean distclean venv test test-slow test-cluster lint warm,$(MAKECMDGOALS)))
 include $(B)/pb/runs.mk
 ifdef PB_RUNS
 include $(B)/bbd/runs.mk

@@ -125,10 +125,12 @@ class OneNodeSlurm:
 
     @property
     def env(self) -> dict[str, str]:
-        """The environment for this cluster's client commands (sbatch, sinfo, ...)."""
+        """The environment for this cluster's client commands (sbatch, sinfo, ...), as from a login shell."""
         env = dict(os.environ)
         env["SLURM_CONF"] = str(self.conf)
-        for k in [k for k in env if k.startswith(("SLURM_", "SBATCH_", "SRUN_", "SALLOC_")) and k != "SLURM_CONF"]:
+        # Neither an enclosing job's SLURM settings nor an enclosing make's jobserver reach this cluster's jobs.
+        for k in [k for k in env if k.startswith(("SLURM_", "SBATCH_", "SRUN_", "SALLOC_")) and k != "SLURM_CONF"
+                  or k in ("MAKEFLAGS", "MFLAGS", "MAKELEVEL", "MAKEFILES")]:
             del env[k]
         return env
 
@@ -227,11 +229,12 @@ class OneNodeSlurm:
         return subprocess.run(argv, capture_output=True, text=True, timeout=timeout, env=kw.pop("env", self.env),
                               **kw)
 
-    def sbatch_wait(self, script: Path, options: list[str], cwd: Path, export: dict[str, str],
-                    timeout: float) -> tuple[int, str, str]:
-        """Submit `script` with `options` from `cwd` and wait for it: (exit status, job id, job output)."""
+    def sbatch_wait(self, script: Path, options: list[str], cwd: Path, export: dict[str, str], timeout: float,
+                    unset: tuple[str, ...] = ()) -> tuple[int, str, str]:
+        """Submit `script` with `options` from `cwd` with `export` set and `unset` removed from the environment,
+        and wait for it: (exit status, job id, job output)."""
         out = self.root / "job-%j.out"
-        env = self.env | export
+        env = {k: v for k, v in (self.env | export).items() if k not in unset}
         proc = self.client(["sbatch", "--wait", "--parsable", f"--output={out}", *options, str(script)],
                            timeout=timeout, cwd=cwd, env=env)
         job = proc.stdout.strip().split(";")[0]

@@ -50,14 +50,17 @@ def venv() -> str:
 
 
 def test_workflow_under_one_node_slurm(venv, tmp_path):
-    b_slurm, b_plain, cache = tmp_path / "slurm", tmp_path / "plain", tmp_path / "numba"
-    export = {"PRESET": PRESET, "SEED": SEED, "B": str(b_slurm), "VENV": venv, "NUMBA_CACHE_DIR": str(cache)}
+    b_slurm, b_plain = tmp_path / "slurm", tmp_path / "plain"
+    # The batch script's own numba cache (the repository's .numba_cache), as a user's job gets it.
+    cache = ROOT / ".numba_cache"
+    export = {"PRESET": PRESET, "SEED": SEED, "B": str(b_slurm), "VENV": venv}
     with OneNodeSlurm() as cluster:
         if cluster.cpus < SLOTS:
             pytest.skip(f"the node has {cluster.cpus} CPU; two one-core job-step slots need 2")
         t0 = time.monotonic()
         rc, job, out = cluster.sbatch_wait(SCRIPT, ["-N1", f"-n{SLOTS}", f"--ntasks-per-node={SLOTS}", "-c1",
-                                                    "-t", "120"], cwd=ROOT, export=export, timeout=7500)
+                                                    "-t", "120"], cwd=ROOT, export=export, timeout=7500,
+                                           unset=("NUMBA_CACHE_DIR",))
         wall = time.monotonic() - t0
         steps, launched, logs, root = cluster.steps(), cluster.launched(), cluster.logs(), cluster.root
     print(f"\n{cluster.version}: sbatch --wait of the {PRESET} preset with {SLOTS} one-core slots, "
@@ -78,7 +81,8 @@ def test_workflow_under_one_node_slurm(venv, tmp_path):
     assert all(s.end is not None for s in steps)
     assert max_concurrent(steps) >= SLOTS
 
-    # No step compiled a kernel: the cache was filled (here, from cold) before the first step and only read after.
+    # No step compiled a kernel: the cache was filled (`make warm`, in the batch step) before the first step and
+    # only read after.
     first = min(s.start for s in steps)
     cached = [p for p in cache.rglob("*") if p.is_file()]
     assert cached, f"{cache}: empty; NUMBA_CACHE_DIR did not reach the workflow"
@@ -90,7 +94,8 @@ def test_workflow_under_one_node_slurm(venv, tmp_path):
     # The same report as a plain run with the same seed.
     env = dict(os.environ)
     env.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
-    env = {k: v for k, v in env.items() if not k.startswith("SLURM_")}
+    env = {k: v for k, v in env.items()
+           if not k.startswith("SLURM_") and k not in ("MAKEFLAGS", "MFLAGS", "MAKELEVEL", "MAKEFILES")}
     proc = subprocess.run(["make", "-C", str(ROOT), f"VENV={venv}", f"PRESET={PRESET}", f"SEED={SEED}",
                            f"B={b_plain}", f"-j{SLOTS}"], capture_output=True, text=True, timeout=7500, env=env)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]

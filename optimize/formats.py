@@ -48,6 +48,8 @@ class Optimum:
     models: list[dict] = field(default_factory=list)
     factor_ranges: dict[str, list[float]] = field(default_factory=dict)
     provenance: dict = field(default_factory=dict)
+    #: responses left out of D, each with its reason (``optimize.solve.dropped_from_d``)
+    dropped_from_D: dict[str, dict] = field(default_factory=dict)
 
     @property
     def factors_coded(self) -> dict[str, float]:
@@ -129,6 +131,7 @@ def write_optimum(path: str | os.PathLike, opt: Optimum, provenance: dict) -> No
         "search": opt.search,
         "factor_ranges": opt.factor_ranges,
         "models": opt.models,
+        "dropped_from_D": opt.dropped_from_D,
         "provenance": provenance,
     }
     _dump(path, doc)
@@ -162,7 +165,8 @@ def read_optimum(path: str | os.PathLike) -> Optimum:
                    goals=dict(doc.get("goals") or {}), solutions=list(doc.get("solutions") or []),
                    on_boundary=list(doc.get("on_boundary") or []), plateau=doc.get("plateau"),
                    search=dict(doc.get("search") or {}), models=list(doc.get("models") or []),
-                   factor_ranges=dict(doc.get("factor_ranges") or {}), provenance=dict(doc.get("provenance") or {}))
+                   factor_ranges=dict(doc.get("factor_ranges") or {}), provenance=dict(doc.get("provenance") or {}),
+                   dropped_from_D=dict(doc.get("dropped_from_D") or {}))
 
 
 def write_verify(path: str | os.PathLike, ver: Verification, provenance: dict) -> None:

@@ -201,6 +201,26 @@ def front_of_models(ms: ModelSet, goals: Mapping[str, tuple[str, float | None]],
     return FrontResult(front, desir, desir(front.y[:, used]))
 
 
+def dropped_from_d(ms: ModelSet, desir: Desirability) -> dict[str, dict]:
+    """The responses of ``ms`` that ``desir`` leaves out, each with why: ``reason`` "constant" (the same
+    ``value`` in all ``n_runs`` design runs: the simulation did not resolve it, so it cannot steer the optimum)
+    or "no goal"; ``note`` says it in words for a report."""
+    out = {}
+    for m in ms.models:
+        name = str(m.response)
+        if name in desir.responses:
+            continue
+        obs = np.asarray(m.observed, dtype=float)
+        if obs.size and np.ptp(obs) == 0:
+            out[name] = {"reason": "constant", "value": float(obs[0]), "n_runs": int(obs.size),
+                         "note": f"{name} is {obs[0]:g} in every one of the {obs.size} design runs: not resolved "
+                                 f"by the simulation, so it cannot steer the optimum and D is the other "
+                                 f"responses' alone"}
+        else:
+            out[name] = {"reason": "no goal", "note": f"{name} has no goal, so D leaves it out"}
+    return out
+
+
 def _t_interval(model, x: np.ndarray, alpha: float) -> tuple[float, float]:
     lo, hi = model.prediction_interval(x[None], alpha=alpha)
     return float(np.ravel(lo)[0]), float(np.ravel(hi)[0])
@@ -266,7 +286,7 @@ def solve(ms: ModelSet, desir: Desirability, *, seed: int = 0, n_starts: int = 3
     if res.de is not None:
         search["de"] = {"factors": dict(zip(fnames, map(float, res.de.x), strict=True)), "D": res.de.value}
     return Optimum(factors=top["factors"], fixed=dict(ms.fixed), D=float(best.value), d=top["d"],
-                   predicted=predicted, prediction_interval=pis,
+                   predicted=predicted, prediction_interval=pis, dropped_from_D=dropped_from_d(ms, desir),
                    goals={g.response: g.as_dict() for g in desir.goals}, solutions=solutions,
                    on_boundary=top["on_boundary"], plateau=plateau, search=search,
                    models=[{"path": p, "response": str(m.response), "model": getattr(m, "model", None),

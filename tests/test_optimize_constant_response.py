@@ -59,6 +59,14 @@ def test_constant_model_and_optimum_of_the_other_response(tmp_path):
     corner = y1_model.predict(np.array([[0.3048, 0.3532, 0.1861]]))[0]
     assert doc["predicted"]["peak_resistance_N"] <= corner + 1e-6
     assert list(doc["d"]) == ["peak_resistance_N"]
+    # optimum.json says which response D left out and why, for the report to state it
+    dropped = doc["dropped_from_D"]
+    assert list(dropped) == ["adhered_mass_g"]
+    assert dropped["adhered_mass_g"]["reason"] == "constant" and dropped["adhered_mass_g"]["n_runs"] == 17
+    assert dropped["adhered_mass_g"]["value"] == 0.0 and "not resolved" in dropped["adhered_mass_g"]["note"]
+    from optimize.formats import read_optimum
+
+    assert read_optimum(opt).dropped_from_D == dropped
 
 
 def test_every_response_constant_is_an_error(tmp_path):

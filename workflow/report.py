@@ -88,6 +88,28 @@ def _rel(ours: float, paper: float) -> str:
     return f"{100.0 * (ours - paper) / paper:+.1f} %" if paper else "n/a"
 
 
+def response_status_lines(models: dict, opt) -> list[str]:
+    """What the optimum can and cannot say: a response the same in every design run is stated "not resolved"
+    (with what ``optimize`` recorded about leaving it out of D), and fitting with ``doe fit --allow-constant`` is
+    stated whenever it was used, so that a D of 1 made of one response never passes for a result."""
+    out = []
+    for resp, m in models.items():
+        observed = [float(v) for v in m.observed]
+        if observed and max(observed) == min(observed):
+            why = (opt.dropped_from_D.get(resp) or {}).get("note") or "it was left out of D"
+            out.append(f"**{RESPONSES.get(resp, resp)}: not resolved** — {observed[0]:g} in every one of the "
+                       f"{len(observed)} Box–Behnken runs; the optimum says nothing about it ({why}).")
+    for resp, info in opt.dropped_from_D.items():
+        if resp not in models:
+            out.append(f"**{RESPONSES.get(resp, resp)}: left out of D** — {info.get('note', info.get('reason'))}.")
+    allowed = [resp for resp, m in models.items() if "--allow-constant" in (m.provenance.get("argv") or [])]
+    if allowed:
+        out.append("Models fitted with `doe fit --allow-constant` (" + ", ".join(allowed) + "): a response that "
+                   "is the same in every run becomes a constant model and is left out of D instead of stopping "
+                   "the workflow.")
+    return [line for text in out for line in (text, "")]
+
+
 def build_report(b: Path, preset: str, seed: int) -> str:
     from beakfit.formats import read_fit
     from dem_run.formats import read_metrics
@@ -205,6 +227,7 @@ def build_report(b: Path, preset: str, seed: int) -> str:
         rows.append([f"predicted {resp}", _f(v, 3),
                      _f(PAPER_OPTIMUM["Y1" if resp == "peak_resistance_N" else "Y2"], 2)])
     lines += _table(["", "ours", "paper"], rows)
+    lines += response_status_lines(models, opt)
     if opt.on_boundary:
         lines += ["On the boundary of the design space: "
                   + ", ".join(f"{d.get('factor')} ({d.get('side')})" for d in opt.on_boundary)

@@ -149,11 +149,26 @@ def test_verify_against_a_simulation_and_a_reference(optimum_file, tmp_path):
     assert ver["peak_resistance_N"].relative_error_pct == pytest.approx(abs(18.70 - p1) / p1 * 100)
     assert ver["peak_resistance_N"].reduction_pct == pytest.approx((47.30 - 18.70) / 47.30 * 100)
     assert ver["adhered_mass_g"].reduction_pct == pytest.approx((25.20 - 14.98) / 25.20 * 100)
-    # Table 9's DEM values lie just above the models' 95 % prediction intervals at the optimum (docs/optimize.md).
-    assert ver["peak_resistance_N"].pi_high == pytest.approx(18.53, abs=0.01)
-    assert ver["adhered_mass_g"].pi_high == pytest.approx(14.13, abs=0.01)
-    assert ver["peak_resistance_N"].within_pi is False and ver["adhered_mass_g"].within_pi is False
+    # the 95 % prediction intervals at the optimum, from statsmodels' OLS of Table 7 in real units (the same eq. 3
+    # quadratic and eq. 4 linear model): Table 9's DEM values lie just above both (docs/optimize.md)
+    for resp, sim_value in (("peak_resistance_N", 18.70), ("adhered_mass_g", 14.98)):
+        lo, hi = _statsmodels_pi(resp, opt.factors)
+        assert ver[resp].pi_low == pytest.approx(lo, rel=1e-9) and ver[resp].pi_high == pytest.approx(hi, rel=1e-9)
+        assert hi < sim_value and ver[resp].within_pi is False
     assert json.loads(stdout)["metrics"]["reduction_pct_peak_resistance_N"] == pytest.approx(60.465, abs=1e-3)
+
+
+def _statsmodels_pi(response: str, at: dict, alpha: float = 0.05) -> tuple[float, float]:
+    """Prediction interval of Table 7's model of ``response`` at the point ``at`` by statsmodels' get_prediction."""
+    import pandas as pd
+    import statsmodels.formula.api as smf
+
+    data = pd.read_csv(TABLE7)
+    rhs = ("a2 + b2 + c2 + a2:b2 + a2:c2 + b2:c2 + I(a2**2) + I(b2**2) + I(c2**2)"
+           if response == "peak_resistance_N" else "a2 + b2 + c2")
+    fit = smf.ols(f"{response} ~ {rhs}", data=data).fit()
+    frame = fit.get_prediction(pd.DataFrame({k: [v] for k, v in at.items()})).summary_frame(alpha=alpha)
+    return float(frame["obs_ci_lower"].iloc[0]), float(frame["obs_ci_upper"].iloc[0])
 
 
 def test_verify_wrong_file_kind_is_one_line_error(optimum_file, tmp_path):

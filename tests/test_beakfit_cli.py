@@ -76,7 +76,11 @@ def test_contour_fit_chain_on_a_small_photo(small_bird, tmp_path):
             "provenance"} <= set(doc)
     assert fit.n_points == 60 and fit.converged and len(fit.stderr) == 6
     assert fit.terms[0].b > fit.terms[1].b
-    assert gauss.max_curve_diff(fit.params, np.array(truth["expected_params"])) < 0.05
+    # against the photo's ground truth (not the fitter's own fit of it): within two pixels of the beak's height
+    from tests.test_beakfit_pipeline import truth_errors
+
+    dev_px, db_px = truth_errors(fit.params, truth)
+    assert dev_px <= 2.0 and db_px <= 3.0
     assert json.loads(out)["metrics"]["r2"] == pytest.approx(fit.r2)
     assert plot.stat().st_size > 1000
 

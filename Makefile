@@ -32,7 +32,12 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -m "not slow" $(PYTEST_ARGS)
 
 test-slow: $(STAMP)
+	@command -v liggghts >/dev/null || echo "test-slow: LIGGGHTS is not installed, so the cone-penetration cross-check against it is skipped (install it with: apt-get install -y liggghts)"
 	$(BIN)/python -m pytest -m slow $(PYTEST_ARGS)
+
+# Deliberate faults in a copy of the source; each must make the tests that should see it fail.
+test-mutants: $(STAMP)
+	$(BIN)/python tests/mutants/run_mutants.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
@@ -45,4 +50,4 @@ clean:
 distclean: clean
 	rm -rf $(VENV) .numba_cache
 
-.PHONY: all venv test test-slow lint clean distclean
+.PHONY: all venv test test-slow test-mutants lint clean distclean

@@ -119,8 +119,10 @@ def test_watch_reports_the_first_overlap_in_sphere_order_across_blocks(threads):
     eng = Engine(cfg, SOILP, body_pos=pos, body_scale=np.full(len(pos), 1e-3))
     import numba
 
+    from tests.helpers import use_threads
+
     prev = numba.get_num_threads()
-    eng.set_threads(threads)
+    use_threads(threads)
     try:
         with pytest.raises(SimulationError, match=r"overlap reached 0\.3"):
             eng.run(5)

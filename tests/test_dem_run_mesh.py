@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from dem_run.engine import Engine, EngineConfig
@@ -22,8 +22,7 @@ coord = st.floats(-1.0, 1.0)
 def test_closest_point_matches_reference(tri, p):
     t = np.array([tri], float)
     a, b, c = t[0]
-    if np.linalg.norm(np.cross(b - a, c - a)) < 1e-3:
-        return  # degenerate triangle
+    assume(np.linalg.norm(np.cross(b - a, c - a)) >= 1e-3)  # not a degenerate triangle
     cx, cy, cz, reg = km.closest_point(p[0], p[1], p[2], t, 0)
     q = ref.closest_point_ref(p, a, b, c)
     assert np.linalg.norm(np.array([cx, cy, cz]) - p) == pytest.approx(np.linalg.norm(q - p), abs=1e-12)

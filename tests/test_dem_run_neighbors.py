@@ -261,8 +261,10 @@ def test_reverse_index_matches_a_plain_transpose(threads):
                 expect[key[k]].append(k)
     rev_ptr = np.full(nrow + 1, -7, np.int64)
     rev_pair = np.full(len(key), -7, np.int32)
+    from tests.helpers import use_threads
+
     prev = numba.get_num_threads()
-    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    use_threads(threads)
     try:
         build_reverse(ptr, key, nrow, rev_ptr, rev_pair, block)
     finally:

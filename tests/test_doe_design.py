@@ -94,7 +94,7 @@ def test_levels_from_table1_fits_reproduce_table2():
 
 
 def test_cli_levels_from_fit_files(tmp_path):
-    bf = pytest.importorskip("beakfit.formats")
+    import beakfit.formats as bf
     from beakplanter import provenance
 
     paths = []

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from beakplanter.errors import InputError
@@ -102,8 +102,7 @@ def test_duplicate_and_missing_goals_are_errors():
        st.floats(-100, 100))
 def test_ramps_are_bounded_and_monotone(a, b, w, kind, y):
     lo, hi = min(a, b), max(a, b)
-    if hi - lo < 1e-6:
-        return
+    assume(hi - lo >= 1e-6)
     g = Goal("Y", kind, lo, hi, weight=w)
     d, d_up = g.individual(y)[()], g.individual(y + 1.0)[()]
     assert 0.0 <= d <= 1.0

@@ -101,6 +101,9 @@ def test_optimum_json_input_matches_params(tmp_path):
     assert code == 0, stderr
     assert run("--params", "0.969,0.9378,0.3883,0.3048,0.3532,0.1861", "-o", tmp_path / "p.stl")[0] == 0
     assert (tmp_path / "o.stl").read_bytes() == (tmp_path / "p.stl").read_bytes()
+    # a calibration, not a validation: the planter's length was chosen so that this design weighs the paper's
+    # 0.676 kg; the independent check of the mass is the analytic conical shell
+    # (test_planter_mesh_geometry.test_conventional_volume_matches_the_analytic_conical_shell)
     assert read_info(tmp_path / "o.json").mass_kg == pytest.approx(0.676, rel=0.01)
 
 

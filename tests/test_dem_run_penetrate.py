@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -90,6 +92,11 @@ def test_penetration_file_and_metrics(tiny_run):
     assert data.parameters["bed_key"] == h5md.open_run(bed).attrs["bed_key"]
     arrays, attrs = data.group("adhesion")
     assert set(arrays["contact"]) <= set(arrays["layer"]) and set(arrays["contact"]) <= set(arrays["cluster"])
+    # each recorded mass is the mass of the recorded bodies (the file's own body masses, not a copied figure)
+    last = data.frame(-1)
+    masses = json.loads(attrs["mass_g_json"]) if isinstance(attrs["mass_g_json"], str) else attrs["mass_g_json"]
+    for key in ("contact", "layer", "cluster"):
+        assert masses[key] == pytest.approx(1e3 * float(last["mass"][arrays[key]].sum()), rel=1e-12, abs=1e-15), key
     assert data.group("planter")[0]["triangles"].shape[1] == 3
     m, fd, _ = mx.compute(out)
     assert m.run_id == "bbd_3"
@@ -194,7 +201,11 @@ def _preset_experiment(tmp_path, preset):
     assert 0 < m.depth_at_peak_mm <= scene.penetration.depth_mm + 1e-6
     # no force before the tip is near the soil (particles stand at most a radius proud of the median surface)
     assert m.extra["force_before_contact_N"] <= 0.05 * m.peak_resistance_N
-    assert m.extra["bed_bulk_density_kg_m3"] > 500 and m.extra["bed_coordination_number"] > 1
+    # a packed granular bed: solid fraction between a loose adhesive packing (~0.2) and the densest packing of
+    # spheres (0.74); mean contacts per particle from 2 (adhesive chains can stand at Z ~ 2) to 12 (kissing number)
+    solid = m.extra["bed_bulk_density_kg_m3"] / scene.material(scene.particles.material).density
+    assert 0.2 <= solid <= 0.74, solid
+    assert 2.0 <= m.extra["bed_coordination_number"] <= 12.0
     return m
 
 

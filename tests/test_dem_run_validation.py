@@ -385,3 +385,16 @@ def test_v7_two_spheres_with_spin_self_convergence():
     assert vn2 / 0.2 == pytest.approx(0.5, abs=2e-3)
     # impulse bounded by Coulomb: |dv_t| <= mu (1 + e) v_n,rel / 2 per sphere (v_n,rel = 0.4 m/s)
     assert 0 < abs(vt2) <= 0.4 * 1.5 * 0.4 / 2 * 1.001
+
+
+@pytest.mark.parametrize("case", ["v1", "v14"])
+def test_halving_dt_fast_impacts(case):
+    """The dt/2 re-run of an elastic Hertz impact (V1, glass, 200 vs 400 steps per contact) and of the adhesive
+    JKR impact that sticks or rebounds (V14 at 8 m/s): halving the step moves the result by less than half the
+    case's tolerance."""
+    if case == "v1":
+        q = [impact(table(4.8e10, 0.2, 2800), 0.01, (0, 0, -10.0), "sphere", 40.34e-6 / n)["f_max"] for n in (200, 400)]
+        assert abs(q[1] / q[0] - 1) < 2.5e-3
+    else:
+        q = [head_on(soil_pairs(), 8.0, dt, int(6e-4 / dt))[0] for dt in (1e-7, 5e-8)]
+        assert abs(q[1] - q[0]) < 0.01

@@ -64,7 +64,7 @@ MUTATIONS = [
              r'^(def _blocked\(table: DesignTable, X: np\.ndarray\) -> tuple\[np\.ndarray, int\]:\n'
              r'    """[^"]*"""\n)',
              r"\1    return X, 0\n",
-             ("tests/test_doe_blocks.py",), requires=r"def _blocked\(",
+             ("tests/test_doe_blocks.py", "-k", "blocked_fit"), requires=r"def _blocked\(",
              why_na="no blocked designs in this tree (doe/anova.py has no _blocked)"),
 ]
 

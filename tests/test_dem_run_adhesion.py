@@ -182,14 +182,15 @@ def test_clump_stuck_to_a_withdrawn_plate_comes_along_and_is_counted():
 
 
 def test_clump_left_behind_by_a_plate_pulled_off_too_fast():
-    """At 1 m/s the clump's kinetic energy in the plate's frame, m v^2 / 2, is far above the work the two JKR
-    contacts can do before they break (about F_c |delta_c| each): it cannot follow, and nothing is adhered."""
+    """At 1 m/s the clump's kinetic energy in the plate's frame, m v^2 / 2, is several times the most work its two
+    JKR contacts can do before they break (each at most the pull-off force times the whole attraction range, from
+    the zero-load overlap 1.442 u to delta_c = -1.186 u): it cannot follow, and nothing is adhered."""
     v = 1.0
     eng, plate_z = _plate_and_clumps(([0.0, 0.01, 0.01], [[0, 0, v], [0, 0, v], [0, 0, 0]]), dt=2e-6)
     m = eng.bodies()["mass"][0]
     u, funit = jkr_units(R, E_SW, GAMMA_SW)
-    work_bound = 2 * 3 * funit * (1.186429 + 1.0) * u  # generous: peak force times the whole attraction range
-    assert 0.5 * m * v * v > 5 * work_bound
+    work_bound = 2 * 3 * funit * (1.442250 + 1.186429) * u
+    assert 0.5 * m * v * v > 3 * work_bound
     eng.run(int(0.012 / eng.cfg.dt))
     b = eng.bodies()
     assert eng.mesh_offset(0)[2] == pytest.approx(0.01, rel=1e-9)

@@ -4,8 +4,9 @@ by dem-run in LIGGGHTS's model, on the same bed.
 LIGGGHTS settles the 20,000-sphere ``pen20k`` bed once; both codes push the 100 mm cone from its surface to 70 mm
 at 0.1 m/s with Hertz-Mindlin, tangential history, no cohesion and LIGGGHTS's constant-directional-torque rolling
 friction (dem-run ``rolling = "relative"``). The resistance must agree within 10 % at the peak and in every 10 mm
-bin of depth. Slow (minutes of CPU per code); skipped where LIGGGHTS is not installed (``apt-get install -y
-liggghts``) or the cone mesh is missing.
+bin of depth (bins below 5 % of the peak: within 10 % of that 5 %). Slow (minutes of CPU per code); skipped
+where LIGGGHTS is not installed (``apt-get install -y liggghts``) or the cone mesh is missing. Set
+``DEM_PEER_WORK`` to a folder to keep the settled bed between runs.
 """
 
 from __future__ import annotations
@@ -64,5 +65,9 @@ def test_cone_penetration_agrees_with_liggghts(tmp_path_factory):
     assert dem["peak_N"] == pytest.approx(lig["peak_N"], rel=0.10), (dem["peak_N"], lig["peak_N"])
     b_lig = bins_10mm(curves["liggghts"][:, 0], curves["liggghts"][:, 1])
     b_dem = bins_10mm(curves["demrun"][:, 0], curves["demrun"][:, 1])
-    bad = {k: (b_dem[k], b_lig[k]) for k in b_lig if not abs(b_dem[k] - b_lig[k]) <= 0.10 * abs(b_lig[k])}
+    # 10 % of the bin's force; in the shallow bins below 5 % of the peak (a few grain contacts, 0.1-1 N) 10 % of
+    # what a bin at 5 % of the peak carries, so that grain-scale noise there is not read as a model difference
+    floor = 0.05 * lig["peak_N"]
+    bad = {k: (b_dem[k], b_lig[k]) for k in b_lig
+           if not abs(b_dem[k] - b_lig[k]) <= 0.10 * max(abs(b_lig[k]), floor)}
     assert not bad, f"bins off by more than 10 % (dem-run, LIGGGHTS): {bad}"

@@ -106,11 +106,14 @@ def test_a_dead_response_is_stated(built):
 
     build, _ = built
     report = (build / "report.md").read_text()
-    bbd = read_design(build / "bbd" / "results.csv")
     opt = read_optimum(build / "optimum.json")
     allow = any("--allow-constant" in (read_model(build / "bbd" / f"model_{t}.json").provenance.get("argv") or [])
                 for t in ("Y1", "Y2"))
-    assert unstated_dead_responses(bbd.responses, opt.dropped_from_D, report, allow) == []
+    for design in ("pb", "bbd"):
+        responses = read_design(build / design / "results.csv").responses
+        # a response constant in the screening only is not dropped from D (the BBD decides): check the statement
+        dropped = opt.dropped_from_D if design == "bbd" else {r: {} for r in responses}
+        assert unstated_dead_responses(responses, dropped, report, allow) == [], design
 
 
 def test_second_make_does_nothing(built):

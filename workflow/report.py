@@ -88,17 +88,23 @@ def _rel(ours: float, paper: float) -> str:
     return f"{100.0 * (ours - paper) / paper:+.1f} %" if paper else "n/a"
 
 
-def response_status_lines(models: dict, opt) -> list[str]:
-    """What the optimum can and cannot say: a response the same in every design run is stated "not resolved"
-    (with what ``optimize`` recorded about leaving it out of D), and fitting with ``doe fit --allow-constant`` is
-    stated whenever it was used, so that a D of 1 made of one response never passes for a result."""
+def response_status_lines(models: dict, opt, designs: dict | None = None) -> list[str]:
+    """What the study can and cannot say: a response the same in every run of a design (``designs``: name ->
+    responses by column; the Box–Behnken models' observations when not given) is stated "not resolved", with what
+    ``optimize`` recorded about leaving it out of D, and fitting with ``doe fit --allow-constant`` is stated
+    whenever it was used, so that a D of 1 made of one response never passes for a result."""
+    if designs is None:
+        designs = {"Box–Behnken": {resp: m.observed for resp, m in models.items()}}
     out = []
-    for resp, m in models.items():
-        observed = [float(v) for v in m.observed]
-        if observed and max(observed) == min(observed):
-            why = (opt.dropped_from_D.get(resp) or {}).get("note") or "it was left out of D"
-            out.append(f"**{RESPONSES.get(resp, resp)}: not resolved** — {observed[0]:g} in every one of the "
-                       f"{len(observed)} Box–Behnken runs; the optimum says nothing about it ({why}).")
+    for resp in dict.fromkeys(r for d in designs.values() for r in d):
+        flat = [(name, [float(v) for v in d[resp]]) for name, d in designs.items() if resp in d]
+        flat = [(name, y) for name, y in flat if y and max(y) == min(y)]
+        if not flat:
+            continue
+        runs = "; ".join(f"{y[0]:g} in every one of the {len(y)} {name} runs" for name, y in flat)
+        why = (opt.dropped_from_D.get(resp) or {}).get("note") or "it was left out of D"
+        out.append(f"**{RESPONSES.get(resp, resp)}: not resolved** — {runs}; the optimum says nothing about it "
+                   f"({why}).")
     for resp, info in opt.dropped_from_D.items():
         if resp not in models:
             out.append(f"**{RESPONSES.get(resp, resp)}: left out of D** — {info.get('note', info.get('reason'))}.")
@@ -227,7 +233,7 @@ def build_report(b: Path, preset: str, seed: int) -> str:
         rows.append([f"predicted {resp}", _f(v, 3),
                      _f(PAPER_OPTIMUM["Y1" if resp == "peak_resistance_N" else "Y2"], 2)])
     lines += _table(["", "ours", "paper"], rows)
-    lines += response_status_lines(models, opt)
+    lines += response_status_lines(models, opt, {"Plackett–Burman": pb.responses, "Box–Behnken": bbd.responses})
     if opt.on_boundary:
         lines += ["On the boundary of the design space: "
                   + ", ".join(f"{d.get('factor')} ({d.get('side')})" for d in opt.on_boundary)

@@ -32,6 +32,7 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -m "not slow" $(PYTEST_ARGS)
 
 test-slow: $(STAMP)
+	@command -v liggghts >/dev/null || echo "test-slow: LIGGGHTS is not installed, so the cone-penetration cross-check against it is skipped (install it with: apt-get install -y liggghts)"
 	$(BIN)/python -m pytest -m "slow and not slurm" $(PYTEST_ARGS)
 
 # The workflow under a one-node SLURM that the test starts and stops itself (tests/cluster/). Run as root, it first
@@ -42,6 +43,10 @@ test-cluster: $(STAMP)
 	  echo "test-cluster: installing slurm-wlm and munge with apt-get"; \
 	  DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends slurm-wlm munge; fi
 	$(BIN)/python -m pytest -m slurm -rA $(PYTEST_ARGS)
+
+# Deliberate faults in a copy of the source; each must make the tests that should see it fail.
+test-mutants: $(STAMP)
+	$(BIN)/python tests/mutants/run_mutants.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
@@ -54,4 +59,4 @@ clean:
 distclean: clean
 	rm -rf $(VENV) .numba_cache
 
-.PHONY: all venv test test-slow test-cluster lint clean distclean
+.PHONY: all venv test test-slow test-cluster test-mutants lint clean distclean

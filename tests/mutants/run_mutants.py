@@ -46,7 +46,7 @@ class Mutation:
 
 MUTATIONS = [
     Mutation("adhered sets emptied", "dem_run/penetrate.py",
-             r"^(\s*)(contact|layer) = np\.asarray\(eng\.bodies_touching_mesh\(0.*$",
+             r"^(\s*)(contact|layer) = self\._touching\(eng.*$",
              r"\1\2 = np.zeros(0, np.int64)",
              ("tests/test_dem_run_adhesion.py", "-k", "clump")),
     Mutation("resistance halved", "dem_run/metrics.py",
@@ -56,10 +56,11 @@ MUTATIONS = [
              r"return True, a, frep - 2\.0 \* k \* E \* a \* sq, frep, 1",
              "return True, a, frep + 2.0 * k * E * a * sq, frep, 1",
              ("tests/test_dem_run_jkr.py",)),
-    Mutation("hinge torque zeroed", "dem_run/penetrate.py",
-             r"\beng\.mesh_torque\(", "0.0 * eng.mesh_torque(",
-             ("tests/test_dem_run_hinge.py",), requires=r"hinge",
-             why_na="no hinged valves in this tree (dem_run/penetrate.py has no hinge)"),
+    Mutation("hinge torque zeroed", "dem_run/engine.py",
+             r"^(\s*)return self\.mesh_torque_arr\[k\] - np\.cross\(h, self\.mesh_force_arr\[k\]\)$",
+             r"\1return 0.0 * self.mesh_torque_arr[k]",
+             ("tests/test_dem_run_hinge.py", "-k", "hinge_torque"), requires=r"def mesh_hinge_torque",
+             why_na="no hinged meshes in this tree (dem_run/engine.py has no mesh_hinge_torque)"),
     Mutation("block term dropped from the ANOVA", "doe/anova.py",
              r'^(def _blocked\(table: DesignTable, X: np\.ndarray\) -> tuple\[np\.ndarray, int\]:\n'
              r'    """[^"]*"""\n)',

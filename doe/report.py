@@ -21,9 +21,13 @@ def fixed(v: float, digits: int) -> str:
     print either neighbour depending on the BLAS. The value is first cut to 12 significant digits, far below any
     printed digit and far above round-off, then rounded.
     """
-    from decimal import ROUND_HALF_UP, Decimal
+    from decimal import ROUND_HALF_UP, Context, Decimal
 
-    return str(Decimal(f"{float(v):.12g}").quantize(Decimal(1).scaleb(-digits), rounding=ROUND_HALF_UP))
+    v = float(v)
+    if not math.isfinite(v) or abs(v) >= 1e15:  # no tie to resolve, and beyond a fixed-point quantum's reach
+        return f"{v:.{digits}f}"
+    return str(Decimal(f"{v:.12g}").quantize(Decimal(1).scaleb(-digits), rounding=ROUND_HALF_UP,
+                                              context=Context(prec=40)))
 
 
 def _f(v, digits: int = 4) -> str:

@@ -239,12 +239,13 @@ def test_retry_unstable_records_the_halved_step(tiny_run, monkeypatch):
     seen = []
     real = pn._penetrate_once
 
-    def flaky(bed_path, planter_path, out, seed, offset_seed, run_id, threads, overrides, provenance, progress):
+    def flaky(bed_path, planter_path, out, seed, offset_seed, run_id, threads, overrides, provenance, progress,
+              *rest):
         seen.append(list(overrides))
         if len(seen) == 1:
             raise SimulationError("dem-run: unstable at step 7: an overlap reached 0.5 of the particle radius")
         return real(bed_path, planter_path, out, seed, offset_seed, run_id, threads, overrides, provenance,
-                    progress)
+                    progress, *rest)
 
     monkeypatch.setattr(pn, "_penetrate_once", flaky)
     out = d / "retried.h5"

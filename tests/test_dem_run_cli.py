@@ -176,3 +176,36 @@ def test_explicit_particle_list(tmp_path):
     (tmp_path / "bodies.csv").write_text("x_mm,y_mm,z_mm,template,radius_mm\n0,0,20,single,-5\n")
     code, _, err = dem("run", str(scene), "-o", str(out))
     assert code == 1 and "line 2: radius_mm = -5: radii must be > 0" in err
+
+
+def test_run_with_a_hinged_mesh(tmp_path):
+    """[[meshes]] hinge keys: the mesh turns about its hinge at the given angular speed (the recorded angle is the
+    integral of the profile), its torque is about the hinge, and a bad hinge is refused in one line."""
+    import math
+
+    import trimesh
+
+    trimesh.creation.box((40.0, 40.0, 4.0)).export(tmp_path / "plate.stl")
+    mesh = ('\n[[meshes]]\nfile = "plate.stl"\nposition_mm = [0.0, 0.0, 150.0]\n'
+            'motion_times_s = [0.0, 0.004, 0.004]\nmotion_velocity_m_s = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], '
+            '[0.0, 0.0, 0.0]]\nhinge_point_mm = [20.0, 0.0, 150.0]\nhinge_axis = [0.0, 2.0, 0.0]\n'
+            'angular_velocity_rad_s = [0.0, 0.0, 3.0]\n')
+    base = sc.preset_text("test").replace("count = 500", "count = 30").replace("duration_s = 0.05",
+                                                                              "duration_s = 0.01")
+    scene = tmp_path / "s.toml"
+    scene.write_text(base + mesh)
+    out = tmp_path / "r.h5"
+    code, _, err = dem("-q", "run", str(scene), "-o", str(out))
+    assert code == 0, err
+    data = h5md.open_run(out)
+    _, t, ang = data.observables["mesh_0_angle"]
+    expect = 3.0 * np.clip(np.asarray(t) - 0.004, 0.0, None)
+    np.testing.assert_allclose(np.asarray(ang).reshape(-1), expect, atol=1e-12)
+    assert "mesh_0_torque" in data.observables and math.isfinite(float(ang[-1]))
+    for bad, message in (("hinge_axis = [0.0, 2.0, 0.0]", "hinge_axis = [0.0, 0.0, 0.0]"),
+                         ("angular_velocity_rad_s = [0.0, 0.0, 3.0]", "angular_velocity_rad_s = [1.0, 2.0]")):
+        scene.write_text(base + mesh.replace(bad, message))
+        code, _, err = dem("-q", "run", str(scene), "-o", str(tmp_path / "bad.h5"))
+        assert code == 1 and len(err.strip().splitlines()) == 1, err
+        assert ("zero length" in err) if "axis" in bad else ("one value per motion_times_s knot" in err)
+        assert not (tmp_path / "bad.h5").exists()

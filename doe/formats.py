@@ -696,26 +696,20 @@ class ResponseModel:
 
     def prediction_interval(self, x_real, alpha: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
         """yhat ± t(1-alpha/2, df_resid)·sqrt(sigma2·(1 + x'(X'X)^-1 x)), x in coded units."""
-        xc = self.to_coded(x_real)
-        X = model_matrix(self.terms, self.names, xc)
-        yhat = X @ np.array([self.coef_coded[t] for t in self.terms])
-        lev = np.einsum("...i,ij,...j->...", X, self.xtx_inv, X)
-        if self.df_resid <= 0 or not math.isfinite(self.sigma2):
-            half = np.full_like(yhat, np.nan)
-        else:
-            half = stats.t.ppf(1 - alpha / 2, self.df_resid) * np.sqrt(self.sigma2 * (1.0 + lev))
-        return yhat - half, yhat + half
+        return self._interval(x_real, alpha, new_observation=True)
 
     def confidence_interval(self, x_real, alpha: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
         """Interval of the mean response: yhat ± t(1-alpha/2, df_resid)·sqrt(sigma2·x'(X'X)^-1 x), x coded."""
-        xc = self.to_coded(x_real)
-        X = model_matrix(self.terms, self.names, xc)
+        return self._interval(x_real, alpha, new_observation=False)
+
+    def _interval(self, x_real, alpha: float, new_observation: bool) -> tuple[np.ndarray, np.ndarray]:
+        X = model_matrix(self.terms, self.names, self.to_coded(x_real))
         yhat = X @ np.array([self.coef_coded[t] for t in self.terms])
         lev = np.einsum("...i,ij,...j->...", X, self.xtx_inv, X)
         if self.df_resid <= 0 or not math.isfinite(self.sigma2):
             half = np.full_like(yhat, np.nan)
         else:
-            half = stats.t.ppf(1 - alpha / 2, self.df_resid) * np.sqrt(self.sigma2 * lev)
+            half = stats.t.ppf(1 - alpha / 2, self.df_resid) * np.sqrt(self.sigma2 * (lev + float(new_observation)))
         return yhat - half, yhat + half
 
     def in_design_space(self, x_real, tol: float = 1e-9) -> np.ndarray:

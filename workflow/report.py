@@ -266,18 +266,24 @@ def _force_depth_figure(b: Path, cases: list[str]) -> tuple[str, str] | None:
     ax.set_ylabel("penetration resistance [N]")
     ax.set_title("penetration resistance of the compared planters (downward stroke; dots: peaks)", fontsize=10)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    out = b / "figures" / "force_depth_compared.png"
-    out.parent.mkdir(exist_ok=True)
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
+    out = _save_figure(plt, fig, b, "force_depth_compared.png")
     caption = "Penetration resistance against depth of the compared planters, overlaid (Fig. 11a)."
     if at_bottom:
         caption += (f" The peak of {', '.join(at_bottom)} is the value at the deepest point of the stroke "
                     f"({deepest:.0f} mm): the resistance was still rising there, so that peak measures the stroke "
                     f"depth as much as the planter.")
     return str(out.relative_to(b)), caption
+
+
+def _save_figure(plt, fig, b: Path, name: str) -> Path:
+    """Lay out, write atomically to ``b/figures/name`` and close a report figure."""
+    fig.tight_layout()
+    out = b / "figures" / name
+    out.parent.mkdir(exist_ok=True)
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    return out
 
 
 def _desirability_figure(b: Path, opt, models: list, eff: dict, design=None) -> tuple[str, str] | None:
@@ -323,12 +329,7 @@ def _desirability_figure(b: Path, opt, models: list, eff: dict, design=None) -> 
     held = ", ".join(f"{n} = {float(opt.factors[n]):.4g}" for n in names if n not in (fa, fb))
     ax.set_title(f"desirability over {fa}, {fb}" + (f" ({held})" if held else ""), fontsize=10)
     ax.legend(fontsize=8, loc="upper right")
-    fig.tight_layout()
-    out = b / "figures" / "desirability.png"
-    out.parent.mkdir(exist_ok=True)
-    with atomic_path(out) as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
+    out = _save_figure(plt, fig, b, "desirability.png")
     goals_txt = "; ".join(f"{RESPONSES.get(g.response, g.response)}: {g.kind} over [{g.low:.4g}, {g.high:.4g}]"
                           for g in goals)
     return (str(out.relative_to(b)), f"Overall desirability D over the two factors with the largest screening "

@@ -762,7 +762,7 @@ def profile_engine(eng, steps: int) -> dict:
               pl_part=np.empty((((nsph + ki.PAIR_BLOCK - 1) // ki.PAIR_BLOCK) * npl, 3)), qtmp=np.empty((nb, 4)),
               info=np.zeros(8), t=float(ns["clock"][0]),
               dt=dt, skin=float(fpar[ki.F_SKIN]), nmesh=int(ipar[ki.I_NMESH]), predict=False, midpoint=True,
-              h=dt, ke_ref=-1.0, w_in=0.0)
+              h=dt, ke_ref=-1.0, w_in=0.0, sleep_on=bool(ipar[ki.I_SLEEP]))
     # what run_steps derives once per call
     ns["inv_mass"], ns["inv_inertia"] = 1.0 / ns["mass"], 1.0 / ns["inertia"]
     ki.omega_into(ns["q"], ns["L"], ns["inv_inertia"], ns["omg"])

@@ -27,8 +27,9 @@ def _progress(label: str = ""):
         total = f"/{p.total_steps}" if p.total_steps else ""
         eta = f", ETA {p.eta_s:.0f} s" if p.eta_s is not None else ""
         tag = f"{p.phase} {label}" if label else p.phase
+        awake = f", {100 * p.awake_fraction:.0f} % awake" if p.awake_fraction is not None else ""
         line = (f"dem-run: [{tag}] step {p.step}{total}, t = {p.sim_time:.4f} s{eta}, "
-                f"{p.particles_per_s:.3g} particle-steps/s")
+                f"{p.particles_per_s:.3g} particle-steps/s{awake}")
         # a terminal gets one line rewritten in place; a log gets a line per report
         sys.stderr.write(f"\r{line}\x1b[K" if live else f"{line}\n")
         sys.stderr.flush()

@@ -196,6 +196,14 @@ class EngineConfig:
     arrays (``eng.x``, ``eng.v``, ...) are then in the internal order. None (default): ``Engine.SORT_INTERVAL``
     (1000) for systems of at least ``Engine.SORT_MIN_SPHERES`` spheres, 0 (caller's order throughout) below, where
     the whole state fits in the caches and re-ordering gains nothing (~30 % less CPU on a 20k bed).
+
+    Sleeping (``sleep``, off by default: then the step is the same, bit for bit): a body slower than ``sleep_speed``
+    [m/s] (its spin times its reach included) whose net force stays below ``wake_force_fraction`` of its weight for
+    ``sleep_time`` [s], and that no moving mesh can reach (its box grown by ``wake_distance`` [m]), falls asleep: it
+    is not integrated and its contacts with other sleeping bodies are not evaluated. It wakes when a mesh's reach
+    comes to it, when an awake body's surface at a contact moves faster than ``wake_speed`` [m/s], or when its net
+    force leaves the one it slept with by more than ``wake_force_fraction`` of its weight; decisions every
+    ``sleep_check_steps`` steps (docs/dem_engine.md, Sleeping).
     """
 
     dt: float
@@ -212,6 +220,13 @@ class EngineConfig:
     check_interval: int = 50
     energy_factor: float = 10.0
     sort_interval: int | None = None
+    sleep: bool = False
+    sleep_speed: float = 0.005
+    sleep_time: float = 0.01
+    wake_speed: float = 0.02
+    wake_force_fraction: float = 0.3
+    wake_distance: float = 0.0
+    sleep_check_steps: int = 10
 
     def validate(self):
         if not (self.dt > 0 and math.isfinite(self.dt)):
@@ -229,6 +244,13 @@ class EngineConfig:
             raise InputError("solver: watch_overlap must be > 0")
         if self.sort_interval is not None and int(self.sort_interval) < 0:
             raise InputError("solver: sort_interval must be >= 0 (0: never re-order)")
+        for name in ("sleep_speed", "wake_speed", "wake_force_fraction"):
+            if not getattr(self, name) > 0:
+                raise InputError(f"solver: {name} = {getattr(self, name)}; it must be > 0")
+        if not (self.sleep_time >= 0 and self.wake_distance >= 0):
+            raise InputError("solver: sleep_time and wake_distance must be >= 0")
+        if not 1 <= int(self.sleep_check_steps) <= 100000:
+            raise InputError(f"solver: sleep_check_steps = {self.sleep_check_steps}; use 1 to 100000")
 
 
 @dataclass(frozen=True)
@@ -394,7 +416,26 @@ class Engine:
         self._sphere_id = np.arange(ns, dtype=np.int64)
         self._inv_body = self._body_id.copy()
         self._inv_sphere = self._sphere_id.copy()
+        self._init_sleep()
         self.set_threads(cfg.threads)
+
+    def _init_sleep(self):
+        """Sleeping state (kernels/sleep.py): every body awake; the derived flags and the wall blocks' frozen plane
+        sums to be set up by the first call."""
+        from dem_run.kernels import integrate
+
+        nb, ns = self.n_bodies, self.n_spheres
+        self.sstate = np.full(nb, 2, np.int8)
+        self.quiet = np.zeros(nb, np.int64)
+        self.f_sleep = np.zeros((nb, 3))
+        # a body's reach: its farthest sphere surface from its centre of mass
+        self.b_reach = np.maximum.reduceat(np.linalg.norm(self.s_off, axis=1) + self.s_rad, self.body_first[:-1])
+        nblk = (ns + integrate.PAIR_BLOCK - 1) // integrate.PAIR_BLOCK
+        self.s_row = np.ones(ns, np.int8)
+        self.blk_on = np.ones(nblk + 1, np.int8)
+        self.pl_part = np.zeros((nblk * len(self.pl_p), 3))
+        self._sleep_sync = 2
+        self._wall_all = True
 
     # ------------------------------------------------------------------ setup helpers
     def _jkr_range(self, r_max):
@@ -582,6 +623,9 @@ class Engine:
                         self._last_sort = self.step
                     chunk = min(chunk, interval - self.step % interval)
                 status, steps_done, info = integrate.run_steps(*self._kernel_args(chunk))
+                if int(steps_done) > 0 or status == _OK:  # the call set up the sleep flags and the wall sums
+                    self._sleep_sync = 0
+                    self._wall_all = False
                 done += int(steps_done)
                 self.step += int(steps_done)
                 self.time = float(self._clock[0])
@@ -637,8 +681,11 @@ class Engine:
         sinv = np.empty(ns, np.int64)
         sinv[sperm] = np.arange(ns)
         for k in ("x", "q", "v", "L", "F", "T", "Mroll", "mass", "inertia", "body_template", "body_scale",
-                  "body_material", "_body_id"):
+                  "body_material", "_body_id", "sstate", "quiet", "f_sleep", "b_reach"):
             setattr(self, k, np.ascontiguousarray(getattr(self, k)[bperm]))
+        # the sleep flags follow the list; the wall blocks hold other spheres now: their sums are evaluated anew
+        self._sleep_sync = max(self._sleep_sync, 1)
+        self._wall_all = True
         for k in ("s_off", "s_rad", "s_mat", "s_x", "x_ref", "_sphere_id"):
             setattr(self, k, np.ascontiguousarray(getattr(self, k)[sperm]))
         self.body_first = new_first
@@ -759,6 +806,14 @@ class Engine:
         ipar[integrate.I_FVALID] = 1 if self._forces_valid else 0
         ipar[integrate.I_NMESH] = self.n_meshes
         ipar[integrate.I_ROLL] = ROLLING_MODELS[cfg.rolling]
+        fpar[integrate.F_SLEEP:integrate.F_SLEEP + 4] = (cfg.sleep_speed, cfg.sleep_time, cfg.wake_speed,
+                                                         cfg.wake_force_fraction)
+        fpar[integrate.F_WAKE_DIST] = cfg.wake_distance
+        ipar[integrate.I_SLEEP] = 1 if cfg.sleep else 0
+        ipar[integrate.I_SLEEP_EVERY] = int(cfg.sleep_check_steps)
+        ipar[integrate.I_STEP0] = self.step
+        ipar[integrate.I_SLEEP_SYNC] = self._sleep_sync
+        ipar[integrate.I_WALL_ALL] = 1 if self._wall_all else 0
         p = self.pairs
         gam = self._mat_gamma
         self._clock = np.array([self.time])
@@ -772,7 +827,8 @@ class Engine:
                 self.tri, self.tri_mesh, self.tri_nbr, self.vt_ptr, self.vt_tri, self.tri_vid, self.mesh_mat,
                 self.prof_ptr, self.prof_t, self.prof_v, self.mesh_off, self.mesh_vel, self.mesh_off_ref,
                 self.mc_ptr, self.mc_tri, self.mc_xi, self.mc_a, self.mc_flag, self.mc_out,
-                self.mesh_force_arr, self.mesh_torque_arr, self.prof_w, self.mesh_rot, self.tri0)
+                self.mesh_force_arr, self.mesh_torque_arr, self.prof_w, self.mesh_rot, self.tri0,
+                self.pl_part, self.sstate, self.quiet, self.f_sleep, self.b_reach, self.s_row, self.blk_on)
 
     # ------------------------------------------------------------------ queries
     @property
@@ -794,11 +850,47 @@ class Engine:
 
     def bodies(self) -> dict:
         """Body state in the caller's order: ``pos, quat, vel, omega`` (world), ``template, scale, material, mass,
-        inertia`` (copies)."""
+        inertia``, ``awake`` (bool; all True with sleeping off) (copies)."""
         o = self._inv_body
         return dict(pos=self.x[o], quat=self.q[o], vel=self.v[o], omega=self.omega(),
                     template=self.body_template[o], scale=self.body_scale[o], material=self.body_material[o],
-                    mass=self.mass[o], inertia=self.inertia[o])
+                    mass=self.mass[o], inertia=self.inertia[o], awake=self.awake())
+
+    def awake(self) -> np.ndarray:
+        """Which bodies are integrated (bool, caller's order): all of them with sleeping off."""
+        return self.sstate[self._inv_body] == 2
+
+    def awake_fraction(self) -> float:
+        """The fraction of the bodies that are awake (1.0 with sleeping off)."""
+        return float(np.count_nonzero(self.sstate == 2)) / self.n_bodies
+
+    def sleep_outside(self, lo, hi) -> int:
+        """Put to sleep now every body that lies wholly outside the box [lo, hi] (world, [m]), moves slower than the
+        sleep speed (spin times reach included) and whose net force at the last step is below wake_force_fraction
+        of its weight; returns how many fell asleep. A penetration's bed starts so, awake only near the planter's
+        path. InputError with sleeping off."""
+        cfg = self.cfg
+        if not cfg.sleep:
+            raise InputError("engine: sleeping is off; set EngineConfig.sleep (solver.sleep = true) to use it")
+        lo = np.asarray(lo, float).reshape(-1)
+        hi = np.asarray(hi, float).reshape(-1)
+        if lo.shape != (3,) or hi.shape != (3,) or not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            raise InputError("engine: sleep_outside needs two corners of three finite numbers each [m]")
+        r = self.b_reach[:, None]
+        outside = np.any((self.x + r < lo) | (self.x - r > hi), axis=1)
+        speed = np.linalg.norm(self.v, axis=1)
+        spin = np.linalg.norm(self._omega_internal(), axis=1) * self.b_reach
+        weight = self.mass * float(np.linalg.norm(cfg.gravity))
+        ok = (outside & (self.sstate == 2) & (speed < cfg.sleep_speed) & (spin < cfg.sleep_speed)
+              & (np.linalg.norm(self.F, axis=1) < cfg.wake_force_fraction * weight))
+        self.sstate[ok] = 0
+        self.quiet[ok] = 0
+        self.v[ok] = 0.0
+        self.L[ok] = 0.0
+        self.f_sleep[ok] = self.F[ok]
+        self._sleep_sync = 2
+        self._wall_all = True
+        return int(np.count_nonzero(ok))
 
     def spheres(self) -> dict:
         """Component spheres in the caller's order: ``pos`` (ns, 3) world centres, ``radius``, ``body`` (the
@@ -971,6 +1063,32 @@ class Engine:
     #: profile arrays whose length follows the motion given, not the system
     _PROFILE_KEYS = ("prof_ptr", "prof_t", "prof_v", "prof_w")
 
+    def _restore_sleep(self, d):
+        """The sleeping state of a :meth:`get_state` dict; a state without one (a bed, an older checkpoint) wakes
+        every body. Wall sums of another plane count are evaluated anew."""
+        if "sleep_state" not in d:
+            self.sstate[:] = 2
+            self.quiet[:] = 0
+            self.f_sleep[:] = 0.0
+            self._sleep_sync = 2
+            self._wall_all = True
+            return
+        for k, attr in (("sleep_state", "sstate"), ("sleep_quiet", "quiet"), ("sleep_force", "f_sleep")):
+            a = np.asarray(d[k])
+            cur = getattr(self, attr)
+            if a.shape != cur.shape:
+                raise InputError(f"engine state: {k} has shape {a.shape}, this system needs {cur.shape}")
+            setattr(self, attr, np.ascontiguousarray(a.astype(cur.dtype, copy=True)))
+        flags = np.asarray(d["sleep_flags"])
+        self._sleep_sync = int(flags[0])
+        self._wall_all = bool(flags[1])
+        part = np.asarray(d["wall_part"], float)
+        if part.shape == self.pl_part.shape:
+            self.pl_part = np.ascontiguousarray(part.copy())
+        else:
+            self.pl_part = np.zeros_like(self.pl_part)
+            self._wall_all = True
+
     def get_state(self) -> dict:
         """Everything needed to resume bit-identically: body state, contact history, walls, meshes, clock."""
         d = {k: np.array(getattr(self, k), copy=True) for k in self._STATE_KEYS}
@@ -979,6 +1097,9 @@ class Engine:
         d["flags"] = np.array([int(self._need_build), int(self._forces_valid)], np.int64)
         d["body_id"] = self._body_id.copy()  # internal order of the arrays above (see sort_interval)
         d["last_sort"] = np.array([self._last_sort], np.int64)
+        d.update(sleep_state=self.sstate.copy(), sleep_quiet=self.quiet.copy(), sleep_force=self.f_sleep.copy(),
+                 wall_part=self.pl_part.copy(),
+                 sleep_flags=np.array([self._sleep_sync, int(self._wall_all)], np.int64))
         return d
 
     def set_state(self, d: dict) -> None:
@@ -1007,6 +1128,7 @@ class Engine:
                                                                   "mc_ptr", "mc_tri", "mc_xi", "mc_a", "mc_flag",
                                                                   "x_ref", "mesh_off_ref")})
             self._turn_meshes()
+            self._restore_sleep(d)
             self.time = float(d["clock"][0])
             self.step = int(d["clock"][1])
             self._need_build = bool(d["flags"][0])

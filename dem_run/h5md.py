@@ -6,6 +6,7 @@ Layout (all float data in SI units, ``unit`` attributes on every time series)::
     /particles/soil            the clumps (bodies)
         box                    dimension = 3, boundary = none x 3; edges [m]
         position, velocity, orientation, angular_velocity   {step, time, value[T, N, 3|4]}  (float32 frames)
+        awake                  {step, time, value[T, N]} int8, 1 awake / 0 asleep (runs with sleeping bodies only)
         id, species, radius, mass                           time-independent (N,) datasets
     /particles/spheres         the component spheres (what ParaView shows)
         box, position {step, time, value[T, Ns, 3]}; radius, body (clump id), species
@@ -125,9 +126,10 @@ class RunFile:
     # --- creation ---------------------------------------------------------------------------------------
     @classmethod
     def create(cls, path, *, schema: str, scene_dict: dict, parameters: dict, provenance: dict,
-               static: dict, box_lo, box_hi, observables: list[Observable]) -> RunFile:
+               static: dict, box_lo, box_hi, observables: list[Observable], awake_frames: bool = False) -> RunFile:
         """Create the layout. ``static``: body ``species`` (template), ``radius`` (component radius), ``mass``,
-        ``material``; sphere ``sphere_radius``, ``sphere_body``."""
+        ``material``; sphere ``sphere_radius``, ``sphere_body``. ``awake_frames``: every frame also records which
+        bodies are awake (``particles/soil/awake``, int8, 1 awake, 0 asleep; runs with sleeping bodies)."""
         self = cls(path, "w")
         f = self.h5
         f.attrs["schema"] = schema
@@ -153,6 +155,8 @@ class RunFile:
         _series(soil, "velocity", (nb, 3), np.float32, UNITS["velocity"])
         _series(soil, "orientation", (nb, 4), np.float32, "1")
         _series(soil, "angular_velocity", (nb, 3), np.float32, UNITS["angular_velocity"])
+        if awake_frames:
+            _series(soil, "awake", (nb,), np.int8, "1")
         soil.create_dataset("id", data=np.arange(nb, dtype=np.int64))
         soil.create_dataset("species", data=np.asarray(static["species"], np.int32))
         soil["species"].attrs["names"] = np.array([b"single", b"double", b"triple"])
@@ -183,6 +187,8 @@ class RunFile:
         for name, key in (("position", "pos"), ("velocity", "vel"), ("orientation", "quat"),
                           ("angular_velocity", "omega")):
             _append(soil[name], [step], [time], bodies[key][None].astype(np.float32))
+        if "awake" in soil:
+            _append(soil["awake"], [step], [time], np.asarray(bodies["awake"], np.int8)[None])
         _append(self.h5["particles/spheres/position"], [step], [time], spheres["pos"][None].astype(np.float32))
 
     def sample(self, name: str, step: int, time: float, value) -> None:
@@ -392,7 +398,8 @@ def write_view(h5_path: str | os.PathLike) -> Path:
     """Write ``<stem>.view.h5`` beside a finished run or bed file: what ParaView shows, frame by frame.
 
     Per frame ``/frames/<k>/``: ``position`` (a virtual dataset into the run file: no copy), ``velocity`` and
-    ``speed`` of every sphere (from its clump's velocity and spin), and for every moving mesh (the planter)
+    ``speed`` of every sphere (from its clump's velocity and spin), ``awake`` (1/0, runs with sleeping bodies),
+    and for every moving mesh (the planter)
     ``<name>/position``, its vertices in metres where the run had moved it then, with its ``velocity`` and
     ``speed`` (the rate of its recorded offset), so that one colour scale serves spheres and planter;
     ``/time``, and per mesh ``/<name>/triangles``. Written atomically.
@@ -425,6 +432,8 @@ def write_view(h5_path: str | os.PathLike) -> Path:
                 fr.create_dataset("velocity", data=vel.astype(np.float32), **COMPRESSION).attrs["unit"] = "m s-1"
                 fr.create_dataset("speed", data=np.linalg.norm(vel, axis=1).astype(np.float32),
                                   **COMPRESSION).attrs["unit"] = "m s-1"
+                if "awake" in soil:
+                    fr.create_dataset("awake", data=soil["awake/value"][k][body].astype(np.int32), **COMPRESSION)
                 for name, verts, _, series in surfaces:
                     shift, move = np.zeros(3), np.zeros(3)
                     if series is not None:
@@ -444,7 +453,7 @@ def write_xdmf(xmf_path: str | os.PathLike, h5_name: str, times=None, n_spheres:
 
     ParaView's default XDMF reader (Xdmf3ReaderS/T) opens the ``.xmf`` as it is: two time series in one
     multiblock, ``spheres`` (a vertex per sphere; ``radius`` [m], ``body`` (clump id), ``species``, ``velocity``
-    [m/s], ``speed`` [m/s]) and each mesh the run moved (``planter``: a triangle surface in metres, where it
+    [m/s], ``speed`` [m/s], and ``awake`` (1/0) in a run with sleeping bodies) and each mesh the run moved (``planter``: a triangle surface in metres, where it
     was at each frame, with its own ``velocity`` and ``speed``). Every array is read directly (Xdmf3 cannot
     read HyperSlab items): the frame positions are virtual datasets of the run file, so nothing is copied.
     ``h5_name`` is the run file's name in the sidecar's folder; ``times`` and ``n_spheres`` are read from that
@@ -457,6 +466,7 @@ def write_xdmf(xmf_path: str | os.PathLike, h5_name: str, times=None, n_spheres:
         times = f["particles/spheres/position/time"][()]
         n = int(f["particles/spheres/radius"].shape[0])
         surfaces = [(name, len(verts), len(tris)) for name, verts, tris, _ in _moving_surfaces(f)]
+        sleeping = "awake" in f["particles/soil"]
     src, vsrc = f"{h5_name}:/particles/spheres", f"{view.name}:"
 
     def item(dims: str, path: str, number: str = "Float", precision: int = 4) -> str:
@@ -480,6 +490,7 @@ def write_xdmf(xmf_path: str | os.PathLike, h5_name: str, times=None, n_spheres:
                   attribute("species", "Scalar", str(n), f"{src}/species", "Int", 4),
                   attribute("velocity", "Vector", f"{n} 3", f"{vsrc}/frames/{k}/velocity"),
                   attribute("speed", "Scalar", str(n), f"{vsrc}/frames/{k}/speed"),
+                  *([attribute("awake", "Scalar", str(n), f"{vsrc}/frames/{k}/awake", "Int", 4)] if sleeping else []),
                   "      </Grid>"]
     lines += ["    </Grid>"]
     for name, nv, nt in surfaces:

@@ -7,6 +7,7 @@
 * Adhered mass: the three definitions of docs/physics.md §15, found at the end of the run (``/adhesion``), × 2
   for a half model; ``contact`` is the response.
 * Energy: work done by the planter on the soil, Σ −F·Δx over the samples of the whole stroke.
+* Sleeping: ``awake_fraction_mean`` is the time mean of the share of the bodies integrated (1.0 without sleeping).
 * Cost: ``wall_time_s`` is the whole stroke; ``compute_time_s`` and the rates leave out the first chunk, which
   carries the numba compile or cache load (seconds to minutes) rather than simulation.
 * Checks: the force while the tip is above the (median) bed surface should be zero within noise (particles stand
@@ -139,6 +140,7 @@ def compute(path) -> tuple[Metrics, ForceDepth, h5md.RunData]:
         contact_model=scene["solver"]["contact"],
         friction_limit=scene["solver"]["friction_limit"],
         coarse_grain=scene["particles"]["coarse_grain"],
+        awake_fraction_mean=awake_fraction_mean(data),
     )
     valves = valve_summary(data, k)
     if valves is not None:
@@ -146,6 +148,14 @@ def compute(path) -> tuple[Metrics, ForceDepth, h5md.RunData]:
     run_id = p.get("run_id")
     m = Metrics(peak, depth_at_peak, adhered, None if run_id in (None, "") else str(run_id), extra=extra)
     return m, fd, data
+
+
+def awake_fraction_mean(data: h5md.RunData) -> float:
+    """The time mean of the awake fraction over the force samples (1.0 for a run without sleeping bodies)."""
+    if "awake_fraction" not in data.observables:
+        return 1.0
+    v = np.asarray(data.observables["awake_fraction"][2], float)
+    return float(v.mean()) if len(v) else 1.0
 
 
 def valve_summary(data: h5md.RunData, symmetry: float = 1.0) -> dict | None:

@@ -349,7 +349,8 @@ def _build(bed_path, planter_path, seed: int, offset_seed: bool, threads, run_id
             setup.meshes.append((vv + place, vt, mat, np.asarray(st["times"]), np.asarray(st["velocities"], float),
                                  f"valve_{name}", hinge))
     bodies = {k[len("body/"):]: v for k, v in arrays.items() if k.startswith("body/")}
-    eng = rn.make_engine(setup, bodies, threads)
+    setup.sleep = scene.solver.sleep
+    eng = rn.make_engine(setup, bodies, threads, sleep=setup.sleep)
     state = {k[len("state/"):]: v for k, v in arrays.items() if k.startswith("state/")}
     own = eng.get_state()
     for k in MESH_KEYS:
@@ -362,6 +363,10 @@ def _build(bed_path, planter_path, seed: int, offset_seed: bool, threads, run_id
         log.warning("could not carry the bed's contact history over (%s); starting from its bodies only", exc)
     plate = setup.plane_names.index(bd.PLATE)
     eng.set_plane(plate, (0.0, 0.0, park), (0.0, 0.0, -1.0), (0.0, 0.0, 0.0))
+    asleep = 0
+    if setup.sleep:
+        lo, hi = path_box(setup.meshes, depth + spec.start_gap_mm * 1e-3, eng.cfg.wake_distance + eng.skin)
+        asleep = eng.sleep_outside(lo, hi)
     n_steps = int(math.ceil(st["t_end"] / setup.rayleigh.dt_s))
     layer = spec.layer_mm * 1e-3 if spec.layer_mm >= 0 else scene.particles.mean_diameter_m
     proto = PenetrationProtocol(n_steps, layer, n_parts=len(setup.meshes))
@@ -370,7 +375,7 @@ def _build(bed_path, planter_path, seed: int, offset_seed: bool, threads, run_id
                                replicate="offset" if offset_seed else "none",
                                symmetry_factor=2.0 if scene.bin.half_model else 1.0,
                                bed_summary=summary, layer_m=layer, bed_key=bed_data.attrs.get("bed_key"),
-                               bed_seed=bed_data.provenance.get("seed"),
+                               bed_seed=bed_data.provenance.get("seed"), asleep_at_start=int(asleep),
                                **({} if block is None else {"block": block}))
     if valve_parts is not None:
         vf = valve_parts[0]
@@ -381,6 +386,16 @@ def _build(bed_path, planter_path, seed: int, offset_seed: bool, threads, run_id
                             "hinges": {m[5]: {"point_m": list(map(float, m[6].point)), "axis": list(m[6].axis)}
                                        for m in setup.meshes}}
     return setup, eng, proto, params, verts, tris, place
+
+
+def path_box(meshes, travel: float, grow: float) -> tuple[np.ndarray, np.ndarray]:
+    """The box the planter's parts sweep on the way down: their bounding box where they start, extended down by
+    ``travel`` (the tip's way to the full depth), grown by ``grow`` on every side [m]. The bed outside it starts
+    the stroke asleep."""
+    pts = np.concatenate([m[0] for m in meshes])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    lo[2] -= travel
+    return lo - grow, hi + grow
 
 
 def penetrate(bed_path: str, planter_path: str, out: str, *, seed: int = 0, offset_seed: bool | None = None,

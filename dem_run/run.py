@@ -58,6 +58,7 @@ class Setup:
     box_hi: np.ndarray
     meshes: list = field(default_factory=list)  # [(vertices, triangles, material, times, vels, name[, hinge])]
     solid_volume: np.ndarray | None = None  # per clump [m^3], where known
+    sleep: bool = False  # the engine runs with sleeping bodies: the awake fraction is sampled and framed
 
     @property
     def plane_names(self) -> list[str]:
@@ -230,8 +231,19 @@ def insert_particles(scene: sc.Scene, parts: dict, rng: np.random.Generator, z0:
     return pos, float(np.max(placed_c[:, 2] + placed_r))
 
 
-def make_engine(setup: Setup, bodies: dict, threads: int | None = None):
-    """An :class:`dem_run.engine.Engine` for ``setup`` with ``bodies`` (pos, quat, vel, omega, template, scale)."""
+def sleep_config(scene: sc.Scene) -> dict:
+    """The engine's sleeping settings from ``[solver]`` (SI units)."""
+    s = scene.solver
+    dist = s.wake_distance_mm * 1e-3 if s.wake_distance_mm >= 0 else scene.particles.mean_diameter_m
+    return dict(sleep=s.sleep, sleep_speed=s.sleep_speed_m_s, sleep_time=s.sleep_time_s, wake_speed=s.wake_speed_m_s,
+                wake_force_fraction=s.wake_force_fraction, wake_distance=dist, sleep_check_steps=s.sleep_check_steps)
+
+
+def make_engine(setup: Setup, bodies: dict, threads: int | None = None, sleep: bool = False):
+    """An :class:`dem_run.engine.Engine` for ``setup`` with ``bodies`` (pos, quat, vel, omega, template, scale).
+
+    ``sleep``: take the sleeping settings of ``[solver]`` (a penetration, ``dem-run run``); a bed is prepared with
+    every body awake."""
     from dem_run import clumps
     from dem_run.engine import Engine, EngineConfig, PairTable
 
@@ -245,7 +257,8 @@ def make_engine(setup: Setup, bodies: dict, threads: int | None = None):
                        skin=s.solver.skin * s.particles.radius_range_m[0],
                        threads=threads if threads else (s.solver.threads or None),
                        watch_overlap=s.solver.watch_overlap,
-                       sort_interval=None if s.solver.sort_interval < 0 else s.solver.sort_interval)
+                       sort_interval=None if s.solver.sort_interval < 0 else s.solver.sort_interval,
+                       **sleep_config(s) if sleep else {})
     nb = len(bodies["pos"])
     soil = pa.index(s.particles.material)
     return Engine(cfg, pairs, body_pos=bodies["pos"], body_quat=bodies["quat"], body_vel=bodies.get("vel"),
@@ -285,6 +298,8 @@ class Protocol:
 
     def observables(self, setup: Setup) -> list[h5md.Observable]:
         obs = [h5md.Observable("kinetic_energy", (), "J")]
+        if setup.sleep:
+            obs.append(h5md.Observable("awake_fraction", (), "1"))
         obs += [h5md.Observable(f"{name}_force", (3,), "N") for name in setup.plane_names]
         for m in setup.meshes:
             obs += [h5md.Observable(f"{m[5]}_force", (3,), "N"), h5md.Observable(f"{m[5]}_torque", (3,), "N m"),
@@ -295,6 +310,8 @@ class Protocol:
 
     def sample(self, eng, setup: Setup) -> dict:
         out = {"kinetic_energy": eng.kinetic_energy()}
+        if setup.sleep:
+            out["awake_fraction"] = eng.awake_fraction()
         for k, name in enumerate(setup.plane_names):
             out[f"{name}_force"] = eng.wall_force(k)
         for k, m in enumerate(setup.meshes):
@@ -340,6 +357,7 @@ class Progress:
     eta_s: float | None
     particles_per_s: float
     phase: str
+    awake_fraction: float | None = None  # with sleeping bodies: the share of the bodies integrated now
 
 
 @dataclass
@@ -400,7 +418,8 @@ def drive(eng, protocol: Protocol, setup: Setup, rf: h5md.RunFile, *, progress: 
             rate = done / (now - t0) if now > t0 else 0.0
             eta = (protocol.total_steps - eng.step) / rate if protocol.total_steps and rate > 0 else None
             progress(Progress(eng.step, protocol.total_steps, eng.time, wall_before + now - t0, eta,
-                              rate * eng.n_bodies, protocol.state.get("phase", protocol.kind)))
+                              rate * eng.n_bodies, protocol.state.get("phase", protocol.kind),
+                              eng.awake_fraction() if setup.sleep else None))
         if _TERMINATE_REQUESTED.is_set():
             raise Terminated()
     # the last state is always a frame
@@ -448,7 +467,8 @@ def execute(out: str | os.PathLike, *, schema: str, setup: Setup, eng, protocol:
     else:
         rf = h5md.RunFile.create(work, schema=schema, scene_dict=setup.scene.to_dict(), parameters=parameters,
                                  provenance=provenance, static=static_arrays(eng), box_lo=setup.box_lo,
-                                 box_hi=setup.box_hi, observables=protocol.observables(setup))
+                                 box_hi=setup.box_hi, observables=protocol.observables(setup),
+                                 awake_frames=setup.sleep)
         rf.set_attrs("/", driver_kind=protocol.kind)
         if write_extra is not None:
             write_extra(rf)
@@ -457,12 +477,17 @@ def execute(out: str | os.PathLike, *, schema: str, setup: Setup, eng, protocol:
         with _term_as_interrupt():
             wall, summary = drive(eng, protocol, setup, rf, progress=progress, wall_before=wall_before)
         steps = eng.step
+        if setup.sleep:  # the time mean over the samples (those before a resume included)
+            rf.flush()
+            awake = rf.h5["observables/awake_fraction/value"][()]
+            summary["awake_fraction_mean"] = float(np.mean(awake)) if len(awake) else 1.0
         res = RunResult(out, steps, eng.time, wall, eng.n_bodies, eng.n_spheres, summary)
         rf.set_attrs("/", steps=int(steps), sim_time_s=float(eng.time), wall_time_s=float(wall),
                      n_bodies=int(eng.n_bodies), n_spheres=int(eng.n_spheres),
                      particle_steps_per_s=float(res.particle_steps_per_s), summary_json=json.dumps(summary),
                      steady_steps_per_s=float(summary.get("steady_steps_per_s", float("nan"))),
-                     first_chunk_s=float(summary.get("first_chunk_s", float("nan"))))
+                     first_chunk_s=float(summary.get("first_chunk_s", float("nan"))),
+                     **({"awake_fraction_mean": summary["awake_fraction_mean"]} if setup.sleep else {}))
         times = rf.h5["particles/spheres/position/time"][()]
         rf.close()
         rf.drop_checkpoint()  # a finished file is not resumable; its final state is its last frame
@@ -629,8 +654,9 @@ def build_run(scene: sc.Scene, seed: int, threads: int | None = None):
     if setup.meshes:
         top = max(float(m[0][:, 2].max()) for m in setup.meshes)
         setup.box_hi[2] = max(setup.box_hi[2], top)
+    setup.sleep = scene.solver.sleep
     eng = make_engine(setup, dict(pos=pos, quat=parts["quat"], template=parts["template"], scale=parts["scale"]),
-                      threads)
+                      threads, sleep=setup.sleep)
     n_steps = int(math.ceil(scene.solver.duration_s / setup.rayleigh.dt_s))
     return setup, eng, FixedDuration(n_steps)
 

@@ -144,6 +144,18 @@ class SolverSpec:
     sort_interval: int = _opt(-1, lo=-1, doc="Morton re-ordering every N steps (0 never, -1 the engine's choice)")
     watch_overlap: float = _opt(0.5, lo=0, lo_open=True, hi=1, doc="stop if an overlap exceeds this × r")
     duration_s: float = _opt(0.1, lo=0, lo_open=True, doc="simulated time of 'dem-run run' [s]")
+    sleep: bool = _opt(False, doc="bodies at rest fall asleep: not integrated, their contacts with other sleepers left "
+                                  "out (docs/dem_engine.md, Sleeping); false: every body every step")
+    sleep_speed_m_s: float = _opt(0.005, lo=0, lo_open=True,
+                                  doc="a body slower than this (its spin times its reach included) may fall asleep [m/s]")
+    sleep_time_s: float = _opt(0.01, lo=0, doc="... once it stayed that slow, with a small net force, this long [s]")
+    wake_speed_m_s: float = _opt(0.02, lo=0, lo_open=True,
+                                 doc="a sleeper wakes when an awake body's surface touches it faster than this [m/s]")
+    wake_force_fraction: float = _opt(0.3, lo=0, lo_open=True,
+                                      doc="net force below this x m g to fall asleep; a change above it wakes")
+    wake_distance_mm: float = _opt(-1.0, doc="bodies this close to a moving mesh's reach stay awake [mm]; < 0 means "
+                                             "one mean particle diameter")
+    sleep_check_steps: int = _opt(10, lo=1, hi=100000, doc="steps between sleep decisions")
 
 
 @dataclass(frozen=True)

@@ -226,12 +226,13 @@ def test_fused_euler_update_equals_its_pieces():
     b = {k: v.copy() for k, v in state.items()}
     s_a, s_b = np.empty((ns, 3)), np.empty((ns, 3))
     w_a, w_b = np.empty((nb, 3)), np.empty((nb, 3))
-    ki.kick(a["x"], a["q"], a["v"], a["L"], F, T, Mroll, inv_mass, inv_inertia, dt)
-    ki.drift(a["x"], a["q"], a["v"], a["L"], inv_inertia, dt, True, np.empty((nb, 4)))
+    awake = np.full(nb, 2, np.int8)
+    ki.kick(a["x"], a["q"], a["v"], a["L"], F, T, Mroll, inv_mass, inv_inertia, dt, awake, False)
+    ki.drift(a["x"], a["q"], a["v"], a["L"], inv_inertia, dt, True, np.empty((nb, 4)), awake, False)
     ki.sphere_positions(a["x"], a["q"], s_body, s_off, s_a)
     ki.omega_into(a["q"], a["L"], inv_inertia, w_a)
     ki.advance_euler(b["x"], b["q"], b["v"], b["L"], F, T, Mroll, inv_mass, inv_inertia, dt, np.empty((nb, 4)),
-                     first, s_off, s_b, w_b)
+                     first, s_off, s_b, w_b, awake, False)
     for k in state:
         assert np.array_equal(a[k], b[k]), k
     assert np.array_equal(s_a, s_b) and np.array_equal(w_a, w_b)

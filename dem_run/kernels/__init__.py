@@ -1,12 +1,13 @@
 """numba kernels of the DEM engine: only ``@njit(cache=True)`` functions over arrays and scalars.
 
 ``contact``: pair force laws (Hertz–Mindlin, EDEM JKR, hysteretic JKR), ``neighbors``: cell list + Verlet skin,
-``mesh``: sphere–triangle closest points and the contact rule, ``integrate``: the step loop ``run_steps``.
+``mesh``: sphere–triangle closest points and the contact rule, ``sleep``: which bodies sleep and which contacts the
+step leaves out, ``integrate``: the step loop ``run_steps``.
 
 numba's on-disk cache is keyed by the source of the one file a function is defined in, so an edit to
 ``contact.py`` would leave ``integrate.run_steps`` (which compiles ``contact_force`` into itself) loading stale
 machine code. Where a cache directory is configured (``NUMBA_CACHE_DIR``, as the Makefile and CI do), the kernels
-therefore cache into a subdirectory named after a digest of all four kernel sources: any edit starts a fresh
+therefore cache into a subdirectory named after a digest of all five kernel sources: any edit starts a fresh
 cache, and equal sources share one. The setting is restored once the kernels are compiled-or-loaded-lazily
 (numba fixes a function's cache location when it is decorated), so other packages' caches are unaffected.
 
@@ -28,7 +29,7 @@ The preference is set when ``dem_run`` is imported (``dem_run.prefer_non_tbb_thr
 import hashlib
 import os
 
-_KERNEL_FILES = ("contact.py", "mesh.py", "neighbors.py", "integrate.py")
+_KERNEL_FILES = ("contact.py", "mesh.py", "neighbors.py", "sleep.py", "integrate.py")
 
 
 def sources_digest() -> str:
@@ -48,7 +49,7 @@ def _import_with_versioned_cache():
     if base:
         config.CACHE_DIR = os.path.join(base, f"dem_kernels_{sources_digest()}")
     try:
-        from dem_run.kernels import contact, integrate, mesh, neighbors  # noqa: F401
+        from dem_run.kernels import contact, integrate, mesh, neighbors, sleep  # noqa: F401
     finally:
         config.CACHE_DIR = base
 

@@ -32,6 +32,7 @@ import numpy as np
 from numba import njit, prange
 
 from dem_run.kernels import neighbors
+from dem_run.kernels.sleep import mesh_boxes, sleep_decide, sleep_rows, sleep_watch, wake_by_force
 from dem_run.kernels.contact import (
     MT_BETA,
     MT_E,
@@ -47,10 +48,18 @@ from dem_run.kernels.contact import (
 )
 from dem_run.kernels.mesh import contact_kept, sphere_on_triangle
 
-N_FPAR = 16
+N_FPAR = 24
 F_DT, F_GX, F_SKIN, F_MARGIN, F_LO, F_HI, F_WATCH, F_EFAC, F_TIME = 0, 1, 4, 5, 6, 9, 12, 13, 14
-N_IPAR = 12
+# sleeping (kernels/sleep.py): sleep speed [m/s], sleep time [s], wake speed [m/s], wake force fraction, and the
+# distance [m] around a mesh's reach inside which bodies stay awake
+F_SLEEP, F_WAKE_DIST = 16, 20
+N_IPAR = 16
 I_CONTACT, I_FLIMIT, I_INTEG, I_NSTEPS, I_CHECK, I_BUILD, I_FVALID, I_NMESH, I_ROLL = 0, 1, 2, 3, 4, 5, 6, 7, 8
+# I_SLEEP: 1 with sleeping on; I_SLEEP_EVERY: steps between sleep decisions (of the global step count, which starts
+# this call at I_STEP0); I_SLEEP_SYNC: at the start of the call, 1 re-derives the row and block flags (the list or
+# the order changed), 2 the watch as well (the states changed); I_WALL_ALL: 1 evaluates every wall block at the
+# first force pass (the frozen per-block plane sums are not valid: new order, new engine)
+I_SLEEP, I_SLEEP_EVERY, I_STEP0, I_SLEEP_SYNC, I_WALL_ALL = 9, 10, 11, 12, 13
 
 OK, NAN, OVERLAP, ESCAPE, ENERGY, OVERFLOW_PAIRS, OVERFLOW_MESH = 0, 1, 2, 3, 4, 5, 6
 
@@ -370,8 +379,14 @@ def compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
                    nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
                    pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_part, pl_force,
                    tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat, mesh_off, mesh_vel, mesh_rot,
-                   mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque):
-    """All contact forces for the current positions; fills F, T (about each COM), Mroll and the wall totals."""
+                   mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque, sstate, s_row, blk_on):
+    """All contact forces for the current positions; fills F, T (about each COM), Mroll and the wall totals.
+
+    With sleeping on (ipar[I_SLEEP]) it leaves out the wall blocks whose bodies all sleep (``blk_on``; their plane
+    sums in pl_part stay as they were), the list rows without a contact to evaluate (``s_row``), the pairs of two
+    ASLEEP bodies and the gather of ASLEEP bodies (kernels/sleep.py)."""
+    sleep_on = ipar[I_SLEEP] != 0
+    skip_walls = sleep_on and ipar[I_WALL_ALL] == 0
     dt = fpar[F_DT]
     margin = fpar[F_MARGIN]
     model = ipar[I_CONTACT]
@@ -385,6 +400,8 @@ def compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
     # nblk_w * npl rows, not ns * npl)
     nblk_w = (ns + PAIR_BLOCK - 1) // PAIR_BLOCK
     for wb in prange(nblk_w):
+        if skip_walls and blk_on[wb] == 0:
+            continue
         for pp in range(npl):
             for c in range(3):
                 pl_part[wb * npl + pp, c] = 0.0
@@ -527,13 +544,18 @@ def compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
         for i_s in range(lo, hi):
             # unsigned indices: numba adds no negative-index wrap-around to their array accesses (~20 per contact)
             i = np.uint64(i_s)
+            if sleep_on and s_row[i] == 0:
+                continue
             bi = np.uint64(s_body[i])
             ri = s_rad[i]
             mi = np.uint64(s_mat[i])
+            act_i = (not sleep_on) or sstate[bi] != 0
             for k_s in range(nbr_ptr[i], nbr_ptr[i_s + 1]):
                 k = np.uint64(k_s)
                 j_s = nbr_j[k]
                 j = np.uint64(j_s)
+                if not act_i and sstate[np.uint64(s_body[j])] == 0:
+                    continue  # two ASLEEP bodies: left out, history kept
                 d0 = s_x[i, 0] - s_x[j, 0]
                 d1 = s_x[i, 1] - s_x[j, 1]
                 d2 = s_x[i, 2] - s_x[j, 2]
@@ -620,6 +642,8 @@ def compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
     g0, g1, g2 = fpar[F_GX], fpar[F_GX + 1], fpar[F_GX + 2]
     for b_s in prange(nb):
         b = np.uint64(b_s)
+        if sleep_on and sstate[b] == 0:
+            continue  # an ASLEEP body's force is not needed (its rows were not all evaluated)
         f0 = mass[b] * g0
         f1 = mass[b] * g1
         f2 = mass[b] * g2
@@ -692,9 +716,12 @@ def compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
 
 
 @njit(cache=True, parallel=True)
-def kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, h):
-    """v += F h/m; L += T h, then the limited rolling torque (see the module docstring); inverse mass and moments."""
+def kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, h, sstate, sleep_on):
+    """v += F h/m; L += T h, then the limited rolling torque (see the module docstring); inverse mass and moments.
+    With ``sleep_on`` only the AWAKE bodies (sstate 2)."""
     for b_s in prange(x.shape[0]):
+        if sleep_on and sstate[b_s] != 2:
+            continue
         kick_body(q, v, L, F, T, Mroll, inv_mass, inv_inertia, h, np.uint64(b_s))
 
 
@@ -736,9 +763,12 @@ def rolling_limit(q, L, Mroll, inv_inertia, h, b):
 
 
 @njit(cache=True, parallel=True)
-def drift(x, q, v, L, inv_inertia, dt, midpoint, qtmp):
-    """x += v dt; q advanced by the exact exponential (midpoint omega for ``midpoint``); inverse moments."""
+def drift(x, q, v, L, inv_inertia, dt, midpoint, qtmp, sstate, sleep_on):
+    """x += v dt; q advanced by the exact exponential (midpoint omega for ``midpoint``); inverse moments. With
+    ``sleep_on`` only the AWAKE bodies."""
     for b_s in prange(x.shape[0]):
+        if sleep_on and sstate[b_s] != 2:
+            continue
         drift_body(x, q, v, L, inv_inertia, dt, midpoint, qtmp, np.uint64(b_s))
 
 
@@ -757,13 +787,17 @@ def drift_body(x, q, v, L, inv_inertia, dt, midpoint, qtmp, b):
 
 
 @njit(cache=True, parallel=True)
-def advance_euler(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, dt, qtmp, body_first, s_off, s_x, omg):
+def advance_euler(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, dt, qtmp, body_first, s_off, s_x, omg, sstate,
+                  sleep_on):
     """One semi-implicit Euler update in one pass over the bodies: kick (dt), drift (midpoint rotation), then the
     bodies' sphere centres and angular velocities; the same arithmetic as kick, drift, sphere_positions and
     omega_into one after the other (bit-identical), reading each body's state once instead of four times, which
-    the memory-bound 2-thread step feels most."""
+    the memory-bound 2-thread step feels most. With ``sleep_on`` only the AWAKE bodies (a sleeper's centres and
+    omega = 0 stay as they are)."""
     for b_s in prange(x.shape[0]):
         b = np.uint64(b_s)
+        if sleep_on and sstate[b] != 2:
+            continue
         kick_body(q, v, L, F, T, Mroll, inv_mass, inv_inertia, dt, b)
         drift_body(x, q, v, L, inv_inertia, dt, True, qtmp, b)
         s_lo = body_first[b]
@@ -1040,8 +1074,14 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
               pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_force,
               tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat,
               prof_ptr, prof_t, prof_v, mesh_off, mesh_vel, mesh_off_ref,
-              mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque, prof_w, mesh_rot, tri0):
-    """Advance up to ipar[I_NSTEPS] steps; returns ``(status, steps_done, info (8,))``; clock[0] is the time."""
+              mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque, prof_w, mesh_rot, tri0,
+              pl_part, sstate, quiet, f_sleep, b_reach, s_row, blk_on):
+    """Advance up to ipar[I_NSTEPS] steps; returns ``(status, steps_done, info (8,))``; clock[0] is the time.
+
+    ``pl_part`` holds each wall block's plane sums (kept between calls: a block of sleeping bodies keeps its own);
+    ``sstate, quiet, f_sleep, b_reach, s_row, blk_on`` are the sleeping state (kernels/sleep.py), read only with
+    ipar[I_SLEEP] = 1. Each step: list rebuild if due (then the watch), the sleep decision on the steps that are a
+    multiple of ipar[I_SLEEP_EVERY], the forces, the wake of watched bodies by their force, the update."""
     info = np.zeros(8)
     dt = fpar[F_DT]
     skin = fpar[F_SKIN]
@@ -1055,27 +1095,49 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
     t = clock[0]
     omg = np.empty((nb, 3))
     s_ext = np.empty((ns, 7))
-    pl_part = np.empty((((ns + PAIR_BLOCK - 1) // PAIR_BLOCK) * npl, 3))
     qtmp = np.empty((nb, 4))
     mt = pair_table(Es, Gs, gam, beta, mu, mur)
     # the integrator multiplies by these where it would divide by mass and moments (per body, once per call)
     inv_mass = 1.0 / mass
     inv_inertia = 1.0 / inertia
+    sleep_on = ipar[I_SLEEP] != 0
+    every = max(1, ipar[I_SLEEP_EVERY])
+    step0 = ipar[I_STEP0]
+    grav = math.sqrt(fpar[F_GX] ** 2 + fpar[F_GX + 1] ** 2 + fpar[F_GX + 2] ** 2)
+    fpar_s = np.empty(6)
+    for c in range(4):
+        fpar_s[c] = fpar[F_SLEEP + c]
+    fpar_s[4] = grav
+    fpar_s[5] = fpar[F_MARGIN]
+    wake_lim = fpar[F_SLEEP + 3] * grav
+    box_extra = fpar[F_WAKE_DIST] + fpar[F_MARGIN] + skin
+    planes_move = False
+    for p in range(npl):
+        for c in range(3):
+            if pl_v[p, c] != 0.0:
+                planes_move = True
     sphere_positions(x, q, s_body, s_off, s_x)
     omega_into(q, L, inv_inertia, omg)
     _set_mesh_vel(prof_ptr, prof_t, prof_v, prof_w, mesh_vel, mesh_rot, nmesh, t)
+    sync = ipar[I_SLEEP_SYNC]
     if ipar[I_BUILD] != 0:
         st = _rebuild(fpar, s_x, s_rad, s_body, nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, x_ref,
                       tri, tri_mesh, mesh_off, mesh_off_ref, mesh_rot, mc_ptr, mc_tri, mc_xi, mc_a, mc_flag)
         if st != OK:
             return st, 0, info
+        sync = 2
+    if sleep_on and sync != 0:
+        if sync == 2:
+            sleep_watch(sstate, s_body, nbr_ptr, nbr_j)
+        sleep_rows(sstate, s_body, nbr_ptr, nbr_j, mc_ptr, mc_out, s_row, blk_on, PAIR_BLOCK)
     if integ == 1 and ipar[I_FVALID] == 0:
         compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
                        body_first, s_body, s_rad, s_mat, s_x, s_ext,
                        nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
                        pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_part, pl_force,
                        tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat, mesh_off, mesh_vel, mesh_rot,
-                       mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque)
+                       mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque, sstate, s_row, blk_on)
+        ipar[I_WALL_ALL] = 0
     ke_ref = -1.0
     pe_ref = _potential(x, mass, fpar)
     w_in = 0.0
@@ -1089,9 +1151,19 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
             if st != OK:
                 clock[0] = t
                 return st, done, info
+            if sleep_on:
+                sleep_watch(sstate, s_body, nbr_ptr, nbr_j)
+                sleep_rows(sstate, s_body, nbr_ptr, nbr_j, mc_ptr, mc_out, s_row, blk_on, PAIR_BLOCK)
+        if sleep_on and (step0 + done) % every == 0:
+            # a mesh's reach until the next decision (from the last step's pose: its last forces were there)
+            boxes = mesh_boxes(tri, tri_mesh, mesh_off, mesh_rot, ROT_RMAX, prof_ptr, prof_t, prof_v, prof_w, nmesh,
+                               t - dt, t + (every + 1) * dt, box_extra)
+            sleep_decide(fpar_s, t, dt, every, x, v, L, omg, F, mass, b_reach, sstate, quiet, f_sleep,
+                         s_body, s_x, s_rad, nbr_ptr, nbr_j, h_flag, boxes, nmesh, planes_move)
+            sleep_rows(sstate, s_body, nbr_ptr, nbr_j, mc_ptr, mc_out, s_row, blk_on, PAIR_BLOCK)
         if integ == 1:
-            kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, 0.5 * dt)
-            drift(x, q, v, L, inv_inertia, dt, True, qtmp)
+            kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, 0.5 * dt, sstate, sleep_on)
+            drift(x, q, v, L, inv_inertia, dt, True, qtmp, sstate, sleep_on)
             _advance_meshes(prof_ptr, prof_t, prof_v, prof_w, mesh_off, mesh_rot, tri0, tri, tri_mesh, nmesh, t, dt)
             for p in range(npl):
                 for c in range(3):
@@ -1105,21 +1177,29 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
                            nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
                            pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_part, pl_force,
                            tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat, mesh_off, mesh_vel, mesh_rot,
-                           mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque)
-            kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, 0.5 * dt)
+                           mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque, sstate, s_row,
+                           blk_on)
+            if sleep_on:
+                ipar[I_WALL_ALL] = 0
+                wake_by_force(F, mass, sstate, quiet, f_sleep, wake_lim)
+            kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, 0.5 * dt, sstate, sleep_on)
         else:
             compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
                            body_first, s_body, s_rad, s_mat, s_x, s_ext,
                            nbr_ptr, nbr_j, h_xi, h_a, h_flag, rev_ptr, rev_pair, p_out,
                            pl_p, pl_n, pl_v, pl_mat, pl_xi, pl_a, pl_flag, pl_part, pl_force,
                            tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat, mesh_off, mesh_vel, mesh_rot,
-                           mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque)
+                           mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque, sstate, s_row,
+                           blk_on)
+            if sleep_on:
+                ipar[I_WALL_ALL] = 0
+                wake_by_force(F, mass, sstate, quiet, f_sleep, wake_lim)
             if integ == 0:
                 advance_euler(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, dt, qtmp, body_first, s_off, s_x,
-                              omg)
+                              omg, sstate, sleep_on)
             else:
-                drift(x, q, v, L, inv_inertia, dt, False, qtmp)
-                kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, dt)
+                drift(x, q, v, L, inv_inertia, dt, False, qtmp, sstate, sleep_on)
+                kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, dt, sstate, sleep_on)
                 sphere_positions(x, q, s_body, s_off, s_x)
                 omega_into(q, L, inv_inertia, omg)
             _advance_meshes(prof_ptr, prof_t, prof_v, prof_w, mesh_off, mesh_rot, tri0, tri, tri_mesh, nmesh, t, dt)

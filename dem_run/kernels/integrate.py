@@ -32,7 +32,7 @@ import numpy as np
 from numba import njit, prange
 
 from dem_run.kernels import neighbors
-from dem_run.kernels.sleep import mesh_boxes, sleep_decide, sleep_rows, sleep_watch, wake_by_force
+from dem_run.kernels.sleep import mesh_reach, sleep_decide, sleep_rows, sleep_watch, wake_by_force
 from dem_run.kernels.contact import (
     MT_BETA,
     MT_E,
@@ -1110,7 +1110,13 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
     fpar_s[4] = grav
     fpar_s[5] = fpar[F_MARGIN]
     wake_lim = fpar[F_SLEEP + 3] * grav
-    box_extra = fpar[F_WAKE_DIST] + fpar[F_MARGIN] + skin
+    reach_max = 0.0
+    for b in range(nb):
+        reach_max = max(reach_max, b_reach[b])
+    # a body is kept awake where its centre is this close to a mesh's (grown) triangles
+    reach_extra = fpar[F_WAKE_DIST] + fpar[F_MARGIN] + skin + reach_max
+    dom_lo = fpar[F_LO:F_LO + 3]
+    dom_hi = fpar[F_HI:F_HI + 3]
     planes_move = False
     for p in range(npl):
         for c in range(3):
@@ -1130,6 +1136,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
         if sync == 2:
             sleep_watch(sstate, s_body, nbr_ptr, nbr_j)
         sleep_rows(sstate, s_body, nbr_ptr, nbr_j, mc_ptr, mc_out, s_row, blk_on, PAIR_BLOCK)
+    forces_known = ipar[I_FVALID] != 0 or integ == 1
     if integ == 1 and ipar[I_FVALID] == 0:
         compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
                        body_first, s_body, s_rad, s_mat, s_x, s_ext,
@@ -1155,11 +1162,12 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
                 sleep_watch(sstate, s_body, nbr_ptr, nbr_j)
                 sleep_rows(sstate, s_body, nbr_ptr, nbr_j, mc_ptr, mc_out, s_row, blk_on, PAIR_BLOCK)
         if sleep_on and (step0 + done) % every == 0:
-            # a mesh's reach until the next decision (from the last step's pose: its last forces were there)
-            boxes = mesh_boxes(tri, tri_mesh, mesh_off, mesh_rot, ROT_RMAX, prof_ptr, prof_t, prof_v, prof_w, nmesh,
-                               t - dt, t + (every + 1) * dt, box_extra)
+            # the meshes' reach until the next decision (from the last step's pose: its last forces were there)
+            reach, cell = mesh_reach(tri, tri_mesh, mesh_off, mesh_rot, ROT_RMAX, prof_ptr, prof_t, prof_v, prof_w,
+                                     nmesh, t - dt, t + (every + 1) * dt, reach_extra, dom_lo, dom_hi)
             sleep_decide(fpar_s, t, dt, every, x, v, L, omg, F, mass, b_reach, sstate, quiet, f_sleep,
-                         s_body, s_x, s_rad, nbr_ptr, nbr_j, h_flag, boxes, nmesh, planes_move)
+                         s_body, s_x, s_rad, nbr_ptr, nbr_j, h_flag, reach, cell, dom_lo, nmesh, planes_move,
+                         forces_known)
             sleep_rows(sstate, s_body, nbr_ptr, nbr_j, mc_ptr, mc_out, s_row, blk_on, PAIR_BLOCK)
         if integ == 1:
             kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, 0.5 * dt, sstate, sleep_on)
@@ -1179,6 +1187,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
                            tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat, mesh_off, mesh_vel, mesh_rot,
                            mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque, sstate, s_row,
                            blk_on)
+            forces_known = True
             if sleep_on:
                 ipar[I_WALL_ALL] = 0
                 wake_by_force(F, mass, sstate, quiet, f_sleep, wake_lim)
@@ -1191,6 +1200,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
                            tri, tri_mesh, tri_nbr, vt_ptr, vt_tri, tri_vid, mesh_mat, mesh_off, mesh_vel, mesh_rot,
                            mc_ptr, mc_tri, mc_xi, mc_a, mc_flag, mc_out, mesh_force, mesh_torque, sstate, s_row,
                            blk_on)
+            forces_known = True
             if sleep_on:
                 ipar[I_WALL_ALL] = 0
                 wake_by_force(F, mass, sstate, quiet, f_sleep, wake_lim)

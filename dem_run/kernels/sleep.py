@@ -105,45 +105,62 @@ def _max_speed(prof_ptr, prof_t, prof_v, m, ta, tb, col_all):
 
 
 @njit(cache=True)
-def mesh_boxes(tri, tri_mesh, mesh_off, mesh_rot, col_rmax, prof_ptr, prof_t, prof_v, prof_w, nmesh, ta, tb,
-               extra):
-    """Per mesh, ``(lo (3), hi (3))`` of the box it can reach over [ta, tb]: its triangles' bounding box now, grown
-    by its largest speed (plus, for a hinged mesh, its largest angular speed times ``mesh_rot[m, col_rmax]``, the
-    farthest vertex from the axis; 0 without a hinge) times tb - ta, plus ``extra``."""
-    out = np.empty((max(nmesh, 1), 6))
-    for m in range(nmesh):
-        for c in range(3):
-            out[m, c] = np.inf
-            out[m, 3 + c] = -np.inf
-    for t in range(tri.shape[0]):
-        m = tri_mesh[t]
-        for v in range(3):
-            for c in range(3):
-                p = tri[t, v, c] + mesh_off[m, c]
-                out[m, c] = min(out[m, c], p)
-                out[m, 3 + c] = max(out[m, 3 + c], p)
+def mesh_reach(tri, tri_mesh, mesh_off, mesh_rot, col_rmax, prof_ptr, prof_t, prof_v, prof_w, nmesh, ta, tb, extra,
+               lo, hi):
+    """The cells of a grid over the domain [lo, hi] that a mesh may reach over [ta, tb]: ``(grid (nx, ny, nz) uint8,
+    cell size)``. A cell is marked where it overlaps a triangle's bounding box now, grown by its mesh's largest speed
+    (plus, for a hinged mesh, its largest angular speed times ``mesh_rot[m, col_rmax]``, the farthest vertex from
+    the axis; 0 without a hinge) times tb - ta, plus ``extra``. Cells are half the smallest growth (at most ~4
+    million of them), so the marked region follows the mesh's surface within one cell."""
+    grow = np.empty(max(nmesh, 1))
+    gmin = np.inf
     for m in range(nmesh):
         speed = _max_speed(prof_ptr, prof_t, prof_v, m, ta, tb, True)
         if mesh_rot[m, col_rmax] != 0.0:
             speed += _max_speed(prof_ptr, prof_t, prof_w, m, ta, tb, False) * mesh_rot[m, col_rmax]
-        grow = speed * (tb - ta) + extra
+        grow[m] = speed * (tb - ta) + extra
+        gmin = min(gmin, grow[m])
+    cell = max(0.5 * gmin, 1e-6) if nmesh > 0 else 1.0
+    n = np.empty(3, np.int64)
+    while True:
+        total = 1.0
         for c in range(3):
-            out[m, c] -= grow
-            out[m, 3 + c] += grow
-    return out
+            total *= math.floor((hi[c] - lo[c]) / cell) + 1.0
+        if total <= 4.0e6:
+            break
+        cell *= 1.26
+    for c in range(3):
+        n[c] = int(math.floor((hi[c] - lo[c]) / cell)) + 1
+    grid = np.zeros((n[0], n[1], n[2]), np.uint8)
+    for t in range(tri.shape[0]):
+        m = tri_mesh[t]
+        a = np.empty(3, np.int64)
+        b = np.empty(3, np.int64)
+        for c in range(3):
+            p_lo = min(tri[t, 0, c], tri[t, 1, c], tri[t, 2, c]) + mesh_off[m, c] - grow[m]
+            p_hi = max(tri[t, 0, c], tri[t, 1, c], tri[t, 2, c]) + mesh_off[m, c] + grow[m]
+            a[c] = min(max(int(math.floor((p_lo - lo[c]) / cell)), 0), n[c] - 1)
+            b[c] = min(max(int(math.floor((p_hi - lo[c]) / cell)), 0), n[c] - 1)
+        for ix in range(a[0], b[0] + 1):
+            for iy in range(a[1], b[1] + 1):
+                for iz in range(a[2], b[2] + 1):
+                    grid[ix, iy, iz] = 1
+    return grid, cell
 
 
 @njit(cache=True)
 def sleep_decide(fpar_s, t, dt, steps, x, v, L, omg, F, mass, b_reach, sstate, quiet, f_sleep,
-                 s_body, s_x, s_rad, nbr_ptr, nbr_j, h_flag, boxes, nmesh, planes_move):
+                 s_body, s_x, s_rad, nbr_ptr, nbr_j, h_flag, reach, cell, lo, nmesh, planes_move, forces_known):
     """The decision made every ``steps`` steps; ``fpar_s`` = (sleep speed, sleep time, wake speed, force fraction,
     |g|, contact margin).
 
-    1. A body in a mesh's reach (``boxes``, grown by the body's own reach) or any body while a plane moves is awake,
-       its quiet time 0.
+    1. A body whose centre lies in a cell a mesh may reach (``reach``, from ``mesh_reach`` with the bodies' largest
+       reach in its growth; cells of size ``cell`` from ``lo``) or any body while a plane moves is awake, its quiet
+       time 0.
     2. An awake body slower than the sleep speed (its spin times its reach included) with a net force below the
        force fraction of its weight adds ``steps`` to its quiet time, otherwise the count restarts; once the quiet
-       time reaches the sleep time it falls asleep: v = L = 0, and the force it slept with is kept.
+       time reaches the sleep time it falls asleep: v = L = 0, and the force it slept with is kept. Not before the
+       first force evaluation (``forces_known``): F is not known then.
     3. A sleeping body within contact range of an awake one whose surface moves at the contact point faster than
        the wake speed wakes.
     4. The watch (``sleep_watch``)."""
@@ -151,18 +168,16 @@ def sleep_decide(fpar_s, t, dt, steps, x, v, L, omg, F, mass, b_reach, sstate, q
     nb = x.shape[0]
     for b in range(nb):
         keep = planes_move
-        if not keep:
-            rb = b_reach[b]
-            for m in range(nmesh):
-                if (boxes[m, 0] - rb <= x[b, 0] <= boxes[m, 3] + rb and boxes[m, 1] - rb <= x[b, 1] <= boxes[m, 4] + rb
-                        and boxes[m, 2] - rb <= x[b, 2] <= boxes[m, 5] + rb):
-                    keep = True
-                    break
+        if not keep and nmesh > 0:
+            ix = min(max(int(math.floor((x[b, 0] - lo[0]) / cell)), 0), reach.shape[0] - 1)
+            iy = min(max(int(math.floor((x[b, 1] - lo[1]) / cell)), 0), reach.shape[1] - 1)
+            iz = min(max(int(math.floor((x[b, 2] - lo[2]) / cell)), 0), reach.shape[2] - 1)
+            keep = reach[ix, iy, iz] != 0
         if keep:
             sstate[b] = AWAKE
             quiet[b] = 0
             continue
-        if sstate[b] != AWAKE:
+        if sstate[b] != AWAKE or not forces_known:
             continue
         sp = math.sqrt(v[b, 0] ** 2 + v[b, 1] ** 2 + v[b, 2] ** 2)
         spin = math.sqrt(omg[b, 0] ** 2 + omg[b, 1] ** 2 + omg[b, 2] ** 2) * b_reach[b]

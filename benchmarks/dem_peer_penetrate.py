@@ -192,8 +192,12 @@ def run_liggghts(work: Path, restart: Path, zs: float, pair: str, dt: float, tag
 
 
 def run_dem(work: Path, dump: Path, zs: float, pair: str, dt: float, threads: int = 1, tag: str = "",
-            rolling: bool = True, rolling_model: str = "edem") -> dict:
-    """dem-run's half of a pair: the bed from the LIGGGHTS dump, the cone as a mesh, the same stroke and dt."""
+            rolling: bool = True, rolling_model: str = "edem", sleep: bool = False) -> dict:
+    """dem-run's half of a pair: the bed from the LIGGGHTS dump, the cone as a mesh, the same stroke and dt.
+
+    ``sleep``: with sleeping bodies at the scene defaults of ``[solver]`` (wake distance one mean diameter); after
+    the first step (forces known) the bed outside the cone's path, grown by the wake distance and the skin, is put
+    to sleep, as ``dem-run penetrate`` does."""
     import trimesh
 
     from dem_run import bench
@@ -216,16 +220,31 @@ def run_dem(work: Path, dump: Path, zs: float, pair: str, dt: float, threads: in
     steps = n_down(dt)
     depth, force = [], []
     c = {}
+    awake = []
     with cost(c):
+        if sleep:
+            from dem_run import run as rn
+            from dem_run import scene as sc
+
+            cfg = rn.sleep_config(sc.load("default", ["solver.sleep=true"]))
+            cfg["wake_distance"] = float(2 * np.mean(bed.radius))  # one mean diameter of this bed
+            eng.cfg = dataclasses.replace(eng.cfg, **cfg)
+            eng.run(1)
+            lo, hi = verts.min(axis=0), verts.max(axis=0)
+            lo[2] -= GAP + DEPTH
+            grow = cfg["wake_distance"] + eng.skin
+            eng.sleep_outside(lo - grow, hi + grow)
         while eng.step < steps:
             eng.run(min(SAMPLE, steps - eng.step))
             depth.append(zs - (z0 + eng.mesh_offset(0)[2]))
             force.append(eng.mesh_force(0)[2])
+            awake.append(eng.awake_fraction())
     depth, force = np.asarray(depth), np.asarray(force)
     res = summary(depth, force)
     rmodel = f"{rolling_model} rolling" if rolling else "no rolling"
     res.update(code="dem-run", pair=pair, model=f"{scene.contact} + {rmodel} (Table 3)", steps=steps,
-               n_spheres=int(eng.n_spheres), watch_overlap=WATCH_OVERLAP, **c)
+               n_spheres=int(eng.n_spheres), watch_overlap=WATCH_OVERLAP, threads=threads, sleep=sleep,
+               awake_fraction_mean=float(np.mean(awake)), **c)
     np.savetxt(work / f"curve_demrun_{pair}{tag}.txt", np.column_stack([depth, force]), header="depth_m Fz_N")
     return res
 
@@ -276,6 +295,8 @@ def main(argv=None):
     ap.add_argument("--no-rolling", action="store_true", help="both codes without rolling friction")
     ap.add_argument("--demrun-rolling", choices=("edem", "relative"), default="edem",
                     help="dem-run's rolling model (LIGGGHTS always runs cdt, which 'relative' reproduces)")
+    ap.add_argument("--sleep", action="store_true", help="dem-run with sleeping bodies (solver defaults)")
+    ap.add_argument("--threads", type=int, default=1, help="dem-run's numba threads")
     a = ap.parse_args(argv)
     os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
     if not bench.liggghts_available():
@@ -295,9 +316,12 @@ def main(argv=None):
             rolling = not a.no_rolling
             rmodel = a.demrun_rolling if code == "dem-run" and rolling else "edem"
             tag = ("" if a.dt_scale == 1.0 else f"_dt{a.dt_scale:g}") + ("_norolling" if a.no_rolling else "") \
-                + ("_relative" if rmodel == "relative" else "")
+                + ("_relative" if rmodel == "relative" else "") \
+                + ("_sleep" if a.sleep and code == "dem-run" else "") \
+                + (f"_t{a.threads}" if a.threads != 1 and code == "dem-run" else "")
             r = run_liggghts(a.work, restart, zs, pair, dt, tag, rolling=rolling) if code == "liggghts" else \
-                run_dem(a.work, dump, zs, pair, dt, tag=tag, rolling=rolling, rolling_model=rmodel)
+                run_dem(a.work, dump, zs, pair, dt, threads=a.threads, tag=tag, rolling=rolling, rolling_model=rmodel,
+                        sleep=a.sleep)
             r.update(dt_s=dt, dt_scale=a.dt_scale, tag=tag, rolling=rolling)
             old[(code, pair, a.dt_scale, tag)] = r
             print(json.dumps(r), flush=True)

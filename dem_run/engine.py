@@ -224,7 +224,7 @@ class EngineConfig:
     sleep_speed: float = 0.005
     sleep_time: float = 0.01
     wake_speed: float = 0.02
-    wake_force_fraction: float = 0.3
+    wake_force_fraction: float = 0.1
     wake_distance: float = 0.0
     sleep_check_steps: int = 10
 

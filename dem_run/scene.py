@@ -151,7 +151,7 @@ class SolverSpec:
     sleep_time_s: float = _opt(0.01, lo=0, doc="... once it stayed that slow, with a small net force, this long [s]")
     wake_speed_m_s: float = _opt(0.02, lo=0, lo_open=True,
                                  doc="a sleeper wakes when an awake body's surface touches it faster than this [m/s]")
-    wake_force_fraction: float = _opt(0.3, lo=0, lo_open=True,
+    wake_force_fraction: float = _opt(0.1, lo=0, lo_open=True,
                                       doc="net force below this x m g to fall asleep; a change above it wakes")
     wake_distance_mm: float = _opt(-1.0, doc="bodies this close to a moving mesh's reach stay awake [mm]; < 0 means "
                                              "one mean particle diameter")

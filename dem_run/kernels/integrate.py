@@ -383,8 +383,8 @@ def compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
     """All contact forces for the current positions; fills F, T (about each COM), Mroll and the wall totals.
 
     With sleeping on (ipar[I_SLEEP]) it leaves out the wall blocks whose bodies all sleep (``blk_on``; their plane
-    sums in pl_part stay as they were), the list rows without a contact to evaluate (``s_row``), the pairs of two
-    ASLEEP bodies and the gather of ASLEEP bodies (kernels/sleep.py)."""
+    sums in pl_part stay as they were), the ASLEEP spheres touching no plane, the list rows without a contact to
+    evaluate (``s_row``), the pairs of two ASLEEP bodies and the gather of ASLEEP bodies (kernels/sleep.py)."""
     sleep_on = ipar[I_SLEEP] != 0
     skip_walls = sleep_on and ipar[I_WALL_ALL] == 0
     dt = fpar[F_DT]
@@ -407,6 +407,15 @@ def compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
                 pl_part[wb * npl + pp, c] = 0.0
         for i_s in range(wb * PAIR_BLOCK, min(ns, (wb + 1) * PAIR_BLOCK)):
             i = np.uint64(i_s)
+            if sleep_on and sstate[np.uint64(s_body[i])] == 0:
+                # an ASLEEP sphere that touches no plane adds nothing here (planes move only with every body awake;
+                # it is out of every mesh's reach) and its row is not read: left out
+                touching = False
+                for p_s in range(npl):
+                    if pl_flag[np.uint64(i_s * npl + p_s)] != 0:
+                        touching = True
+                if not touching:
+                    continue
             for c in range(7):
                 s_ext[i, c] = 0.0
             b = np.uint64(s_body[i])

@@ -30,12 +30,14 @@ ASLEEP, WATCHED, AWAKE = 0, 1, 2
 def sleep_rows(sstate, s_body, nbr_ptr, nbr_j, mc_ptr, mc_out, s_row, blk_on, block):
     """Derived flags: ``s_row[i]`` = 1 where sphere i's list row holds a contact to evaluate (its body or a partner
     is not ASLEEP); ``blk_on[w]`` = 1 where wall block w (``block`` consecutive spheres) holds a sphere of a body
-    that is not ASLEEP. The mesh outputs of a block that is skipped are cleared (its spheres touch no mesh: a body
-    in a mesh's swept range is awake), so that the mesh totals never read a stale row."""
+    that is not ASLEEP. The mesh outputs of ASLEEP spheres are cleared (they touch no mesh: a body in a mesh's
+    reach is awake; the force pass leaves them out), so that the mesh totals never read a stale row."""
     ns = s_body.shape[0]
     for i in range(ns):
         on = sstate[s_body[i]] != ASLEEP
         if not on:
+            for k in range(mc_ptr[i], mc_ptr[i + 1]):
+                mc_out[k, 6] = 0.0
             for k in range(nbr_ptr[i], nbr_ptr[i + 1]):
                 if sstate[s_body[nbr_j[k]]] != ASLEEP:
                     on = True
@@ -49,10 +51,6 @@ def sleep_rows(sstate, s_body, nbr_ptr, nbr_j, mc_ptr, mc_out, s_row, blk_on, bl
                 on = True
                 break
         blk_on[w] = 1 if on else 0
-        if not on:
-            for i in range(w * block, min(ns, (w + 1) * block)):
-                for k in range(mc_ptr[i], mc_ptr[i + 1]):
-                    mc_out[k, 6] = 0.0
 
 
 @njit(cache=True)

@@ -1,19 +1,23 @@
 """Sleeping bodies, speed against error, paired: the same bed and planter offset with sleeping off and on.
 
-    .venv/bin/python benchmarks/dem_sleep_study.py [--preset default] [--planters conventional optimum]
-        [--offsets r1 r2] [--settings off default tight loose] [--threads 1] [--work build/sleep_study]
-        [--json benchmarks/dem_sleep_study.json] [--chart benchmarks/dem_sleep_study.png]
+    .venv/bin/python benchmarks/dem_sleep_study.py [--preset default] [--bed-set KEY=VALUE ...] [--name NAME]
+        [--planters conventional optimum] [--offsets r1 r2] [--settings off perturbed tight default loose]
+        [--threads 1] [--work build/sleep_study] [--json benchmarks/out/dem_sleep_study_NAME.json]
+        [--chart benchmarks/dem_sleep_study.png]
 
-Builds the preset's bed once (``dem-run bed``), the conventional planter (``planter-mesh --conventional``) and the
-paper's optimum (``planter-mesh --params`` with a2, b2, c2 = 0.3048, 0.3532, 0.1861 and the centre of Table 2 for
-a1, b1, c1, docs/planter_mesh.md), then runs every planter x offset (``--run-id``) x setting as a ``dem-run
-penetrate`` subprocess, timing its CPU (getrusage of the child) and wall seconds. A finished run (its ``.h5`` and
-``.time.json``) is not run again, so the study can be stopped and continued. For each pair of a setting with the
-``off`` run on the same bed and offset it reports: the peak resistance and its relative difference; the RMS
+Builds the preset's bed once (``dem-run bed``, with the ``--bed-set`` overrides: e.g. the paper's 280 mm bin), the
+conventional planter (``planter-mesh --conventional``) and the paper's optimum (``planter-mesh --params`` with
+a2, b2, c2 = 0.3048, 0.3532, 0.1861 and the centre of Table 2 for a1, b1, c1, docs/planter_mesh.md), then runs
+every planter x offset (``--run-id``) x setting as a ``dem-run penetrate`` subprocess, timing its CPU (getrusage of
+the child) and wall seconds. ``off`` is the full run; ``perturbed`` is the full run with a time step 0.05 % shorter:
+its difference from ``off`` is the floor that any change of the trajectory reaches (DEM is chaotic). A finished run
+(its ``.h5`` and ``.time.json``) is not run again, so the study can be stopped and continued. For each setting
+against ``off`` on the same bed and offset it reports: the peak resistance and its relative difference; the RMS
 difference of the resistance over the downward stroke (samples at the same times) as a fraction of the off run's
-peak; every adhered-soil measure (contact, layer, cluster) as a mass difference in mean clumps and the difference
-in the number of clumps in contact; the time-mean awake fraction; CPU and wall time and their ratios off / on.
-Writes the per-run and per-pair figures to ``--json`` and the chart to ``--chart``.
+peak; every adhered-soil measure (contact, layer, cluster) as a mass difference in mean clumps and the difference in
+the number of clumps in contact; the time-mean awake fraction; CPU, wall and compute time (``dem-run metrics``:
+without the first chunk's start-up) and their ratios off / setting. Writes the per-run and per-pair figures to
+``--json`` and the chart to ``--chart``.
 """
 
 from __future__ import annotations
@@ -34,13 +38,13 @@ ROOT = Path(__file__).resolve().parents[1]
 #: the threshold settings compared (``off`` is the full run); ``default`` is the scene defaults
 SETTINGS = {
     "off": ["solver.sleep=false"],
-    # the floor: the full run with the bodies never re-ordered, which changes only the order of the sums (round-off)
-    "reorder": ["solver.sleep=false", "solver.sort_interval=0"],
+    # the floor: the full run with a time step 0.05 % shorter, a perturbation of the trajectory and nothing else
+    "perturbed": ["solver.sleep=false", "solver.dt_fraction=0.1999"],
+    "tight": ["solver.sleep=true", "solver.sleep_speed_m_s=0.005", "solver.sleep_time_s=0.01",
+              "solver.wake_force_fraction=0.3", "solver.wake_speed_m_s=0.02"],
     "default": ["solver.sleep=true"],
-    "tight": ["solver.sleep=true", "solver.sleep_speed_m_s=0.002", "solver.sleep_time_s=0.02",
-              "solver.wake_force_fraction=0.05", "solver.wake_speed_m_s=0.01"],
-    "loose": ["solver.sleep=true", "solver.sleep_speed_m_s=0.01", "solver.sleep_time_s=0.005",
-              "solver.wake_force_fraction=0.3", "solver.wake_speed_m_s=0.04", "solver.wake_distance_mm=0.0"],
+    "loose": ["solver.sleep=true", "solver.sleep_speed_m_s=0.02", "solver.wake_force_fraction=0.8",
+              "solver.wake_speed_m_s=0.08", "solver.wake_distance_mm=0.0"],
 }
 PLANTERS = {
     "conventional": ["--conventional"],
@@ -91,7 +95,7 @@ def figures(path: Path) -> dict:
 
 def compare(off: dict, on: dict, clump_g: float) -> dict:
     n = min(len(off["time"]), len(on["time"]))
-    assert np.allclose(off["time"][:n], on["time"][:n])
+    assert np.allclose(off["time"][:n], on["time"][:n], rtol=1e-3)  # the same samples (a step 0.05 % shorter)
     d = off["down"][:n]
     diff = on["resistance"][:n] - off["resistance"][:n]
     return dict(peak_rel=(on["peak_N"] - off["peak_N"]) / off["peak_N"],
@@ -112,9 +116,11 @@ def main(argv=None) -> int:
     ap.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--work", type=Path, default=ROOT / "build" / "sleep_study")
-    ap.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "dem_sleep_study.json")
+    ap.add_argument("--json", type=Path, default=None, help="default: benchmarks/out/dem_sleep_study_NAME.json")
     ap.add_argument("--chart", type=Path, default=ROOT / "benchmarks" / "dem_sleep_study.png")
     a = ap.parse_args(argv)
+    if a.json is None:
+        a.json = ROOT / "benchmarks" / "out" / f"dem_sleep_study_{a.name or a.preset}.json"
     if "off" not in a.settings:
         a.settings = ["off", *a.settings]
     work = a.work / (a.name or a.preset)
@@ -160,7 +166,8 @@ def main(argv=None) -> int:
                          compute_ratio=res["off"]["compute_s"] / res[setting]["compute_s"],
                          awake_fraction_mean=res[setting]["awake_fraction_mean"])
                 pairs.append(c)
-                print(f"{planter} {offset} {setting}: CPU x{c['cpu_ratio']:.2f}, compute x{c['compute_ratio']:.2f}, peak {100 * c['peak_rel']:+.1f} %, "
+                print(f"{planter} {offset} {setting}: CPU x{c['cpu_ratio']:.2f}, compute x{c['compute_ratio']:.2f}, "
+                      f"peak {100 * c['peak_rel']:+.1f} %, "
                       f"RMS {100 * c['rms_down_frac']:.1f} % of peak, adhered (clumps) "
                       + ", ".join(f"{k} {v:+.2f}" for k, v in c["adhered_clumps"].items())
                       + f", awake {c['awake_fraction_mean']:.3f}", flush=True)
@@ -181,9 +188,9 @@ def main(argv=None) -> int:
             adhered_clumps_max_abs={k: float(np.max([abs(p["adhered_clumps"][k]) for p in ps]))
                                     for k in ps[0]["adhered_clumps"]},
             awake_fraction_mean=float(np.mean([p["awake_fraction_mean"] for p in ps])))
-    doc = dict(preset=a.preset, bed_overrides=a.bed_set, threads=a.threads, mean_clump_g=clump_g, command=" ".join(["benchmarks/"
-               "dem_sleep_study.py", *(argv if argv is not None else sys.argv[1:])]), summary=summary, pairs=pairs,
-               runs=runs)
+    command = " ".join(["benchmarks/dem_sleep_study.py", *(argv if argv is not None else sys.argv[1:])])
+    doc = dict(preset=a.preset, bed_overrides=a.bed_set, threads=a.threads, mean_clump_g=clump_g, command=command,
+               summary=summary, pairs=pairs, runs=runs)
     a.json.write_text(json.dumps(doc, indent=1, default=float) + "\n")
     chart(pairs, a)
     print(json.dumps(summary, indent=1))
@@ -198,15 +205,15 @@ def chart(pairs, a) -> None:
 
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.8))
     marks = {"conventional": "o", "optimum": "s"}
-    colours = {"reorder": "0.5", "default": "C0", "tight": "C2", "loose": "C3"}
+    colours = {"perturbed": "0.5", "tight": "C2", "default": "C0", "loose": "C3"}
     for p in pairs:
         kw = dict(marker=marks.get(p["planter"], "^"), color=colours.get(p["setting"], "k"), ls="none")
-        axes[0].plot(p["compute_ratio"], 100 * abs(p["peak_rel"]), **kw)
-        axes[1].plot(p["compute_ratio"], 100 * p["rms_down_frac"], **kw)
+        axes[0].plot(p["cpu_ratio"], 100 * abs(p["peak_rel"]), **kw)
+        axes[1].plot(p["cpu_ratio"], 100 * p["rms_down_frac"], **kw)
     for ax, lab, target in ((axes[0], "|peak difference| [% of the full run's peak]", 3.0),
                             (axes[1], "RMS force difference, downward stroke [% of peak]", 5.0)):
         ax.axhline(target, color="0.6", lw=0.8, ls="--")
-        ax.set_xlabel("compute time, full run / this run (same bed and offset)", fontsize=8)
+        ax.set_xlabel("CPU time of the penetration, full run / this run (same bed and offset)", fontsize=8)
         ax.set_ylabel(lab, fontsize=8)
     handles = [plt.Line2D([], [], color=c, marker="o", ls="none", label=s) for s, c in colours.items()
                if any(p["setting"] == s for p in pairs)]
@@ -214,7 +221,7 @@ def chart(pairs, a) -> None:
                 if any(p["planter"] == n for p in pairs)]
     axes[1].legend(handles=handles, fontsize=7)
     fig.suptitle(f"sleeping bodies: speed against error, {a.name or a.preset}, {a.threads} thread(s), paired "
-                 "(grey: full run re-summed, the floor)",
+                 "(grey: full run, dt 0.05 % shorter: the floor)",
                  fontsize=9)
     fig.tight_layout()
     a.chart.parent.mkdir(parents=True, exist_ok=True)

@@ -198,12 +198,12 @@ class EngineConfig:
     the whole state fits in the caches and re-ordering gains nothing (~30 % less CPU on a 20k bed).
 
     Sleeping (``sleep``, off by default: then the step is the same, bit for bit): a body slower than ``sleep_speed``
-    [m/s] (its spin times its reach included) whose net force stays below ``wake_force_fraction`` of its weight for
-    ``sleep_time`` [s], and that no moving mesh can reach (its box grown by ``wake_distance`` [m]), falls asleep: it
-    is not integrated and its contacts with other sleeping bodies are not evaluated. It wakes when a mesh's reach
-    comes to it, when an awake body's surface at a contact moves faster than ``wake_speed`` [m/s], or when its net
-    force leaves the one it slept with by more than ``wake_force_fraction`` of its weight; decisions every
-    ``sleep_check_steps`` steps (docs/dem_engine.md, Sleeping).
+    [m/s] (its spin times its reach included) whose net force stays below half of ``wake_force_fraction`` times its
+    weight for ``sleep_time`` [s], and that no moving mesh can reach (its triangles grown by ``wake_distance`` [m]),
+    falls asleep: it is not integrated and its contacts with other sleeping bodies are not evaluated. It wakes when
+    a mesh's reach comes to it, when an awake body's surface at a contact moves faster than ``wake_speed`` [m/s], or
+    when its net force exceeds ``wake_force_fraction`` times its weight; decisions every ``sleep_check_steps``
+    steps (docs/dem_engine.md, Sleeping bodies).
     """
 
     dt: float
@@ -221,10 +221,10 @@ class EngineConfig:
     energy_factor: float = 10.0
     sort_interval: int | None = None
     sleep: bool = False
-    sleep_speed: float = 0.005
-    sleep_time: float = 0.01
-    wake_speed: float = 0.02
-    wake_force_fraction: float = 0.1
+    sleep_speed: float = 0.01
+    sleep_time: float = 0.005
+    wake_speed: float = 0.04
+    wake_force_fraction: float = 0.6
     wake_distance: float = 0.0
     sleep_check_steps: int = 10
 
@@ -244,9 +244,12 @@ class EngineConfig:
             raise InputError("solver: watch_overlap must be > 0")
         if self.sort_interval is not None and int(self.sort_interval) < 0:
             raise InputError("solver: sort_interval must be >= 0 (0: never re-order)")
-        for name in ("sleep_speed", "wake_speed", "wake_force_fraction"):
+        for name in ("sleep_speed", "wake_speed"):
             if not getattr(self, name) > 0:
                 raise InputError(f"solver: {name} = {getattr(self, name)}; it must be > 0")
+        if not 0 < self.wake_force_fraction < 1:
+            raise InputError(f"solver: wake_force_fraction = {self.wake_force_fraction}; it must lie in (0, 1) (at 1 a "
+                             "body in mid-air could stay asleep)")
         if not (self.sleep_time >= 0 and self.wake_distance >= 0):
             raise InputError("solver: sleep_time and wake_distance must be >= 0")
         if not 1 <= int(self.sleep_check_steps) <= 100000:
@@ -866,9 +869,9 @@ class Engine:
 
     def sleep_outside(self, lo, hi) -> int:
         """Put to sleep now every body that lies wholly outside the box [lo, hi] (world, [m]), moves slower than the
-        sleep speed (spin times reach included) and whose net force at the last step is below wake_force_fraction
-        of its weight; returns how many fell asleep. A penetration's bed starts so, awake only near the planter's
-        path. InputError with sleeping off."""
+        sleep speed (spin times reach included) and whose net force at the last step is below half of
+        wake_force_fraction times its weight; returns how many fell asleep. A penetration's bed starts so, awake only
+        near the planter's path. InputError with sleeping off."""
         cfg = self.cfg
         if not cfg.sleep:
             raise InputError("engine: sleeping is off; set EngineConfig.sleep (solver.sleep = true) to use it")
@@ -882,7 +885,7 @@ class Engine:
         spin = np.linalg.norm(self._omega_internal(), axis=1) * self.b_reach
         weight = self.mass * float(np.linalg.norm(cfg.gravity))
         ok = (outside & (self.sstate == 2) & (speed < cfg.sleep_speed) & (spin < cfg.sleep_speed)
-              & (np.linalg.norm(self.F, axis=1) < cfg.wake_force_fraction * weight))
+              & (np.linalg.norm(self.F, axis=1) < 0.5 * cfg.wake_force_fraction * weight))
         self.sstate[ok] = 0
         self.quiet[ok] = 0
         self.v[ok] = 0.0

@@ -453,9 +453,10 @@ def write_xdmf(xmf_path: str | os.PathLike, h5_name: str, times=None, n_spheres:
 
     ParaView's default XDMF reader (Xdmf3ReaderS/T) opens the ``.xmf`` as it is: two time series in one
     multiblock, ``spheres`` (a vertex per sphere; ``radius`` [m], ``body`` (clump id), ``species``, ``velocity``
-    [m/s], ``speed`` [m/s], and ``awake`` (1/0) in a run with sleeping bodies) and each mesh the run moved (``planter``: a triangle surface in metres, where it
-    was at each frame, with its own ``velocity`` and ``speed``). Every array is read directly (Xdmf3 cannot
-    read HyperSlab items): the frame positions are virtual datasets of the run file, so nothing is copied.
+    [m/s], ``speed`` [m/s], and ``awake`` (1/0) in a run with sleeping bodies) and each mesh the run moved
+    (``planter``: a triangle surface in metres, where it was at each frame, with its own ``velocity`` and
+    ``speed``). Every array is read directly (Xdmf3 cannot read HyperSlab items): the frame positions are virtual
+    datasets of the run file, so nothing is copied.
     ``h5_name`` is the run file's name in the sidecar's folder; ``times`` and ``n_spheres`` are read from that
     file (kept for callers that pass them).
     """

@@ -6,6 +6,7 @@ is bit-identical; sleeping switched on but never reached is the engine without i
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import h5py
 import numpy as np
@@ -69,9 +70,9 @@ def test_bed_left_alone_falls_asleep_and_stays_bit_still(bed_file):
         if eng.awake_fraction() == 0.0:
             break
     assert eng.awake_fraction() == 0.0
-    # nothing fell asleep unsupported: each slept with a net force below the fraction of its weight
+    # nothing fell asleep unsupported: each slept with a net force below half the fraction of its weight
     g = 9.81
-    assert np.all(np.linalg.norm(eng.f_sleep, axis=1) < SLEEP["wake_force_fraction"] * eng.mass * g)
+    assert np.all(np.linalg.norm(eng.f_sleep, axis=1) < 0.5 * SLEEP["wake_force_fraction"] * eng.mass * g)
     before = {k: getattr(eng, k).copy() for k in ("x", "q", "v", "L")}
     eng.run(500)
     for k, a in before.items():
@@ -247,9 +248,9 @@ def _snapshot(eng):
 
 
 def test_sleeping_is_deterministic_across_threads_chunks_and_resume(lattice_run, monkeypatch):
-    from tests.helpers import use_threads
-
     import numba
+
+    from tests.helpers import use_threads
 
     monkeypatch.setattr(Engine, "PARALLEL_MIN_SPHERES", 1000)
     prev = numba.get_num_threads()
@@ -335,8 +336,8 @@ def test_penetration_with_sleeping_resumes_bit_identical_and_is_accounted(tmp_pa
 
 
 def test_progress_line_gives_the_awake_fraction(capsys):
-    from dem_run.cli import _progress
     from beakplanter import cli as opts
+    from dem_run.cli import _progress
 
     opts.state.verbosity = 0
     show = _progress("r1")
@@ -348,9 +349,10 @@ def test_progress_line_gives_the_awake_fraction(capsys):
     ("solver.sleep", "1", "solver.sleep = 1: expected true or false"),
     ("solver.sleep_speed_m_s", "0", "solver.sleep_speed_m_s = 0.0: out of range (0, inf]"),
     ("solver.sleep_check_steps", "0", "solver.sleep_check_steps = 0: out of range [1, 100000]"),
+    ("solver.wake_force_fraction", "1.0", "solver.wake_force_fraction = 1.0: out of range (0, 1)"),
 ])
 def test_bad_sleep_keys_are_refused_in_one_line(key, value, message):
-    with pytest.raises(InputError, match=message.replace("[", r"\[").replace("(", r"\(").replace("]", r"\]")):
+    with pytest.raises(InputError, match=re.escape(message)):
         sc.load("test", [f"{key}={value}"])
 
 

@@ -32,7 +32,6 @@ import numpy as np
 from numba import njit, prange
 
 from dem_run.kernels import neighbors
-from dem_run.kernels.sleep import mesh_reach, sleep_decide, sleep_rows, sleep_watch, wake_by_force
 from dem_run.kernels.contact import (
     MT_BETA,
     MT_E,
@@ -47,6 +46,7 @@ from dem_run.kernels.contact import (
     pair_table,
 )
 from dem_run.kernels.mesh import contact_kept, sphere_on_triangle
+from dem_run.kernels.sleep import mesh_reach, sleep_decide, sleep_rows, sleep_watch, wake_by_force
 
 N_FPAR = 24
 F_DT, F_GX, F_SKIN, F_MARGIN, F_LO, F_HI, F_WATCH, F_EFAC, F_TIME = 0, 1, 4, 5, 6, 9, 12, 13, 14
@@ -1199,7 +1199,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
             forces_known = True
             if sleep_on:
                 ipar[I_WALL_ALL] = 0
-                wake_by_force(F, mass, sstate, quiet, f_sleep, wake_lim)
+                wake_by_force(F, mass, sstate, quiet, wake_lim)
             kick(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, 0.5 * dt, sstate, sleep_on)
         else:
             compute_forces(fpar, ipar, mt, x, v, omg, F, T, Mroll, mass,
@@ -1212,7 +1212,7 @@ def run_steps(fpar, ipar, clock, Es, Gs, gam, beta, mu, mur,
             forces_known = True
             if sleep_on:
                 ipar[I_WALL_ALL] = 0
-                wake_by_force(F, mass, sstate, quiet, f_sleep, wake_lim)
+                wake_by_force(F, mass, sstate, quiet, wake_lim)
             if integ == 0:
                 advance_euler(x, q, v, L, F, T, Mroll, inv_mass, inv_inertia, dt, qtmp, body_first, s_off, s_x,
                               omg, sstate, sleep_on)

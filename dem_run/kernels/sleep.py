@@ -4,8 +4,8 @@ Every body has a state ``sstate`` (int8):
 
 * ``AWAKE`` (2): integrated; all its contacts are evaluated.
 * ``WATCHED`` (1): asleep (not integrated, at rest), but in the neighbour list of an awake body: all its contacts are
-  evaluated, so that its net force is known every step and it wakes (``wake_by_force``) as soon as that force moves
-  more than ``wake_force_fraction`` m g away from the force it fell asleep with.
+  evaluated, so that its net force is known every step and it wakes (``wake_by_force``) as soon as that force
+  exceeds ``wake_force_fraction`` m g (it fell asleep below half of that).
 * ``ASLEEP`` (0): at rest, not integrated; its contacts with other ``ASLEEP`` bodies are left out of the step (their
   histories stay as they were), and so are its planes and meshes when every sphere of its wall block sleeps.
 
@@ -155,10 +155,10 @@ def sleep_decide(fpar_s, t, dt, steps, x, v, L, omg, F, mass, b_reach, sstate, q
     1. A body whose centre lies in a cell a mesh may reach (``reach``, from ``mesh_reach`` with the bodies' largest
        reach in its growth; cells of size ``cell`` from ``lo``) or any body while a plane moves is awake, its quiet
        time 0.
-    2. An awake body slower than the sleep speed (its spin times its reach included) with a net force below the
-       force fraction of its weight adds ``steps`` to its quiet time, otherwise the count restarts; once the quiet
-       time reaches the sleep time it falls asleep: v = L = 0, and the force it slept with is kept. Not before the
-       first force evaluation (``forces_known``): F is not known then.
+    2. An awake body slower than the sleep speed (its spin times its reach included) with a net force below half
+       the force fraction of its weight adds ``steps`` to its quiet time, otherwise the count restarts; once the
+       quiet time reaches the sleep time it falls asleep: v = L = 0, and the force it slept with is kept. Not
+       before the first force evaluation (``forces_known``): F is not known then.
     3. A sleeping body within contact range of an awake one whose surface moves at the contact point faster than
        the wake speed wakes.
     4. The watch (``sleep_watch``)."""
@@ -180,7 +180,7 @@ def sleep_decide(fpar_s, t, dt, steps, x, v, L, omg, F, mass, b_reach, sstate, q
         sp = math.sqrt(v[b, 0] ** 2 + v[b, 1] ** 2 + v[b, 2] ** 2)
         spin = math.sqrt(omg[b, 0] ** 2 + omg[b, 1] ** 2 + omg[b, 2] ** 2) * b_reach[b]
         fn = math.sqrt(F[b, 0] ** 2 + F[b, 1] ** 2 + F[b, 2] ** 2)
-        if sp < vs and spin < vs and fn < ff * mass[b] * g:
+        if sp < vs and spin < vs and fn < 0.5 * ff * mass[b] * g:
             quiet[b] += steps
             if quiet[b] * dt >= ts:
                 sstate[b] = ASLEEP
@@ -224,17 +224,15 @@ def sleep_decide(fpar_s, t, dt, steps, x, v, L, omg, F, mass, b_reach, sstate, q
 
 
 @njit(cache=True)
-def wake_by_force(F, mass, sstate, quiet, f_sleep, limit_per_kg):
-    """Every step after the forces: a WATCHED body whose net force differs from the one it fell asleep with by more
-    than ``limit_per_kg`` x its mass (the force fraction times |g|) wakes at once. Returns how many woke."""
+def wake_by_force(F, mass, sstate, quiet, limit_per_kg):
+    """Every step after the forces: a WATCHED body whose net force (every contact evaluated, the body at rest)
+    exceeds ``limit_per_kg`` x its mass (the force fraction times |g|; it fell asleep below half of it) wakes at
+    once: loaded by an awake neighbour, or its support gone. Returns how many woke."""
     n = 0
     for b in range(sstate.shape[0]):
         if sstate[b] == WATCHED:
-            e0 = F[b, 0] - f_sleep[b, 0]
-            e1 = F[b, 1] - f_sleep[b, 1]
-            e2 = F[b, 2] - f_sleep[b, 2]
             lim = limit_per_kg * mass[b]
-            if e0 * e0 + e1 * e1 + e2 * e2 > lim * lim:
+            if F[b, 0] * F[b, 0] + F[b, 1] * F[b, 1] + F[b, 2] * F[b, 2] > lim * lim:
                 sstate[b] = AWAKE
                 quiet[b] = 0
                 n += 1

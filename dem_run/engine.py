@@ -876,6 +876,22 @@ class Engine:
         sel = (out[:, 6] != 0.0) & (self.tri_mesh[self.mc_tri[:n]] == k)
         return out[sel, 3:6] + self.mesh_off[k], -out[sel, 0:3]
 
+    def bodies_in_contact_with_mesh(self, k) -> np.ndarray:
+        """Ids of the bodies with a contact of non-zero force on mesh k at the last step (the JKR neck included:
+        a contact is active until it breaks at the cut-off distance). Reads the contact list, so it is cheap enough
+        to call at every force sample; :meth:`bodies_touching_mesh` is the geometric test over all spheres."""
+        k = self._mesh_index(k)
+        n = int(self.mc_ptr[-1])
+        sel = (self.mc_out[:n, 6] != 0.0) & (self.tri_mesh[self.mc_tri[:n]] == k)
+        if not np.any(sel):
+            return np.zeros(0, np.int64)
+        sphere = np.repeat(np.arange(len(self.mc_ptr) - 1), np.diff(self.mc_ptr))[sel]
+        return np.unique(self._body_id[self.s_body[sphere]])
+
+    def body_masses(self) -> np.ndarray:
+        """Mass of every body in the caller's order [kg] (a copy)."""
+        return self.mass[self._inv_body].copy()
+
     def mesh_triangles(self, k) -> np.ndarray:
         """Mesh k's triangles where they are now (world) [m], (nt, 3, 3)."""
         k = self._mesh_index(k)

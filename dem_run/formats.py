@@ -1,6 +1,6 @@
 """Files that dem-run writes and the readers other stages use.
 
-Only the metrics JSON lives here so far; the HDF5 (H5MD) state files are in ``dem_run.h5md``.
+The metrics JSON and the names the run file shares with its readers live here; the HDF5 (H5MD) state files are in ``dem_run.h5md``.
 """
 
 from __future__ import annotations
@@ -16,13 +16,21 @@ from beakplanter.provenance import read_tagged_json
 
 METRICS_SCHEMA = "dem_run.metrics/1"
 
+#: the adhered-soil measures of a penetration run, the keys of ``adhered_mass_g`` [g, full-model equivalent], each
+#: defined in docs/dem_run.md ("Adhered soil"): three counted after the hold, one of soil lifted out of the bed, and
+#: four from the planter's contact mass and load sampled during the stroke
+ADHERED_MEASURES = ("contact", "layer", "cluster", "carried", "at_depth_contact", "mean_contact_descent",
+                    "mean_contact_withdrawal", "hold_load")
+#: run-file observable: mass of the bodies in contact with the planter at each force sample [kg]
+CONTACT_MASS_OBSERVABLE = "planter_contact_mass"
+
 
 @dataclass
 class Metrics:
     """The response figures of one penetration run (``dem_run.metrics/1``).
 
-    ``adhered_mass_g`` holds the three adhesion definitions of docs/physics.md §15: ``contact`` (default response),
-    ``layer`` and ``cluster``. ``run_id`` is the DOE run this simulation belongs to (None when not part of a
+    ``adhered_mass_g`` holds the adhered-soil measures (:data:`ADHERED_MEASURES`; a run made before a measure existed
+    lacks it). ``run_id`` is the DOE run this simulation belongs to (None when not part of a
     design). Everything else the run reports is kept in ``extra``.
     """
 

@@ -28,9 +28,12 @@ import numpy as np
 from beakplanter.atomic import atomic_path
 from beakplanter.errors import InputError
 from dem_run import h5md
-from dem_run.formats import Metrics
+from dem_run.formats import CONTACT_MASS_OBSERVABLE, Metrics
 
 log = logging.getLogger(__name__)
+
+#: standard gravity [m/s^2]: a scale on the planter reads -F_z / g
+GRAVITY = 9.81
 
 
 @dataclass
@@ -41,6 +44,7 @@ class ForceDepth:
     force_N: np.ndarray  # (T, 3) on the planter (full-model equivalent)
     resistance_N: np.ndarray
     descending: np.ndarray  # bool mask: the downward stroke
+    contact_mass_g: np.ndarray  # soil in contact with the planter (full-model equivalent); NaN where not recorded
 
 
 def load_penetration(path) -> tuple[h5md.RunData, ForceDepth]:
@@ -57,7 +61,11 @@ def load_penetration(path) -> tuple[h5md.RunData, ForceDepth]:
     depth = st["surface_z"] - tip
     force = f * k
     desc = t <= st["t_reach_depth"] + 1e-12
-    return data, ForceDepth(t, tip, depth, force, force[:, 2], desc)
+    if CONTACT_MASS_OBSERVABLE in data.observables:
+        contact = np.asarray(data.observables[CONTACT_MASS_OBSERVABLE][2], float).reshape(-1) * k * 1e3
+    else:
+        contact = np.full(len(t), np.nan)
+    return data, ForceDepth(t, tip, depth, force, force[:, 2], desc, contact)
 
 
 def moving_average(y: np.ndarray, width: int) -> np.ndarray:
@@ -94,6 +102,7 @@ def compute(path) -> tuple[Metrics, ForceDepth, h5md.RunData]:
     raw = adhesion_attrs["mass_g_json"]
     raw = json.loads(raw) if isinstance(raw, str) else raw
     adhered = {key: float(v) * k for key, v in raw.items()}
+    adhered.update(stroke_adhesion(data, fd))
     _, _, offv = data.observables["planter_offset"]
     dx = np.diff(offv, axis=0)
     energy = float(-np.sum(np.einsum("ij,ij->i", fd.force_N[1:], dx)))
@@ -148,6 +157,32 @@ def compute(path) -> tuple[Metrics, ForceDepth, h5md.RunData]:
     return m, fd, data
 
 
+def stroke_adhesion(data: h5md.RunData, fd: ForceDepth) -> dict[str, float]:
+    """The adhered-soil measures sampled during the stroke [g, full-model equivalent] (docs/dem_run.md, "Adhered
+    soil"): the planter's contact mass at the deepest point (the last sample before the withdrawal starts), its
+    time means over the descent (tip below the surface) and over the withdrawal, and the hold load -F_z / g
+    averaged over the hold. Empty for a run file that did not record the contact mass."""
+    if CONTACT_MASS_OBSERVABLE not in data.observables:
+        return {}
+    st = data.parameters["stroke"]
+    k = float(data.parameters.get("symmetry_factor", 1.0))
+    _, t, mass = data.observables[CONTACT_MASS_OBSERVABLE]
+    mass = np.asarray(mass, float).reshape(-1) * k * 1e3
+    t = np.asarray(t, float)
+    eps = 1e-12
+    descent = (t <= st["t_reach_depth"] + eps) & (fd.depth_m >= 0.0)
+    withdrawal = (t > st["t_withdraw"] + eps) & (t <= st["t_withdrawn"] + eps)
+    hold = t > st["t_withdrawn"] + eps
+    at_depth = np.flatnonzero(t <= st["t_withdraw"] + eps)
+
+    def mean(values, sel):
+        return float(values[sel].mean()) if np.any(sel) else float("nan")
+
+    return {"at_depth_contact": float(mass[at_depth[-1]]) if len(at_depth) else float("nan"),
+            "mean_contact_descent": mean(mass, descent), "mean_contact_withdrawal": mean(mass, withdrawal),
+            "hold_load": mean(-fd.force_N[:, 2] / GRAVITY * 1e3, hold)}
+
+
 def valve_summary(data: h5md.RunData, symmetry: float = 1.0) -> dict | None:
     """What the valves did (None for a rigid planter): whether they opened, how far, the largest torque of the
     soil about each hinge axis (the load the pull rod carries) and the work the linkage did against the soil,
@@ -186,11 +221,11 @@ def write_force_depth_csv(path, fd: ForceDepth) -> None:
     with csv_out(path, "dem_run.force_depth/1") as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(["time_s", "tip_z_mm", "depth_mm", "resistance_N", "force_x_N", "force_y_N", "force_z_N",
-                    "descending"])
-        for t, z, d, r, f, de in zip(fd.time_s, fd.tip_z_m, fd.depth_m, fd.resistance_N, fd.force_N,
-                                     fd.descending, strict=True):
+                    "descending", "contact_mass_g"])
+        for t, z, d, r, f, de, cm in zip(fd.time_s, fd.tip_z_m, fd.depth_m, fd.resistance_N, fd.force_N,
+                                         fd.descending, fd.contact_mass_g, strict=True):
             w.writerow([f"{t:.6g}", f"{z * 1e3:.6g}", f"{d * 1e3:.6g}", f"{r:.6g}", f"{f[0]:.6g}", f"{f[1]:.6g}",
-                        f"{f[2]:.6g}", int(de)])
+                        f"{f[2]:.6g}", int(de), "" if not np.isfinite(cm) else f"{cm:.6g}"])
 
 
 def plot(dirpath, m: Metrics, fd: ForceDepth, data: h5md.RunData) -> list[str]:

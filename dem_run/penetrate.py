@@ -34,6 +34,7 @@ from dem_run import bed as bd
 from dem_run import h5md
 from dem_run import run as rn
 from dem_run import scene as sc
+from dem_run.formats import CONTACT_MASS_OBSERVABLE
 
 log = logging.getLogger(__name__)
 
@@ -182,6 +183,51 @@ def step_knots(*schedules) -> tuple:
     return (times, *values)
 
 
+def section_half_widths(verts: np.ndarray, tris: np.ndarray, z: float) -> tuple[float, float]:
+    """Largest |x| and |y| of the mesh's cross-section at height ``z`` (its own frame) [same unit as verts]; zeros
+    where the plane misses the mesh."""
+    v = np.asarray(verts, float)
+    edges = np.asarray(tris, np.int64)[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    a, b = v[edges[:, 0]], v[edges[:, 1]]
+    cross = (a[:, 2] - z) * (b[:, 2] - z) <= 0.0
+    a, b = a[cross], b[cross]
+    dz = b[:, 2] - a[:, 2]
+    s = np.where(np.abs(dz) > 0, (z - a[:, 2]) / np.where(dz == 0, 1.0, dz), 0.0)
+    pts = a + s[:, None] * (b - a)
+    if len(pts) == 0:
+        return 0.0, 0.0
+    return float(np.abs(pts[:, 0]).max()), float(np.abs(pts[:, 1]).max())
+
+
+def check_stroke_fits(scene, verts: np.ndarray, tris: np.ndarray, surface_z: float, offset: np.ndarray,
+                      planter_path) -> None:
+    """Refuse a stroke the bed cannot carry: soil under the tip at full depth thinner than
+    ``penetration.floor_clearance_mm``, or the planter's section at the surface (at full depth) nearer a wall than
+    ``penetration.wall_clearance`` of its half-widths (the symmetry plane of a half model is no wall)."""
+    spec = scene.penetration
+    depth = spec.depth_mm * 1e-3
+    below = surface_z - depth
+    if below < spec.floor_clearance_mm * 1e-3:
+        raise InputError(f"penetration.depth_mm = {spec.depth_mm:g} leaves {1e3 * below:.0f} mm of soil under the "
+                         f"tip (bed surface at {1e3 * surface_z:.0f} mm), less than penetration.floor_clearance_mm "
+                         f"= {spec.floor_clearance_mm:g}; build a deeper bed (more particles.count) or stroke "
+                         f"less deep")
+    tip = float(np.min(verts[:, 2]))
+    hx, hy = section_half_widths(verts, tris, tip + depth)
+    half = {"x": scene.bin.length_mm * 0.5e-3, "y": scene.bin.width_mm * 0.5e-3}
+    for axis, h, off in (("x", hx, offset[0]), ("y", hy, offset[1])):
+        if h <= 0 or (axis == "x" and scene.bin.half_model):
+            continue
+        gap = half[axis] - abs(off) - h
+        if gap < spec.wall_clearance * h:
+            size = "length_mm" if axis == "x" else "width_mm"
+            raise InputError(f"{planter_path}: at depth_mm = {spec.depth_mm:g} its section at the surface is "
+                             f"{2e3 * h:.0f} mm across {axis} and {1e3 * gap:.0f} mm from the wall, less than "
+                             f"penetration.wall_clearance = {spec.wall_clearance:g} half-widths "
+                             f"({spec.wall_clearance * 1e3 * h:.0f} mm); build a wider bed (bin.{size}) or "
+                             f"stroke less deep")
+
+
 def draw_offset(spec, scene, seed: int, use: bool, run_id: str | None = None) -> np.ndarray:
     """Sideways planter offset, uniform in a disc of radius ``offset_max_mm``, from an RNG seeded by (seed, run_id).
 
@@ -203,12 +249,15 @@ def draw_offset(spec, scene, seed: int, use: bool, run_id: str | None = None) ->
 class PenetrationProtocol(rn.FixedDuration):
     kind = "penetrate"
 
-    def __init__(self, n_steps: int, layer_m: float, n_parts: int = 1):
+    def __init__(self, n_steps: int, layer_m: float, n_parts: int = 1, surface_z: float = float("nan")):
         super().__init__(n_steps)
         self.layer_m = layer_m
         #: the planter's meshes are the first n_parts (one rigid body, or its valves); with more than one, the
         #: planter's force, torque and offset are also recorded as their sum (what the metrics read)
         self.n_parts = int(n_parts)
+        #: the bed's surface height [m]: soil whose lowest point is above it has left the bed ("carried")
+        self.surface_z = float(surface_z)
+        self._mass = None
 
     def observables(self, setup):
         obs = super().observables(setup)
@@ -216,6 +265,7 @@ class PenetrationProtocol(rn.FixedDuration):
             obs += [h5md.Observable(f"{PLANTER}_force", (3,), "N"),
                     h5md.Observable(f"{PLANTER}_torque", (3,), "N m"),
                     h5md.Observable(f"{PLANTER}_offset", (3,), "m")]
+        obs.append(h5md.Observable(CONTACT_MASS_OBSERVABLE, (), "kg"))
         return obs
 
     def sample(self, eng, setup):
@@ -224,6 +274,11 @@ class PenetrationProtocol(rn.FixedDuration):
             out[f"{PLANTER}_force"] = sum(eng.mesh_force(k) for k in range(self.n_parts))
             out[f"{PLANTER}_torque"] = sum(eng.mesh_torque(k) for k in range(self.n_parts))
             out[f"{PLANTER}_offset"] = eng.mesh_offset(0)
+        if self._mass is None:
+            self._mass = eng.body_masses()
+        ids = [eng.bodies_in_contact_with_mesh(k) for k in range(self.n_parts)]
+        ids = ids[0] if len(ids) == 1 else np.unique(np.concatenate(ids))
+        out[CONTACT_MASS_OBSERVABLE] = float(self._mass[ids].sum())
         return out
 
     def _touching(self, eng, extra_range=0.0):
@@ -236,11 +291,12 @@ class PenetrationProtocol(rn.FixedDuration):
         contact = self._touching(eng)
         layer = self._touching(eng, extra_range=self.layer_m)
         cluster = connected_to(eng, contact)
+        carried = lifted_with(eng, contact, self.surface_z)
         m = b["mass"]
-        masses = {k: float(m[ids].sum() * 1e3) for k, ids in
-                  (("contact", contact), ("layer", layer), ("cluster", cluster))}
-        rf.write_group("adhesion", {"contact": contact, "layer": layer, "cluster": cluster},
-                       {"mass_g_json": json.dumps(masses), "layer_m": self.layer_m})
+        sets = {"contact": contact, "layer": layer, "cluster": cluster, "carried": carried}
+        masses = {k: float(m[ids].sum() * 1e3) for k, ids in sets.items()}
+        rf.write_group("adhesion", sets, {"mass_g_json": json.dumps(masses), "layer_m": self.layer_m,
+                                          "surface_z_m": self.surface_z})
         return {"adhered_mass_g_raw": masses, "n_adhered_contact": int(len(contact))}
 
 
@@ -260,6 +316,31 @@ def connected_to(eng, seeds: np.ndarray) -> np.ndarray:
     g = coo_matrix((np.ones(len(a)), (a, c)), shape=(nb, nb))
     _, label = connected_components(g, directed=False)
     return np.flatnonzero(np.isin(label, np.unique(label[seeds]))).astype(np.int64)
+
+
+def lifted_with(eng, seeds: np.ndarray, surface_z: float) -> np.ndarray:
+    """Bodies lifted out of the bed with ``seeds``: those whose lowest point is above ``surface_z`` and that are
+    connected to a seed through particle contacts among such bodies only (a bridge down into the bed is cut at the
+    surface, so the bed itself never counts)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    sp = eng.spheres()
+    nb = eng.n_bodies
+    lowest = np.full(nb, np.inf)
+    np.minimum.at(lowest, sp["body"], sp["pos"][:, 2] - sp["radius"])
+    above = lowest > surface_z
+    seeds = np.unique(np.asarray(seeds, np.int64))
+    seeds = seeds[above[seeds]]
+    if len(seeds) == 0:
+        return np.zeros(0, np.int64)
+    pairs, _ = eng.contact_pairs()
+    pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+    a, c = sp["body"][pairs[:, 0]], sp["body"][pairs[:, 1]]
+    keep = above[a] & above[c]
+    g = coo_matrix((np.ones(int(keep.sum())), (a[keep], c[keep])), shape=(nb, nb))
+    _, label = connected_components(g, directed=False)
+    return np.flatnonzero(above & np.isin(label, np.unique(label[seeds]))).astype(np.int64)
 
 
 #: scene sections a penetration may change on a given bed (everything else made the bed)
@@ -325,6 +406,7 @@ def _build(bed_path, planter_path, seed: int, offset_seed: bool, threads, run_id
                          f"the {2 * half_l:g} x {2 * half_w:g} mm bin: the planter would miss the soil; put the tip "
                          f"at the origin (the planter contract)")
     off = draw_offset(spec, scene, seed, offset_seed, run_id if block is None else f"block {block}")
+    check_stroke_fits(scene, verts, tris, surface, off, planter_path)
     place = np.array([off[0], off[1], st["tip_start_z"] - verts[:, 2].min()])
     depth, up = spec.depth_mm * 1e-3, spec.withdraw_above_mm * 1e-3
     # adhered soil rides up to the withdrawn tip height + the buried length; park the plate above all of it
@@ -364,7 +446,7 @@ def _build(bed_path, planter_path, seed: int, offset_seed: bool, threads, run_id
     eng.set_plane(plate, (0.0, 0.0, park), (0.0, 0.0, -1.0), (0.0, 0.0, 0.0))
     n_steps = int(math.ceil(st["t_end"] / setup.rayleigh.dt_s))
     layer = spec.layer_mm * 1e-3 if spec.layer_mm >= 0 else scene.particles.mean_diameter_m
-    proto = PenetrationProtocol(n_steps, layer, n_parts=len(setup.meshes))
+    proto = PenetrationProtocol(n_steps, layer, n_parts=len(setup.meshes), surface_z=surface)
     params = rn.run_parameters(setup, seed, stroke=st, planter_offset_m=list(map(float, off)),
                                planter_place_m=list(map(float, place)), offset_seed=bool(offset_seed),
                                replicate="offset" if offset_seed else "none",
@@ -483,7 +565,7 @@ def warm(threads: int | None = None) -> float:
             "bed.settle_max_s=0.02", "bed.compact_pressure_kPa=0.2", "bed.compact_max_s=0.02",
             "bed.compact_hold_s=0.0", "bed.relax_s=0.0", "penetration.speed_m_s=0.5", "penetration.depth_mm=2.0",
             "penetration.dwell_s=0.0", "penetration.withdraw_above_mm=1.0", "penetration.hold_s=0.0",
-            "penetration.start_gap_mm=1.0", "output.checkpoint_interval_s=1.0", "output.frame_interval_s=1.0"]
+            "penetration.start_gap_mm=1.0", "penetration.floor_clearance_mm=0.0", "output.checkpoint_interval_s=1.0", "output.frame_interval_s=1.0"]
     quiet = logging.getLogger("dem_run")
     level = quiet.level
     quiet.setLevel(logging.ERROR)  # the scratch bed is deliberately unsettled: no warnings about it

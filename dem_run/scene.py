@@ -26,6 +26,7 @@ from pathlib import Path
 
 from beakplanter.errors import InputError
 from dem_run import materials as mt
+from dem_run.formats import ADHERED_MEASURES
 
 PRESETS = ("paper", "default", "test")
 INTEGRATORS = ("euler", "verlet", "explicit-euler")
@@ -33,7 +34,7 @@ CONTACTS = ("edem-jkr", "hertz-mindlin", "jkr-hysteretic")
 FRICTION_LIMITS = ("edem", "thornton", "hertz")
 ROLLING_MODELS = ("edem", "relative")
 SIZE_BASES = ("component", "diameter")
-ADHESION = ("contact", "layer", "cluster")
+ADHESION = ADHERED_MEASURES
 REPLICATE = ("bed", "offset")
 VALVE_MODES = ("closed", "open-at-depth")
 VALVE_CLOSE = ("before-withdrawal", "during-withdrawal", "never")
@@ -118,7 +119,7 @@ class PenetrationSpec:
     offset_max_mm: float = _opt(-1.0, doc="largest sideways replicate offset [mm]; < 0 means one mean diameter")
     moving_average_mm: float = _opt(2.0, lo=0, doc="width of the moving average for the smoothed peak [mm]")
     layer_mm: float = _opt(-1.0, doc="'layer' adhesion distance [mm]; < 0 means one mean particle diameter")
-    adhesion: str = _opt("contact", choices=ADHESION, doc="which adhered-mass definition is the response Y2")
+    adhesion: str = _opt("contact", choices=ADHESION, doc="the adhered-soil measure this scene's study reads as Y2 (recorded in the metrics)")
     replicate: str = _opt("offset", choices=REPLICATE, doc="replicates differ by bed seed or by planter offset")
     valves: str = _opt("closed", choices=VALVE_MODES,
                        doc="with --valves: the bill stays closed, or its valves open at depth")
@@ -128,6 +129,10 @@ class PenetrationSpec:
                                        doc="how far each valve turns about its hinge [deg]")
     valve_open_time_s: float = _opt(0.1, lo=0, lo_open=True, doc="time to open (and to close) the valves [s]")
     valve_close: str = _opt("during-withdrawal", choices=VALVE_CLOSE, doc="when the valves close again")
+    floor_clearance_mm: float = _opt(80.0, lo=0, doc="least soil between the tip at full depth and the floor [mm]; "
+                                                     "a shallower bed is refused")
+    wall_clearance: float = _opt(2.0, lo=0, doc="least gap between the planter's section at the surface (at full "
+                                                "depth) and a wall, in half-widths of that section")
 
 
 @dataclass(frozen=True)

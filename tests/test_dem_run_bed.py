@@ -16,7 +16,8 @@ from tests.helpers import invoke
 #: a bed of 40 clumps that runs in seconds: a shallow pour, short checks, a light compaction
 TINY = ["particles.count=40", "bin.length_mm=150.0", "bin.width_mm=150.0", "bed.settle_check_s=0.02",
         "bed.settle_max_s=0.25", "bed.compact_pressure_kPa=0.5", "bed.compact_hold_s=0.01", "bed.relax_s=0.01",
-        "bed.compact_max_s=0.2", "output.frame_interval_s=0.05", "output.checkpoint_interval_s=0.1"]
+        "bed.compact_max_s=0.2", "output.frame_interval_s=0.05", "output.checkpoint_interval_s=0.1",
+        "penetration.floor_clearance_mm=0.0"]  # 40 clumps make a bed of one layer: the stroke checks are for real beds
 
 
 def _spheres(scene, parts, pos):

@@ -16,8 +16,11 @@ from dem_run.cli import cli
 from tests.helpers import invoke
 
 
-def synthetic_run(path, *, peak_depth_mm=30.0, half=False, noise=0.0, run_id="r7"):
-    """A run file whose planter force is a known triangle in depth (peak 40 N), written like `penetrate` does."""
+def synthetic_run(path, *, peak_depth_mm=30.0, half=False, noise=0.0, run_id="r7", contact_g=None, hold_N=0.0):
+    """A run file whose planter force is a known triangle in depth (peak 40 N), written like `penetrate` does.
+
+    ``contact_g``: (descent, dwell, withdrawal, hold) contact masses [g, full model] recorded as the planter's
+    contact mass in each phase (none recorded when None); ``hold_N``: F_z on the planter during the hold."""
     s = sc.load("test", [f"bin.half_model={'true' if half else 'false'}"])
     spec = s.penetration
     surface = 0.1
@@ -32,7 +35,13 @@ def synthetic_run(path, *, peak_depth_mm=30.0, half=False, noise=0.0, run_id="r7
     depth_mm = (surface - (st["tip_start_z"] + off)) * 1e3
     fz = np.where(depth_mm > 0, 40.0 * np.clip(1 - np.abs(depth_mm - peak_depth_mm) / 30.0, 0, None), 0.0)
     fz = fz + noise * np.sin(np.arange(len(t)) * 1.7)
+    fz = np.where(t > st["t_withdrawn"], hold_N, fz)
     k = 2.0 if half else 1.0
+    observables = [h5md.Observable("planter_force", (3,), "N"), h5md.Observable("planter_offset", (3,), "m")]
+    if contact_g is not None:
+        observables.append(h5md.Observable(formats.CONTACT_MASS_OBSERVABLE, (), "kg"))
+        phase = np.select([t <= st["t_reach_depth"], t <= st["t_withdraw"], t <= st["t_withdrawn"]], [0, 1, 2], 3)
+        contact_kg = np.asarray(contact_g, float)[phase] * 1e-3 / k
     nb = 5
     static = dict(species=np.zeros(nb, int), radius=np.full(nb, 0.01), mass=np.full(nb, 0.002),
                   material=np.zeros(nb, int), sphere_radius=np.full(nb, 0.01), sphere_body=np.arange(nb))
@@ -42,13 +51,14 @@ def synthetic_run(path, *, peak_depth_mm=30.0, half=False, noise=0.0, run_id="r7
                   replicate="none", box_lo=[-1, -1, -1], box_hi=[1, 1, 1])
     rf = h5md.RunFile.create(path, schema=h5md.RUN_SCHEMA, scene_dict=s.to_dict(), parameters=params,
                              provenance={}, static=static, box_lo=(-1, -1, -1), box_hi=(1, 1, 1),
-                             observables=[h5md.Observable("planter_force", (3,), "N"),
-                                          h5md.Observable("planter_offset", (3,), "m")])
+                             observables=observables)
     rf.set_attrs("/", driver_kind="penetrate", wall_time_s=2.0, steps=len(t), n_bodies=nb, n_spheres=nb,
                  particle_steps_per_s=nb * len(t) / 2.0)
     for i in range(len(t)):
         rf.sample("planter_force", i, t[i], [0.0, 0.0, fz[i] / k])
         rf.sample("planter_offset", i, t[i], [0.0, 0.0, off[i]])
+        if contact_g is not None:
+            rf.sample(formats.CONTACT_MASS_OBSERVABLE, i, t[i], contact_kg[i])
     b = dict(pos=np.zeros((nb, 3)), vel=np.ones((nb, 3)) * 0.1, quat=np.tile([1.0, 0, 0, 0], (nb, 1)),
              omega=np.zeros((nb, 3)))
     rf.write_frame(len(t) // 3, t[len(t) // 3], b, {"pos": np.zeros((nb, 3))})
@@ -92,6 +102,30 @@ def test_half_model_doubles_force_and_mass(tmp_path):
     assert m.extra["half_model"] is True
 
 
+@pytest.mark.parametrize("half", [False, True])
+def test_adhered_measures_sampled_during_the_stroke(tmp_path, half):
+    """Known contact masses per phase and a known hold force give the stroke measures exactly: the deepest
+    point is the end of the dwell, the descent counts only samples with the tip in the soil."""
+    p = tmp_path / "run.h5"
+    _, depth, t, _ = synthetic_run(p, half=half, contact_g=(2.0, 5.0, 3.0, 1.0), hold_N=-0.5)
+    m, fd, _ = mx.compute(p)
+    a = m.adhered_mass_g
+    assert a["at_depth_contact"] == pytest.approx(5.0, rel=1e-12)
+    assert a["mean_contact_descent"] == pytest.approx(2.0, rel=1e-12)
+    assert a["mean_contact_withdrawal"] == pytest.approx(3.0, rel=1e-12)
+    assert a["hold_load"] == pytest.approx(0.5 / mx.GRAVITY * 1e3, rel=1e-9)
+    assert set(a) == {"contact", "layer", "cluster", *mx.stroke_adhesion(*mx.load_penetration(p))}
+    assert np.nanmax(fd.contact_mass_g) == pytest.approx(5.0)
+
+
+def test_a_run_without_the_contact_mass_has_only_the_final_measures(tmp_path):
+    p = tmp_path / "run.h5"
+    synthetic_run(p)
+    m, fd, _ = mx.compute(p)
+    assert set(m.adhered_mass_g) == {"contact", "layer", "cluster"}
+    assert np.all(np.isnan(fd.contact_mass_g))
+
+
 def test_moving_average():
     y = np.array([0, 0, 3.0, 0, 0])
     np.testing.assert_allclose(mx.moving_average(y, 3), [0, 1, 1, 1, 0])
@@ -117,7 +151,7 @@ def test_metrics_cli_json_csv_plots(tmp_path):
     with open(csv_path) as fh:
         rows = list(csv.reader(fh))
     assert rows[0] == ["time_s", "tip_z_mm", "depth_mm", "resistance_N", "force_x_N", "force_y_N", "force_z_N",
-                       "descending"]
+                       "descending", "contact_mass_g"]
     assert max(float(r[3]) for r in rows[1:]) == pytest.approx(40.0, abs=0.2)
     assert (plots / "force_depth.png").stat().st_size > 1000
     assert (plots / "velocity_field.png").stat().st_size > 1000

@@ -254,3 +254,64 @@ def test_retry_unstable_records_the_halved_step(tiny_run, monkeypatch):
     assert seen == [["solver.dt_fraction=0.3"], ["solver.dt_fraction=0.15"]]
     run = h5md.open_run(out)
     assert run.parameters["dt_fraction"] == 0.15 and run.parameters["overrides"] == ["solver.dt_fraction=0.15"]
+
+
+def _cone_arrays(radius_mm=50.0, height_mm=200.0):
+    import trimesh
+
+    cone = trimesh.creation.cone(radius_mm, height_mm, sections=64)
+    cone.apply_transform(trimesh.transformations.rotation_matrix(np.pi, [1, 0, 0]))
+    cone.apply_translation([0.0, 0.0, height_mm])  # tip down at the origin
+    return np.asarray(cone.vertices) * 1e-3, np.asarray(cone.faces)
+
+
+def test_section_half_widths_of_a_cone():
+    v, t = _cone_arrays(50.0, 200.0)
+    hx, hy = pn.section_half_widths(v, t, 0.080)
+    assert hx == pytest.approx(0.020, rel=1e-9) and hy == pytest.approx(0.020, rel=2e-3)  # 64 sections
+    assert pn.section_half_widths(v, t, 0.5) == (0.0, 0.0)
+
+
+@pytest.mark.parametrize("sets, message", [
+    (["penetration.depth_mm=120"], r"leaves 80 mm of soil under the tip .* penetration.floor_clearance_mm = 100; build a deeper"),
+    (["penetration.depth_mm=80", "bin.length_mm=120"], r"40 mm across x and 40 mm from the wall, less than "
+                                                       r"penetration.wall_clearance = 2.5 half-widths \(50 mm\)"),
+])
+def test_a_stroke_the_bed_cannot_carry_is_refused(sets, message):
+    scene = sc.load("default", ["penetration.floor_clearance_mm=100", "penetration.wall_clearance=2.5", *sets])
+    v, t = _cone_arrays(50.0, 200.0)
+    with pytest.raises(InputError, match=message):
+        pn.check_stroke_fits(scene, v, t, 0.200, np.zeros(2), "cone.stl")
+
+
+def test_a_stroke_that_fits_passes_and_the_symmetry_plane_is_no_wall():
+    v, t = _cone_arrays(50.0, 200.0)
+    pn.check_stroke_fits(sc.load("default", ["penetration.depth_mm=80"]), v, t, 0.200, np.zeros(2), "c.stl")
+    # 20 mm half-width, 30 mm to the y walls at 5 mm offset: the offset counts
+    tight = sc.load("default", ["bin.width_mm=110", "penetration.wall_clearance=1.5"])
+    pn.check_stroke_fits(tight, v, t, 0.200, np.zeros(2), "c.stl")
+    with pytest.raises(InputError, match="across y"):
+        pn.check_stroke_fits(tight, v, t, 0.200, np.array([0.0, 0.006]), "c.stl")
+    half = sc.load("default", ["bin.half_model=true", "bin.length_mm=100", "penetration.wall_clearance=0.5"])
+    pn.check_stroke_fits(half, v, t, 0.200, np.zeros(2), "c.stl")
+
+
+def test_every_preset_bed_carries_its_own_stroke_with_the_largest_offset(tmp_path):
+    """The presets' beds (surface heights of their built beds, rounded down) fit the planters the workflow strokes:
+    the conventional cone and the widest BBD corner, the largest offset towards a wall."""
+    from planter_mesh.cli import cli as mesh_cli
+
+    stls = []
+    for name, args in (("conventional", ["--conventional"]),
+                       ("corner", ["--params", "0.969,0.9378,0.3883,0.4918,0.2378,0.15915"])):
+        stls.append(tmp_path / f"{name}.stl")
+        code, _, err = invoke(mesh_cli, "planter-mesh", [*args, "-o", str(stls[-1])])
+        assert code == 0, err
+    surfaces = {"test": 0.158, "default": 0.190, "paper": 0.250}
+    for name, surface in surfaces.items():
+        scene = sc.load(name)
+        rmax = scene.particles.mean_diameter_m
+        for stl in stls:
+            v, t = pn.load_stl(stl)
+            for off in ([rmax, 0.0], [0.0, rmax]):
+                pn.check_stroke_fits(scene, v, t, surface, np.asarray(off), name)

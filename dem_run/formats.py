@@ -1,6 +1,7 @@
 """Files that dem-run writes and the readers other stages use.
 
-The metrics JSON and the names the run file shares with its readers live here; the HDF5 (H5MD) state files are in ``dem_run.h5md``.
+The metrics JSON and the names the run file shares with its readers; the HDF5 (H5MD) state files are in
+``dem_run.h5md``.
 """
 
 from __future__ import annotations

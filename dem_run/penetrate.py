@@ -259,9 +259,14 @@ class PenetrationProtocol(rn.FixedDuration):
         self.surface_z = float(surface_z)
         self._mass = None
 
+    def _summed(self, setup) -> bool:
+        """The planter is recorded as the sum of its parts unless it is one mesh named ``planter`` (a half model
+        with valves keeps one valve, still a part)."""
+        return self.n_parts > 1 or setup.meshes[0][5] != PLANTER
+
     def observables(self, setup):
         obs = super().observables(setup)
-        if self.n_parts > 1:
+        if self._summed(setup):
             obs += [h5md.Observable(f"{PLANTER}_force", (3,), "N"),
                     h5md.Observable(f"{PLANTER}_torque", (3,), "N m"),
                     h5md.Observable(f"{PLANTER}_offset", (3,), "m")]
@@ -270,7 +275,7 @@ class PenetrationProtocol(rn.FixedDuration):
 
     def sample(self, eng, setup):
         out = super().sample(eng, setup)
-        if self.n_parts > 1:
+        if self._summed(setup):
             out[f"{PLANTER}_force"] = sum(eng.mesh_force(k) for k in range(self.n_parts))
             out[f"{PLANTER}_torque"] = sum(eng.mesh_torque(k) for k in range(self.n_parts))
             out[f"{PLANTER}_offset"] = eng.mesh_offset(0)
@@ -565,7 +570,8 @@ def warm(threads: int | None = None) -> float:
             "bed.settle_max_s=0.02", "bed.compact_pressure_kPa=0.2", "bed.compact_max_s=0.02",
             "bed.compact_hold_s=0.0", "bed.relax_s=0.0", "penetration.speed_m_s=0.5", "penetration.depth_mm=2.0",
             "penetration.dwell_s=0.0", "penetration.withdraw_above_mm=1.0", "penetration.hold_s=0.0",
-            "penetration.start_gap_mm=1.0", "penetration.floor_clearance_mm=0.0", "output.checkpoint_interval_s=1.0", "output.frame_interval_s=1.0"]
+            "penetration.start_gap_mm=1.0", "penetration.floor_clearance_mm=0.0", "output.checkpoint_interval_s=1.0",
+            "output.frame_interval_s=1.0"]
     quiet = logging.getLogger("dem_run")
     level = quiet.level
     quiet.setLevel(logging.ERROR)  # the scratch bed is deliberately unsettled: no warnings about it

@@ -7,6 +7,10 @@
   every adhered measure of the penetration (contact, layer, cluster); a clump next to it that never touched the
   plate is not. A plate pulled away faster than the adhesion can accelerate the clump leaves it behind: every
   measure is zero.
+* A clump on a vertical steel plate that moves up is held by friction alone: under the EDEM Coulomb limit the
+  normal force of a contact at zero net load is F_rep = 12 pi gamma R (its zero-load contact radius has
+  a0^3 = 9 pi gamma R^2 / E*), so it rides up iff mu * 12 pi gamma R per contact exceeds its weight share. With the
+  paper's soil-steel gamma it rides up (and is counted as carried); with gamma / 200 it slides down.
 """
 
 from __future__ import annotations
@@ -155,9 +159,9 @@ class _Recorder:
         self.groups[name] = (arrays, attrs)
 
 
-def _adhered(eng, layer_m=1.5e-3):
+def _adhered(eng, layer_m=1.5e-3, surface_z=0.0):
     rec = _Recorder()
-    out = pn.PenetrationProtocol(0, layer_m).finish(eng, rec, None)
+    out = pn.PenetrationProtocol(0, layer_m, surface_z=surface_z).finish(eng, rec, None)
     arrays, _ = rec.groups["adhesion"]
     return out["adhered_mass_g_raw"], {k: sorted(map(int, v)) for k, v in arrays.items()}
 
@@ -176,7 +180,7 @@ def test_clump_stuck_to_a_withdrawn_plate_comes_along_and_is_counted():
     masses, ids = _adhered(eng)
     clump_g = b["mass"][0] * 1e3
     assert clump_g == pytest.approx(RHO_SOIL * clumps.template("double").volume * R**3 * 1e3, rel=1e-12)
-    for key in ("contact", "layer", "cluster"):
+    for key in ("contact", "layer", "cluster", "carried"):
         assert ids[key] == [0], key
         assert masses[key] == pytest.approx(clump_g, rel=1e-12), key
 
@@ -198,6 +202,56 @@ def test_clump_left_behind_by_a_plate_pulled_off_too_fast():
     assert b["vel"][0, 2] < 0.5 * v
     assert plate_z + 0.01 - (b["pos"][0, 2] + R) > 2e-3
     masses, ids = _adhered(eng)
-    for key in ("contact", "layer", "cluster"):
+    for key in ("contact", "layer", "cluster", "carried"):
         assert ids[key] == [], key
         assert masses[key] == 0.0, key
+
+
+def _vertical_plate_run(gamma_sw, R_clump=3e-3, mu=0.711):
+    """A double clump (spheres of radius R_clump one above the other) at the zero-load overlap against a vertical
+    steel mesh plate x = 0 that accelerates to 0.2 m/s upwards over 10 ms and then rises 20 mm more."""
+    pairs = PairTable.from_materials(
+        density=[RHO_SOIL, 7850], G=[G_SOIL, G_STEEL], nu=[NU_SOIL, NU_STEEL],
+        pair_gamma=[[4.982, gamma_sw], [gamma_sw, 0]], pair_e=[[0.411, 0.599], [0.599, 0.5]],
+        pair_mu=[[0.78, mu], [mu, 0.3]], pair_mu_r=[[0.148, 0.015], [0.015, 0.0]])
+    a0 = (9 * math.pi * gamma_sw * R_clump**2 / E_SW) ** (1 / 3)
+    d0 = a0 * a0 / (3 * R_clump)
+    verts, tris = flat_mesh(6, 0.03)
+    verts = np.column_stack([verts[:, 2], verts[:, 1], verts[:, 0] + 0.02])  # x = 0, y and z from -10 to 50 mm
+    times = [0.0, 0.01, 0.11, 0.11]
+    vels = [[0, 0, 0], [0, 0, 0.2], [0, 0, 0.2], [0, 0, 0]]
+    dt = 2e-5
+    cfg = EngineConfig(dt=dt, gravity=(0, 0, -9.81), domain_lo=(-0.05, -0.05, -0.2), domain_hi=(0.05, 0.05, 0.1))
+    tilt = [math.cos(-math.pi / 4), 0.0, math.sin(-math.pi / 4), 0.0]  # the clump's x axis turned onto z
+    eng = Engine(cfg, pairs, body_pos=[[R_clump - d0, 0.0, 0.0]], body_quat=[tilt], body_scale=[R_clump],
+                 body_template=[0], templates=[clumps.template("double")], meshes=[(verts, tris, 1, times, vels)])
+    sp = eng.spheres()
+    assert np.ptp(sp["pos"][:, 0]) < 1e-12 and np.ptp(sp["pos"][:, 2]) >= 0.99 * R_clump  # both touch the plate
+    eng.run(int(round(0.12 / dt)))
+    return eng, pairs
+
+
+def test_a_clump_on_a_vertical_plate_moved_up_rides_along_with_the_papers_gamma():
+    R_clump, mu = 3e-3, 0.711
+    eng, _ = _vertical_plate_run(GAMMA_SW, R_clump, mu)
+    m = eng.bodies()["mass"][0]
+    hold = 2 * mu * 12 * math.pi * GAMMA_SW * R_clump  # two contacts, each mu * F_rep at zero net load
+    assert hold > 20 * m * 9.81  # the analytic condition, with a wide margin at this clump size
+    rise = eng.mesh_offset(0)[2]
+    assert rise == pytest.approx(0.5 * 0.01 * 0.2 + 0.1 * 0.2, rel=1e-9)
+    b = eng.bodies()
+    assert b["pos"][0, 2] == pytest.approx(rise, abs=0.2e-3)  # it moved with the plate
+    masses, ids = _adhered(eng, surface_z=-0.01)
+    for key in ("contact", "layer", "cluster", "carried"):
+        assert ids[key] == [0], key
+        assert masses[key] == pytest.approx(m * 1e3, rel=1e-12), key
+
+
+def test_a_clump_on_a_vertical_plate_slides_off_when_adhesion_cannot_carry_it():
+    R_clump, mu, gamma = 3e-3, 0.711, GAMMA_SW / 200
+    eng, _ = _vertical_plate_run(gamma, R_clump, mu)
+    m = eng.bodies()["mass"][0]
+    assert 2 * mu * 12 * math.pi * gamma * R_clump < 0.5 * m * 9.81  # the condition fails
+    b = eng.bodies()
+    assert b["pos"][0, 2] < -5e-3  # it fell while the plate rose 21 mm
+    assert eng.mesh_offset(0)[2] - b["pos"][0, 2] > 0.02

@@ -273,7 +273,8 @@ def test_section_half_widths_of_a_cone():
 
 
 @pytest.mark.parametrize("sets, message", [
-    (["penetration.depth_mm=120"], r"leaves 80 mm of soil under the tip .* penetration.floor_clearance_mm = 100; build a deeper"),
+    (["penetration.depth_mm=120"],
+     r"leaves 80 mm of soil under the tip .* penetration.floor_clearance_mm = 100; build a deeper"),
     (["penetration.depth_mm=80", "bin.length_mm=120"], r"40 mm across x and 40 mm from the wall, less than "
                                                        r"penetration.wall_clearance = 2.5 half-widths \(50 mm\)"),
 ])

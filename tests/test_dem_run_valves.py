@@ -101,6 +101,28 @@ def test_closed_valves_do_not_turn(valved):
     assert np.all(h5md.open_run(out).observables["valve_a_angle"][2] == 0.0)
 
 
+def test_half_model_keeps_one_valve_and_records_it_as_the_planter(tmp_path):
+    """The half model strokes only the x >= 0 valve; the planter's force is still recorded (its one part, × 2 in
+    the metrics), so the metrics read it as they read a full model."""
+    bed = tmp_path / "half.h5"
+    code, _, err = make_tiny_bed(bed, extra=[*STROKE, "bin.half_model=true", "particles.count=20"])
+    assert code == 0, err
+    code, _, err = invoke(mesh_cli, "planter-mesh", ["--conventional", "--max-edge", "12", "-o",
+                                                     str(tmp_path / "p.stl"), "--valves", str(tmp_path / "v")])
+    assert code == 0, err
+    out = tmp_path / "run.h5"
+    code, _, err = invoke(cli, "dem-run", ["-q", "penetrate", str(bed), str(tmp_path / "p.stl"), "--valves",
+                                           str(tmp_path / "v"), "--no-offset", "-o", str(out), *_sets(OPEN)])
+    assert code == 0, err
+    obs = h5md.open_run(out).observables
+    assert "valve_b_force" not in obs
+    np.testing.assert_array_equal(obs["planter_force"][2], obs["valve_a_force"][2])
+    m, fd, _ = mx.compute(out)
+    np.testing.assert_array_equal(fd.force_N, 2.0 * obs["valve_a_force"][2])
+    assert set(m.extra["valves"]["peak_hinge_torque_N_m"]) == {"valve_a", "valve_b"}
+    assert "at_depth_contact" in m.adhered_mass_g
+
+
 def test_resume_in_the_middle_of_the_opening_is_bit_identical(valved, monkeypatch, tmp_path):
     d, bed, full = valved
     data = h5md.open_run(full)

@@ -1,0 +1,372 @@
+"""The penetration experiment, decided by a study: stroke depth, valves, compaction, speed, dwell, soil-steel
+surface energy, read through every adhered-soil measure and the peak resistance (docs/dem_experiment.md).
+
+    python benchmarks/experiment_study.py run depth  [--workers 2]   # depth x valves x planter x offset
+    python benchmarks/experiment_study.py run ofat --depth 130 --scale 2   # one factor at a time at a depth
+    python benchmarks/experiment_study.py summary                    # JSON + chart the docs cite
+
+Four planters: the conventional cone, the paper's optimum corner (a2 0.3048, b2 0.3532, c2 0.1861) and the two
+Box-Behnken points the paper reports as highest and lowest Y2 (coded (+1, -1, 0) and (-1, 0, +1)), each with its
+hinged valves. Each cell runs on 4 planter offsets (``--block 1..4``: every planter of a block shares the offset,
+so planter differences are paired). Beds are sized per depth by the stroke checks of ``dem-run penetrate``
+(``penetration.floor_clearance_mm``, ``penetration.wall_clearance``) for the widest planter and the largest offset;
+the particle scale is the ``default`` preset's (s = 2) or s = 3 where s = 2 is too dear (the 200 mm bed).
+
+Runs land in ``build/experiment_study/runs/CELL/`` (finished runs are reused: the study resumes); the summary
+goes to ``benchmarks/out/experiment_study.json`` and the chart to ``docs/dem_experiment.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+OUT = ROOT / "build" / "experiment_study"
+SUMMARY = ROOT / "benchmarks" / "out" / "experiment_study.json"
+CHART = ROOT / "docs" / "dem_experiment.png"
+
+S_CURVE = "0.969,0.9378,0.3883"  # a1, b1, c1: the profile's first term, fixed in the paper's BBD
+PLANTERS = {
+    "conventional": ["--conventional"],
+    "optimum": ["--params", f"{S_CURVE},0.3048,0.3532,0.1861"],
+    "bbd_hi": ["--params", f"{S_CURVE},0.4918,0.2378,0.15915"],  # coded (+1, -1, 0): the paper's highest Y2
+    "bbd_lo": ["--params", f"{S_CURVE},0.3048,0.2955,0.1861"],  # coded (-1, 0, +1): the paper's lowest Y2
+}
+BLOCKS = (1, 2, 3, 4)
+VALVES = ("closed", "open-at-depth")
+MEASURES = ("contact", "layer", "cluster", "carried", "at_depth_contact", "mean_contact_descent",
+            "mean_contact_withdrawal", "hold_load")
+#: solid volume per unit bed volume of the default preset's bed (2,755 clumps at s = 2, 160 x 160 mm, surface
+#: 190 mm): other beds get the count that gives their target surface height
+DEFAULT_COUNT, DEFAULT_BIN_MM, DEFAULT_SURFACE_MM = 2755, 160.0, 190.0
+#: (scale, depth) -> bin length, width [mm], target surface height [mm]; sized by the stroke checks (2 half-widths
+#: of the widest planter's section at the surface, plus one mean diameter of offset; 80 mm of soil under the tip)
+BEDS = {
+    (2.0, 80): (160.0, 160.0, 190.0),  # the default preset's bed
+    (2.0, 130): (200.0, 200.0, 225.0),
+    (3.0, 80): (170.0, 170.0, 190.0),
+    (3.0, 130): (210.0, 210.0, 225.0),
+    (3.0, 200): (340.0, 310.0, 295.0),
+}
+#: solver watch for the study: soil squeezed by the opening valves reaches overlaps of 0.5 r quasi-statically
+#: (halving dt does not change it), which the preset's 0.5 would stop; 0.75 still stops a blow-up
+WATCH = "solver.watch_overlap=0.75"
+
+
+@dataclass(frozen=True)
+class Cell:
+    scale: float
+    depth: int
+    valves: str
+    planter: str
+    block: int
+    factor: str = "base"  # the OFAT factor varied ("base": none)
+    level: float = 0.0
+
+    @property
+    def name(self) -> str:
+        f = "" if self.factor == "base" else f"-{self.factor}{self.level:g}"
+        return f"s{self.scale:g}-d{self.depth}-{self.valves}-{self.planter}{f}-b{self.block}"
+
+    @property
+    def bed_variant(self) -> str:
+        return {"compaction_kPa": f"p{self.level:g}", "gamma_factor": f"g{self.level:g}"}.get(self.factor, "")
+
+
+def bed_count(scale: float, length: float, width: float, surface: float) -> int:
+    return int(round(DEFAULT_COUNT * (2.0 / scale) ** 3 * length * width / DEFAULT_BIN_MM ** 2
+                     * surface / DEFAULT_SURFACE_MM))
+
+
+def sh(cmd: list[str], log: Path) -> tuple[int, float]:
+    t0 = time.perf_counter()
+    env = dict(os.environ, NUMBA_NUM_THREADS="1")
+    with open(log, "w") as fh:
+        rc = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=fh, env=env).returncode
+    return rc, time.perf_counter() - t0
+
+
+def scene_for(variant: str, level: float) -> str:
+    """The default preset, or a copy whose planter has its own material ('planter': steel, soil-planter surface
+    energy x level) so that only the planter's adhesion changes, the bin walls keep steel's."""
+    if not variant.startswith("g"):
+        return "default"
+    text = (ROOT / "dem_run" / "presets" / "default.toml").read_text()
+    path = OUT / "scenes" / f"default_{variant}.toml"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    extra = (f'\n[materials.planter]\ndensity = 7850.0\nshear_modulus = 7.0e10\npoisson = 0.3\n\n'
+             f'[[interactions]]\nmaterials = ["soil", "planter"]\nsurface_energy = {2.027 * level!r}\n'
+             f'restitution = 0.599\nfriction = 0.711\nrolling_friction = 0.015\n\n'
+             f'[[interactions]]\nmaterials = ["steel", "planter"]\nsurface_energy = 0.0\nrestitution = 0.5\n'
+             f'friction = 0.3\nrolling_friction = 0.0\n')
+    head, sep, tail = text.partition("[particles]")
+    path.write_text(head + extra.lstrip("\n") + "\n" + sep + tail.replace('material = "steel"\nspeed_m_s',
+                                                                         'material = "planter"\nspeed_m_s'))
+    return str(path)
+
+
+def bed_for(cell: Cell) -> Path:
+    length, width, surface = BEDS[(cell.scale, cell.depth)]
+    name = f"s{cell.scale:g}-d{cell.depth}{('-' + cell.bed_variant) if cell.bed_variant else ''}"
+    path = OUT / "beds" / f"{name}.h5"
+    if path.exists():
+        return path
+    path.parent.mkdir(parents=True, exist_ok=True)
+    sets = [f"particles.coarse_grain={cell.scale}", f"bin.length_mm={length}", f"bin.width_mm={width}",
+            f"particles.count={bed_count(cell.scale, length, width, surface)}"]
+    if cell.factor == "compaction_kPa":
+        sets.append(f"bed.compact_pressure_kPa={cell.level}")
+    cmd = [str(BIN / "dem-run"), "bed", scene_for(cell.bed_variant, cell.level), "-o", str(path), "--threads", "1"]
+    for s in sets:
+        cmd += ["--set", s]
+    rc, secs = sh(cmd, path.with_suffix(".log"))
+    if rc != 0:
+        raise SystemExit(f"bed {name} failed: {path.with_suffix('.log').read_text().strip().splitlines()[-1]}")
+    (path.with_suffix(".cost.json")).write_text(json.dumps({"wall_s": secs}))
+    return path
+
+
+def planter_for(name: str) -> tuple[Path, Path]:
+    d = OUT / "planters"
+    stl, valves = d / f"{name}.stl", d / f"valves_{name}"
+    if not stl.exists():
+        d.mkdir(parents=True, exist_ok=True)
+        cmd = [str(BIN / "planter-mesh"), *PLANTERS[name], "-o", str(stl), "--valves", str(valves)]
+        rc, _ = sh(cmd, d / f"{name}.log")
+        if rc != 0:
+            raise SystemExit(f"planter {name} failed: see {d / f'{name}.log'}")
+    return stl, valves
+
+
+def run_cell(cell: Cell, bed: Path) -> dict:
+    d = OUT / "runs" / cell.name
+    metrics = d / "metrics.json"
+    if metrics.exists():
+        return json.loads(metrics.read_text())
+    if (d / "failed.txt").exists():
+        return {"failed": (d / "failed.txt").read_text().strip()}
+    d.mkdir(parents=True, exist_ok=True)
+    stl, valves = planter_for(cell.planter)
+    sets = [WATCH, f"penetration.depth_mm={cell.depth}", f"penetration.valves={cell.valves}"]
+    if cell.factor == "speed_m_s":
+        sets.append(f"penetration.speed_m_s={cell.level}")
+    if cell.factor == "dwell_s":
+        sets.append(f"penetration.dwell_s={cell.level}")
+    cmd = [str(BIN / "dem-run"), "penetrate", str(bed), str(stl), "--valves", str(valves), "--block",
+           str(cell.block), "--seed", "0", "--threads", "1", "--retry-unstable", "1", "-o", str(d / "run.h5")]
+    for s in sets:
+        cmd += ["--set", s]
+    rc, secs = sh(cmd, d / "log.txt")
+    if rc == 0:
+        rc, _ = sh([str(BIN / "dem-run"), "metrics", str(d / "run.h5"), "-o", str(metrics)], d / "metrics.log")
+    if rc != 0:
+        last = (d / "log.txt").read_text().strip().splitlines()
+        (d / "failed.txt").write_text(last[-1] if last else f"exit {rc}")
+        return {"failed": (d / "failed.txt").read_text()}
+    (d / "run.h5").unlink()  # the figures are in the metrics; the frames are large
+    return json.loads(metrics.read_text())
+
+
+def depth_cells() -> list[Cell]:
+    out = []
+    for (scale, depth) in BEDS:
+        for valves in VALVES:
+            for planter in PLANTERS:
+                for block in BLOCKS:
+                    out.append(Cell(scale, depth, valves, planter, block))
+    return out
+
+
+def ofat_cells(scale: float, depth: int, valves: str) -> list[Cell]:
+    levels = {"compaction_kPa": (5.0, 10.0), "speed_m_s": (0.1, 0.4), "dwell_s": (0.0, 0.2),
+              "gamma_factor": (0.5, 2.0)}
+    return [Cell(scale, depth, valves, planter, block, factor, level) for factor, lv in levels.items()
+            for level in lv for planter in PLANTERS for block in BLOCKS]
+
+
+def run(cells: list[Cell], workers: int) -> None:
+    for name in PLANTERS:
+        planter_for(name)
+    beds = {}
+    for c in cells:  # beds first, one at a time (each is one simulation)
+        key = (c.scale, c.depth, c.bed_variant)
+        if key not in beds:
+            beds[key] = bed_for(c)
+    todo = [c for c in cells if not (OUT / "runs" / c.name / "metrics.json").exists()]
+    # the dearest cells first, so that the last ones to finish are short
+    todo.sort(key=lambda c: (-c.depth / c.scale ** 2, c.name))
+    t0 = time.perf_counter()
+    done = 0
+
+    def one(c):
+        return c, run_cell(c, beds[(c.scale, c.depth, c.bed_variant)])
+
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        for c, res in pool.map(one, todo):
+            done += 1
+            if "failed" in res:
+                tag = "FAILED " + res["failed"]
+            else:
+                at_depth = res["adhered_mass_g"].get("at_depth_contact", 0.0)
+                tag = f"peak {res['peak_resistance_N']:.1f} N, at depth {at_depth:.1f} g"
+            sys.stderr.write(f"experiment-study: [{done}/{len(todo)}] {c.name}: {tag} "
+                             f"({time.perf_counter() - t0:.0f} s)\n")
+
+
+# ---------------------------------------------------------------------------------------------- summary
+def _stats(values: list[float]) -> dict:
+    a = np.asarray(values, float)
+    return {"mean": float(a.mean()), "sd": float(a.std(ddof=1)) if len(a) > 1 else float("nan"), "n": len(a)}
+
+
+def _paired(a: dict[int, float], b: dict[int, float]) -> dict:
+    """a - b over the blocks both have: mean, sd, paired t and two-sided p; "signal" when p < 0.05; a difference
+    that is identically zero (both responses constant) is "no signal", not a t statistic."""
+    from scipy import stats
+
+    blocks = sorted(set(a) & set(b))
+    d = np.array([a[k] - b[k] for k in blocks])
+    if len(d) < 2:
+        return {"n": len(d), "verdict": "too few pairs"}
+    va, vb = np.array([a[k] for k in blocks]), np.array([b[k] for k in blocks])
+    if np.all(va == va[0]) and np.all(vb == vb[0]):
+        return {"n": len(d), "mean": float(d.mean()), "verdict": "no signal (constant)"}
+    sd = float(d.std(ddof=1))
+    if sd == 0:
+        return {"n": len(d), "mean": float(d.mean()), "sd": 0.0, "verdict": "signal" if d.mean() != 0 else
+                "no signal (constant)"}
+    t = float(d.mean() / (sd / math.sqrt(len(d))))
+    p = float(2 * stats.t.sf(abs(t), len(d) - 1))
+    return {"n": len(d), "mean": float(d.mean()), "sd": sd, "t": t, "p": p,
+            "verdict": "signal" if p < 0.05 else "within the scatter"}
+
+
+#: contrasts between planters (paired by block): what the design study needs to see
+CONTRASTS = {
+    "conventional-optimum": ("conventional", "optimum"),
+    "bbd_hi-bbd_lo": ("bbd_hi", "bbd_lo"),  # = 2 b_a2 - b_b2 - b_c2 in coded units
+    "optimum-bbd_lo": ("optimum", "bbd_lo"),  # = b_b2 (a2 and c2 equal)
+}
+
+
+def summary() -> dict:
+    rows = []
+    for d in sorted((OUT / "runs").glob("*")):
+        m = d / "metrics.json"
+        if not m.exists():
+            continue
+        doc = json.loads(m.read_text())
+        name = d.name
+        rows.append((name, doc))
+    cells: dict[str, dict] = {}
+    for name, doc in rows:
+        key, block = name.rsplit("-b", 1)
+        scale, depth, rest = key.split("-", 2)
+        valves = "open-at-depth" if rest.startswith("open-at-depth") else "closed"
+        rest = rest[len(valves) + 1:]
+        planter, _, factor = rest.partition("-")
+        group = f"{scale}-{depth}-{valves}" + (f"-{factor}" if factor else "")
+        g = cells.setdefault(group, {"scale": float(scale[1:]), "depth_mm": int(depth[1:]), "valves": valves,
+                                     "factor": factor or "base", "planters": {}})
+        p = g["planters"].setdefault(planter, {"blocks": {}})
+        vals = {"peak_resistance_N": doc["peak_resistance_N"], **{k: doc["adhered_mass_g"].get(k, float("nan"))
+                                                                  for k in MEASURES},
+                "cpu_s": doc.get("compute_time_s"), "wall_s": doc.get("wall_time_s"),
+                "max_open_angle_deg": doc.get("valves", {}).get("max_open_angle_deg", 0.0),
+                "particles": doc.get("n_particles")}
+        p["blocks"][int(block)] = vals
+    for g in cells.values():
+        for p in g["planters"].values():
+            blocks = p["blocks"]
+            p["stats"] = {k: _stats([b[k] for b in blocks.values() if b[k] is not None])
+                          for k in next(iter(blocks.values()))}
+        g["contrasts"] = {}
+        for cname, (a, b) in CONTRASTS.items():
+            if a in g["planters"] and b in g["planters"]:
+                pa, pb = g["planters"][a]["blocks"], g["planters"][b]["blocks"]
+                g["contrasts"][cname] = {k: _paired({i: v[k] for i, v in pa.items()},
+                                                    {i: v[k] for i, v in pb.items()})
+                                         for k in ("peak_resistance_N", *MEASURES)}
+    failed = sorted(d.name + ": " + (d / "failed.txt").read_text().strip()
+                    for d in (OUT / "runs").glob("*") if (d / "failed.txt").exists())
+    return {"schema": "benchmarks.experiment_study/1", "cells": cells, "failed": failed}
+
+
+def chart(doc: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = ("peak_resistance_N", *MEASURES)
+    labels = {"peak_resistance_N": "peak resistance [N]", **{k: f"{k.replace('_', ' ')} [g]" for k in MEASURES}}
+    fig, axes = plt.subplots(3, 3, figsize=(13, 11), sharex=True)
+    colours = dict(zip(PLANTERS, ("tab:grey", "tab:green", "tab:red", "tab:blue"), strict=True))
+    base = [g for g in doc["cells"].values() if g["factor"] == "base"]
+    for ax, key in zip(axes.flat, keys, strict=True):
+        for planter, colour in colours.items():
+            for valves, ls in (("closed", "-"), ("open-at-depth", "--")):
+                for scale, marker in ((2.0, "o"), (3.0, "s")):
+                    pts = sorted((g["depth_mm"], g["planters"][planter]["stats"][key]) for g in base
+                                 if g["valves"] == valves and g["scale"] == scale and planter in g["planters"])
+                    if not pts:
+                        continue
+                    x = np.array([p[0] for p in pts]) + (2 if valves != "closed" else -2) + (1 if scale == 3 else 0)
+                    y = [p[1]["mean"] for p in pts]
+                    e = [p[1]["sd"] for p in pts]
+                    ax.errorbar(x, y, yerr=e, color=colour, ls=ls, marker=marker, ms=4, capsize=2, lw=1,
+                                mfc=colour if scale == 2 else "white",
+                                label=f"{planter}, {valves}, s={scale:g}")
+        ax.set_title(labels[key], fontsize=10)
+        ax.grid(alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("stroke depth [mm]")
+    handles, names = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, names, loc="lower center", ncol=4, fontsize=7)
+    fig.suptitle("Penetration experiment: every measure against stroke depth (mean ± sd over 4 planter offsets; "
+                 "solid: valves closed, dashed: opened at depth; filled: s = 2, open: s = 3)", fontsize=10)
+    fig.tight_layout(rect=(0, 0.08, 1, 0.97))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=80)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run")
+    r.add_argument("phase", choices=("depth", "ofat"))
+    r.add_argument("--workers", type=int, default=2)
+    r.add_argument("--depth", type=int, default=130)
+    r.add_argument("--scale", type=float, default=2.0)
+    r.add_argument("--valves", default="open-at-depth", choices=VALVES)
+    r.add_argument("--only-scale", type=float, default=None, help="depth phase: only this particle scale")
+    sub.add_parser("summary")
+    a = ap.parse_args(argv)
+    if a.cmd == "run":
+        cells = depth_cells() if a.phase == "depth" else ofat_cells(a.scale, a.depth, a.valves)
+        if a.phase == "depth" and a.only_scale is not None:
+            cells = [c for c in cells if c.scale == a.only_scale]
+        run(cells, a.workers)
+        return 0
+    doc = summary()
+    SUMMARY.parent.mkdir(parents=True, exist_ok=True)
+    SUMMARY.write_text(json.dumps(doc, indent=1, allow_nan=True) + "\n")
+    chart(doc, CHART)
+    sys.stderr.write(f"experiment-study: wrote {SUMMARY} and {CHART}\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

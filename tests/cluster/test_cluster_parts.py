@@ -1,4 +1,4 @@
-"""Fast checks of the cluster test's pieces: the batch script the README shows, the step log, the report masks."""
+"""Fast checks of the cluster test's pieces: the batch script docs/cluster.md shows, the step log, the report masks."""
 
 from __future__ import annotations
 
@@ -15,9 +15,9 @@ ROOT = Path(__file__).resolve().parents[2]
 SCRIPT = ROOT / "workflow" / "slurm" / "paper-study.sbatch"
 
 
-def test_readme_shows_the_batch_script_itself():
-    readme = (ROOT / "README.md").read_text()
-    assert f"```sh\n{SCRIPT.read_text()}```" in readme
+def test_the_cluster_page_shows_the_batch_script_itself():
+    page = (ROOT / "docs" / "cluster.md").read_text()
+    assert f"```sh\n{SCRIPT.read_text()}```" in page
 
 
 @pytest.mark.skipif(shutil.which("bash") is None, reason="bash not installed")

@@ -1,6 +1,6 @@
 """The workflow under a real one-node SLURM cluster, started and stopped by the test (`make test-cluster`).
 
-The repository's batch script (workflow/slurm/paper-study.sbatch, the one the README shows) is submitted with
+The repository's batch script (workflow/slurm/paper-study.sbatch, the one docs/cluster.md shows) is submitted with
 `sbatch --wait` for the `test` preset with two job-step slots of one core each. The test checks that every DEM
 recipe ran as its own job step and that two ran at a time, that no job step compiled numba kernels (the cache is
 warmed once in the batch step) and no numba-cache or HDF5-lock error was printed, that the report equals the one a

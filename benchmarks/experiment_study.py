@@ -4,13 +4,16 @@ surface energy, read through every adhered-soil measure and the peak resistance 
     python benchmarks/experiment_study.py run depth  [--workers 2]   # depth x valves x planter x offset
     python benchmarks/experiment_study.py run ofat --depth 130 --scale 2   # one factor at a time at a depth
     python benchmarks/experiment_study.py summary                    # JSON + chart the docs cite
+    python benchmarks/experiment_study.py tables                     # the doc page's tables, from the JSON
 
 Four planters: the conventional cone, the paper's optimum corner (a2 0.3048, b2 0.3532, c2 0.1861) and the two
 Box-Behnken points the paper reports as highest and lowest Y2 (coded (+1, -1, 0) and (-1, 0, +1)), each with its
 hinged valves. Each cell runs on 4 planter offsets (``--block 1..4``: every planter of a block shares the offset,
 so planter differences are paired). Beds are sized per depth by the stroke checks of ``dem-run penetrate``
-(``penetration.floor_clearance_mm``, ``penetration.wall_clearance``) for the widest planter and the largest offset;
-the particle scale is the ``default`` preset's (s = 2) or s = 3 where s = 2 is too dear (the 200 mm bed).
+(``penetration.floor_clearance_mm``, ``penetration.wall_clearance``) for the widest planter and the largest offset,
+at the ``default`` preset's particle scale (s = 2: s = 3 puts the peak 80-120 % above the fine result,
+docs/dem_fidelity.md; the half model's frictionless, non-cohesive symmetry plane lies right under the tip, where the
+wedge splits the soil, and lowers the peak by a third to a half on these beds, so every bed is a full one).
 
 Runs land in ``build/experiment_study/runs/CELL/`` (finished runs are reused: the study resumes); the summary
 goes to ``benchmarks/out/experiment_study.json`` and the chart to ``docs/dem_experiment.png``.
@@ -56,10 +59,9 @@ DEFAULT_COUNT, DEFAULT_BIN_MM, DEFAULT_SURFACE_MM = 2755, 160.0, 190.0
 BEDS = {
     (2.0, 80): (160.0, 160.0, 190.0),  # the default preset's bed
     (2.0, 130): (200.0, 200.0, 225.0),
-    (3.0, 80): (170.0, 170.0, 190.0),
-    (3.0, 130): (210.0, 210.0, 225.0),
-    (3.0, 200): (340.0, 310.0, 295.0),
+    (2.0, 200): (330.0, 310.0, 295.0),  # ~16,000 clumps: run with --depths 200 when there is the time
 }
+DEPTHS = (80, 130)
 #: solver watch for the study: soil squeezed by the opening valves reaches overlaps of 0.5 r quasi-statically
 #: (halving dt does not change it), which the preset's 0.5 would stop; 0.75 still stops a blow-up
 WATCH = "solver.watch_overlap=0.75"
@@ -179,9 +181,11 @@ def run_cell(cell: Cell, bed: Path) -> dict:
     return json.loads(metrics.read_text())
 
 
-def depth_cells() -> list[Cell]:
+def depth_cells(depths=DEPTHS) -> list[Cell]:
     out = []
     for (scale, depth) in BEDS:
+        if depth not in depths:
+            continue
         for valves in VALVES:
             for planter in PLANTERS:
                 for block in BLOCKS:
@@ -205,8 +209,8 @@ def run(cells: list[Cell], workers: int) -> None:
         if key not in beds:
             beds[key] = bed_for(c)
     todo = [c for c in cells if not (OUT / "runs" / c.name / "metrics.json").exists()]
-    # the dearest cells first, so that the last ones to finish are short
-    todo.sort(key=lambda c: (-c.depth / c.scale ** 2, c.name))
+    # the coarse scale first (every depth, cheap), then the default scale: a study cut short still has a picture
+    todo.sort(key=lambda c: (-c.scale, c.depth, c.name))
     t0 = time.perf_counter()
     done = 0
 
@@ -342,6 +346,37 @@ def chart(doc: dict, path: Path) -> None:
     fig.savefig(path, dpi=80)
 
 
+def tables(doc: dict) -> str:
+    """The doc page's tables (Markdown) from the summary: per cell, mean ± sd per planter of every measure, the
+    contrasts' verdicts and the cost."""
+    keys = ("peak_resistance_N", *MEASURES)
+    short = {"peak_resistance_N": "peak [N]", "contact": "contact", "layer": "layer", "cluster": "cluster",
+             "carried": "carried", "at_depth_contact": "at depth", "mean_contact_descent": "mean descent",
+             "mean_contact_withdrawal": "mean withdrawal", "hold_load": "hold load"}
+    out = []
+    for _, g in sorted(doc["cells"].items(), key=lambda kv: (kv[1]["factor"], kv[1]["depth_mm"], kv[0])):
+        out.append(f"**{g['depth_mm']} mm, valves {g['valves']}"
+                   + ("" if g["factor"] == "base" else f", {g['factor']}") + "** (adhered measures in g)\n")
+        out.append("| planter | " + " | ".join(short[k] for k in keys) + " | CPU [s] |")
+        out.append("|---" * (len(keys) + 2) + "|")
+        for planter, p in g["planters"].items():
+            st = p["stats"]
+            cells = [f"{st[k]['mean']:.1f} ± {st[k]['sd']:.1f}" for k in keys]
+            out.append(f"| {planter} | " + " | ".join(cells) + f" | {st['cpu_s']['mean']:.0f} |")
+        for cname, c in g["contrasts"].items():
+            verdicts = []
+            for k in keys:
+                v = c[k]
+                if "p" in v:
+                    verdicts.append(f"{v['mean']:+.1f} (p {v['p']:.2g})" if v["verdict"] == "signal"
+                                    else f"{v['mean']:+.1f} (ns)")
+                else:
+                    verdicts.append(v["verdict"])
+            out.append(f"| *{cname}* | " + " | ".join(verdicts) + " | |")
+        out.append("")
+    return "\n".join(out)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -351,13 +386,16 @@ def main(argv=None) -> int:
     r.add_argument("--depth", type=int, default=130)
     r.add_argument("--scale", type=float, default=2.0)
     r.add_argument("--valves", default="open-at-depth", choices=VALVES)
-    r.add_argument("--only-scale", type=float, default=None, help="depth phase: only this particle scale")
+    r.add_argument("--depths", default=",".join(map(str, DEPTHS)), help="depth phase: stroke depths [mm]")
     sub.add_parser("summary")
+    sub.add_parser("tables", help="print the doc page's tables from the summary JSON")
     a = ap.parse_args(argv)
+    if a.cmd == "tables":
+        print(tables(json.loads(SUMMARY.read_text())))
+        return 0
     if a.cmd == "run":
-        cells = depth_cells() if a.phase == "depth" else ofat_cells(a.scale, a.depth, a.valves)
-        if a.phase == "depth" and a.only_scale is not None:
-            cells = [c for c in cells if c.scale == a.only_scale]
+        depths = tuple(int(x) for x in a.depths.split(","))
+        cells = depth_cells(depths) if a.phase == "depth" else ofat_cells(a.scale, a.depth, a.valves)
         run(cells, a.workers)
         return 0
     doc = summary()

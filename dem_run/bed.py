@@ -1,7 +1,7 @@
 """``dem-run bed``: fill, settle, compact, lift and relax a soil bin (docs/physics.md §13).
 
-1. Fill: random non-overlapping insertion of the clumps into a column over the bin (``dem_run.run``); while the
-   column falls, speeds are capped at ``bed.fill_max_speed_m_s`` (a gentle deposition; see ``_cap_speed``).
+1. Fill: random non-overlapping insertion of the clumps into a column over the bin (``dem_run.assemble``); while
+   the column falls, speeds are capped at ``bed.fill_max_speed_m_s`` (a gentle deposition; see ``_cap_speed``).
 2. Settle under gravity until the kinetic energy per particle is below ½·m̄·v² (``bed.settle_rms_velocity_m_s``)
    and the bed height changed by less than ``bed.settle_height_tol_mm`` since the previous check, at two
    consecutive checks (the paper's "low and nearly constant kinetic energy and no obvious change in bed height").
@@ -13,14 +13,14 @@
    ``bed.compact_pressure_kPa``, stays there for ``bed.compact_hold_s``, then lifts clear of the bed.
 4. Relax for ``bed.relax_s``.
 
-The bed file (schema ``dem_run.bed/1``) records the scene, the seed, every phase's timing and the final state
-(``/bed``); ``bed_key`` is the hash of everything the bed depends on, so a bed with the same parameters and seed
-is reused instead of rebuilt.
+The bed file (schema ``dem_run.bed/1``, ``dem_run.formats.read_bed``) records the scene, the seed, every phase's
+timing and the final state (``/bed``); ``bed_key`` is the hash of everything the bed depends on, so a bed with the
+same parameters and seed is reused instead of rebuilt. The job's spec (recorded for a resume) is the scene, where it
+came from and the seed.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 from pathlib import Path
 
@@ -28,14 +28,15 @@ import numpy as np
 
 from beakplanter import __version__
 from beakplanter.errors import InputError
-from dem_run import h5md
-from dem_run import run as rn
+from dem_run import assemble, h5md
+from dem_run import driver as dv
+from dem_run import formats as fmt
 from dem_run import scene as sc
+from dem_run.assemble import PLATE
 
 log = logging.getLogger(__name__)
 
 BED_SECTIONS = ("materials", "interactions", "particles", "bin", "bed")
-PLATE = "plate"
 
 
 def bed_key(scene: sc.Scene, seed: int) -> str:
@@ -80,24 +81,17 @@ def _cap_speed(eng, vmax: float, z_bed: float = np.inf) -> None:
     overlap by more than the stability watch allows, so the fill is a gentle, artificial deposition; the bed
     then settles, is compacted and relaxes under its own dynamics.
     """
-    v = eng.v
-    speed = np.linalg.norm(v, axis=1)
-    limit = vmax + FILL_BRAKE_RATE * np.maximum(0.0, eng.x[:, 2] - z_bed)
-    fast = speed > limit
-    if np.any(fast):
-        f = limit[fast] / speed[fast]
-        v[fast] *= f[:, None]
-        eng.L[fast] *= f[:, None]
+    eng.cap_speeds(vmax, FILL_BRAKE_RATE, z_bed)
 
 
 def _plane_point(eng, k) -> np.ndarray:
-    return np.array(eng.pl_p[k], dtype=float)
+    return eng.plane(k)[0]
 
 
-class BedProtocol(rn.Protocol):
+class BedProtocol(dv.Protocol):
     kind = "bed"
 
-    def __init__(self, setup: rn.Setup, mean_mass: float):
+    def __init__(self, setup: dv.Setup, mean_mass: float):
         super().__init__()
         s = setup.scene
         self.setup = setup
@@ -224,7 +218,7 @@ class BedProtocol(rn.Protocol):
 
     @property
     def park_z(self) -> float:
-        return float(self.setup.planes[self.plate][0][2])
+        return float(self.setup.planes[self.plate].point[2])
 
     def _start_lift(self, eng):
         self.state["phase"] = "lift"
@@ -251,23 +245,33 @@ class BedProtocol(rn.Protocol):
                        n_bodies=int(eng.n_bodies), n_spheres=int(eng.n_spheres),
                        ke_per_particle_J=eng.kinetic_energy() / eng.n_bodies, bed_time_s=float(eng.time),
                        **{k: v for k, v in st.items() if k not in ("next_check", "stable", "phase_until")})
-        state = eng.get_state()
-        arrays = {f"state/{k}": v for k, v in state.items()}
-        arrays.update({f"body/{k}": v for k, v in b.items()})
-        rf.write_group("bed", arrays, {"summary_json": json.dumps(summary)})
+        fmt.write_bed(rf, eng.get_state(), b, summary)
         return summary
 
 
-def _build(scene: sc.Scene, seed: int, threads):
+def build(scene: sc.Scene, seed: int, threads: int | None = None, key: str | None = None) -> dv.Built:
+    """Setup, engine and protocol of a bed: the clumps inserted in a column over the bin, the plate parked above."""
     rng = np.random.default_rng(seed)
-    parts = rn.draw_particles(scene, rng)
-    pos, top = rn.insert_particles(scene, parts, rng)
-    setup = rn.bin_setup(scene, top_z=top + scene.particles.radius_range_m[1])
-    setup.solid_volume = rn._template_volumes()[parts["template"]] * parts["scale"] ** 3
-    eng = rn.make_engine(setup, dict(pos=pos, quat=parts["quat"], template=parts["template"], scale=parts["scale"]),
-                         threads)
-    proto = BedProtocol(setup, float(np.mean(eng.mass)))
-    return setup, eng, proto
+    parts = assemble.draw_particles(scene, rng)
+    pos, top = assemble.insert_particles(scene, parts, rng)
+    setup = assemble.bin_setup(scene, top_z=top + scene.particles.radius_range_m[1])
+    setup.solid_volume = assemble.template_volumes()[parts["template"]] * parts["scale"] ** 3
+    eng = assemble.make_engine(setup, dict(pos=pos, quat=parts["quat"], template=parts["template"],
+                                           scale=parts["scale"]), threads)
+    proto = BedProtocol(setup, float(np.mean(eng.body_masses())))
+    key = bed_key(scene, seed) if key is None else key
+
+    def extra(rf):
+        rf.set_attrs("/", bed_key=key)
+
+    return dv.Built(setup, eng, proto, assemble.run_parameters(setup, seed, bed_key=key), extra)
+
+
+def _rebuild(spec: dict, threads: int | None) -> dv.Built:
+    return build(sc.from_dict(spec["scene"], spec.get("source", "<resumed bed>")), int(spec["seed"]), threads)
+
+
+JOB = dv.Job("bed", h5md.BED_SCHEMA, _rebuild)
 
 
 def existing_bed(out: Path, key: str) -> bool:
@@ -281,7 +285,7 @@ def existing_bed(out: Path, key: str) -> bool:
 
 
 def make_bed(scene_ref: str, out: str, *, seed: int = 0, threads: int | None = None, overrides=(),
-             provenance: dict, progress=None, force: bool = False) -> rn.RunResult | None:
+             provenance: dict, progress=None, force: bool = False) -> dv.RunResult | None:
     """Build the bed into ``out``; returns None when ``out`` already holds a bed with the same key (reused)."""
     scene = sc.load(scene_ref, list(overrides))
     key = bed_key(scene, seed)
@@ -289,33 +293,5 @@ def make_bed(scene_ref: str, out: str, *, seed: int = 0, threads: int | None = N
     if not force and existing_bed(outp, key):
         log.info("%s: a bed with the same parameters and seed exists (bed_key %s...); reusing it", out, key[:12])
         return None
-    setup, eng, proto = _build(scene, seed, threads)
-    resume = {"command": "bed", "scene": scene.to_dict(), "source": scene.source, "seed": seed}
-
-    def extra(rf):
-        rf.set_attrs("/", resume_json=resume, bed_key=key)
-
-    return rn.execute(out, schema=h5md.BED_SCHEMA, setup=setup, eng=eng, protocol=proto, provenance=provenance,
-                      parameters=rn.run_parameters(setup, seed, bed_key=key), progress=progress, write_extra=extra)
-
-
-def resume_bed(out, info: dict, *, threads=None, progress=None) -> rn.RunResult:
-    import h5py
-
-    scene = sc.from_dict(info["scene"], info.get("source", str(out)))
-    setup, eng, proto = _build(scene, int(info["seed"]), threads)
-    with h5py.File(rn.work_path(out), "r") as f:
-        prov = json.loads(f["parameters"].attrs["provenance_json"])
-    return rn.execute(out, schema=h5md.BED_SCHEMA, setup=setup, eng=eng, protocol=proto, provenance=prov,
-                      parameters={}, progress=progress, resume=True)
-
-
-def read_bed(path) -> tuple[sc.Scene, dict, dict, h5md.RunData]:
-    """(scene, summary, arrays of /bed, run data) of a bed file; refuses other schemas."""
-    data = h5md.open_run(path, h5md.BED_SCHEMA)
-    arrays, attrs = data.group("bed")
-    summary = attrs.get("summary_json", {})
-    if isinstance(summary, str):
-        summary = json.loads(summary)
-    scene = sc.from_dict(data.scene, f"{path}")
-    return scene, summary, arrays, data
+    spec = {"scene": scene.to_dict(), "source": scene.source, "seed": seed}
+    return dv.start(out, JOB, spec, build(scene, seed, threads, key), provenance=provenance, progress=progress)

@@ -558,7 +558,7 @@ def _peak_rss_mb() -> float:
 
 def state_bytes(eng) -> int:
     """Bytes held in the engine's numpy arrays (state, lists, histories)."""
-    return sum(v.nbytes for v in vars(eng).values() if isinstance(v, np.ndarray))
+    return eng.state_bytes()
 
 
 def measure_dem(scene: Scene, threads: int | None, steps: int | None = None, bed: Bed | None = None,
@@ -595,7 +595,7 @@ def measure_dem(scene: Scene, threads: int | None, steps: int | None = None, bed
                      particle_steps_per_s=ns * steps / wall if wall > 0 else float("nan"),
                      peak_rss_mb=_peak_rss_mb(), baseline_rss_mb=base_rss, state_mb=state_bytes(eng) / 2**20,
                      first_step_s=first, bed_source=bed.source, contact=scene.contact,
-                     extra=dict(pairs_in_list=int(eng.nbr_ptr[-1]), kinetic_energy_J=eng.kinetic_energy(),
+                     extra=dict(pairs_in_list=eng.list_sizes()["pairs"], kinetic_energy_J=eng.kinetic_energy(),
                                 order=order, since_start_s=ready, cpu_s=cpu, relax_steps=int(relax),
                                 sort_interval=int(getattr(eng.cfg, "sort_interval", 0)), skin_m=eng.skin,
                                 threading_layer=numba.threading_layer(),
@@ -723,142 +723,9 @@ def result_json(dem: DemResult | dict, peer: PeerResult | None) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------- profiling
-def _kernel_call(fn, ns: dict, **override):
-    """Call a kernel with its arguments looked up by parameter name in ``ns`` (robust to reordered signatures)."""
-    import inspect
-
-    names = list(inspect.signature(fn.py_func).parameters)
-    missing = [n for n in names if n not in override and n not in ns]
-    if missing:
-        raise InputError(f"bench profile: kernel {fn.py_func.__name__} takes {', '.join(missing)}, which the "
-                         "profiler does not know; update dem_run.bench.profile_engine")
-    return fn(*[override[n] if n in override else ns[n] for n in names])
-
-
 def profile_engine(eng, steps: int) -> dict:
-    """Where the time of a step goes: a Python loop over the step kernel's pieces (semi-implicit Euler only).
-
-    Mirrors ``kernels.integrate.run_steps`` piece by piece (neighbour check, list rebuild, contact forces,
-    kick + drift, sphere positions + angular velocities, stability watch), timing each in wall and CPU seconds;
-    then splits the force pass into sphere pairs / walls / the rest by re-running it with the pair list or the
-    planes removed, and prices JKR against Hertz-Mindlin. Kernel arguments are matched by name, but the sequence of
-    calls mirrors the step loop's private functions and must follow them if the step loop changes.
-    """
-    import inspect
-
-    import numba
-
-    from dem_run.kernels import integrate as ki
-
-    if eng.cfg.integrator != "euler":
-        raise InputError("bench profile: only the euler integrator is mirrored")
-    eng.run(1)  # lists built, forces valid
-    names = list(inspect.signature(ki.run_steps.py_func).parameters)
-    ns = dict(zip(names, eng._kernel_args(steps), strict=True))
-    nb, nsph, npl = len(ns["x"]), len(ns["s_x"]), len(ns["pl_p"])
-    fpar, ipar = ns["fpar"], ns["ipar"]
-    dt = float(fpar[ki.F_DT])
-    ns.update(omg=np.empty((nb, 3)), s_ext=np.empty((nsph, 7)),
-              pl_part=np.empty((((nsph + ki.PAIR_BLOCK - 1) // ki.PAIR_BLOCK) * npl, 3)), qtmp=np.empty((nb, 4)),
-              info=np.zeros(8), t=float(ns["clock"][0]),
-              dt=dt, skin=float(fpar[ki.F_SKIN]), nmesh=int(ipar[ki.I_NMESH]), predict=False, midpoint=True,
-              h=dt, ke_ref=-1.0, w_in=0.0)
-    # what run_steps derives once per call
-    ns["inv_mass"], ns["inv_inertia"] = 1.0 / ns["mass"], 1.0 / ns["inertia"]
-    ki.omega_into(ns["q"], ns["L"], ns["inv_inertia"], ns["omg"])
-    ns["mt"] = ki.pair_table(ns["Es"], ns["Gs"], ns["gam"], ns["beta"], ns["mu"], ns["mur"])
-    check = int(ipar[ki.I_CHECK])
-    phases = ("neighbour check", "neighbour rebuild", "contact forces",
-              "integration (kick, drift, sphere positions, omega)", "stability watch", "mesh motion")
-    acc = dict.fromkeys(phases, 0.0)
-    cpu = dict.fromkeys(phases, 0.0)
-    rebuilds = 0
-
-    def now():
-        return time.perf_counter(), time.process_time()
-
-    def add(name, a, b):
-        acc[name] += b[0] - a[0]
-        cpu[name] += b[1] - a[1]
-
-    # one untimed step first: each piece is its own numba entry point, compiled (or loaded) on first call
-    for step in range(-1, steps):
-        if step == 0:
-            for k in phases:
-                acc[k] = cpu[k] = 0.0
-            rebuilds = 0
-            t_all = now()
-        c0 = now()
-        need = _kernel_call(ki._need_rebuild, ns)
-        c1 = now()
-        add("neighbour check", c0, c1)
-        if need:
-            st = _kernel_call(ki._rebuild, ns)
-            if st != ki.OK:
-                raise SimulationError(f"bench profile: list rebuild returned status {st}; enlarge the buffers")
-            rebuilds += 1
-        c2 = now()
-        add("neighbour rebuild", c1, c2)
-        _kernel_call(ki.compute_forces, ns)
-        c3 = now()
-        add("contact forces", c2, c3)
-        _kernel_call(ki.advance_euler, ns)
-        c4 = now()
-        add("integration (kick, drift, sphere positions, omega)", c3, c4)
-        _kernel_call(ki._advance_meshes, ns)
-        ns["t"] += dt
-        _kernel_call(ki._set_mesh_vel, ns)
-        c6 = now()
-        add("mesh motion", c4, c6)
-        if (step + 1) % check == 0:
-            _kernel_call(ki._watch, ns)
-        add("stability watch", c6, now())
-    t_end = now()
-    total, total_cpu = t_end[0] - t_all[0], t_end[1] - t_all[1]
-    # split the force pass on saved histories (the split runs must not advance the real contacts)
-    hist = ("h_xi", "h_a", "h_flag", "pl_xi", "pl_a", "pl_flag", "mc_xi", "mc_a", "mc_flag")
-    saved = {k: ns[k].copy() for k in hist}
-    reps = max(3, min(50, steps // 4))
-
-    def timed(**kw):
-        # CPU seconds (all threads): robust against other jobs on the machine
-        t0 = time.process_time()
-        for _ in range(reps):
-            _kernel_call(ki.compute_forces, ns, **kw)
-        return (time.process_time() - t0) / reps
-
-    empty = np.zeros(nsph + 1, np.int64)
-    # empty arrays of the engine's own dtypes: another dtype would compile (or load) a second specialisation
-    # inside the timing
-    noplanes = {k: np.zeros((0,) + ns[k].shape[1:], ns[k].dtype)
-                for k in ("pl_p", "pl_n", "pl_v", "pl_mat", "pl_xi", "pl_a", "pl_flag", "pl_part", "pl_force")}
-    _kernel_call(ki.compute_forces, ns, nbr_ptr=empty, rev_ptr=empty)  # compile/load outside the timing
-    _kernel_call(ki.compute_forces, ns, **noplanes)
-    f_full = timed()
-    f_nopairs = timed(nbr_ptr=empty, rev_ptr=empty)
-    f_noplanes = timed(**noplanes)
-    model = int(ipar[ki.I_CONTACT])
-    ipar[ki.I_CONTACT] = 1
-    f_hertz = timed()
-    ipar[ki.I_CONTACT] = model
-    for k in hist:
-        ns[k][...] = saved[k]
-    # the engine's own arrays were advanced in place; its clock must follow
-    eng.step += steps + 1
-    eng.time = ns["t"]
-    eng._forces_valid = False
-    active = int(np.count_nonzero(ns["h_flag"][:int(ns["nbr_ptr"][-1])]))
-    return dict(steps=steps, spheres=nsph, wall_s=total, particle_steps_per_s=nsph * steps / total,
-                per_cpu_s=nsph * steps / total_cpu if total_cpu > 0 else None, rebuilds=rebuilds,
-                pairs_in_list=int(ns["nbr_ptr"][-1]), active_contacts=active,
-                mesh_candidates=int(ns["mc_ptr"][-1]), cpu_s=total_cpu, threads=int(numba.get_num_threads()),
-                threading_layer=numba.threading_layer(),
-                phases_wall_s_per_step={k: v / steps for k, v in acc.items()},
-                phases_cpu_s_per_step={k: v / steps for k, v in cpu.items()},
-                phases_cpu_fraction={k: v / total_cpu for k, v in cpu.items()},
-                force_split_cpu_s={"total": f_full, "sphere pairs": f_full - f_nopairs, "walls": f_full - f_noplanes,
-                                   "rest (meshes, gather, totals)": f_nopairs - (f_full - f_noplanes),
-                                   "sphere pairs with hertz-mindlin instead of JKR": f_hertz - f_nopairs})
+    """Where the time of a step goes (:meth:`dem_run.engine.Engine.profile`, semi-implicit Euler only)."""
+    return eng.profile(steps)
 
 
 # ---------------------------------------------------------------------------------------------- command

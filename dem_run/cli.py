@@ -104,17 +104,19 @@ def rayleigh(scene, overrides):
 @set_opt
 def run(scene, out, resume, seed, threads, overrides):
     """Run SCENE (particles poured into the bin, walls, meshes) for solver.duration_s."""
-    from dem_run import run as rn
-
     if resume is not None:
+        from dem_run import jobs
+
         if scene is not None or out is not None:
             raise click.UsageError("--resume RUN.h5 takes no SCENE and no -o (it continues RUN.h5)")
-        res = rn.resume_run(resume, threads=threads, progress=_progress(_label(resume)))
+        res = jobs.resume(resume, threads=threads, progress=_progress(_label(resume)))
         _done(res, "resumed")
         opts.emit_summary(outputs=[str(res.path)], metrics=_summary(res))
         return
     if scene is None or out is None:
         raise click.UsageError("give SCENE and -o RUN.h5 (or --resume RUN.h5)")
+    from dem_run import run as rn
+
     prov = provenance.make(tool="dem-run", seed=seed, inputs=[] if _is_preset(scene) else [scene])
     res = rn.run_scene(scene, out, seed=seed, threads=threads, overrides=overrides, provenance=prov,
                        progress=_progress(_label(out)))
@@ -235,9 +237,9 @@ def warm(threads):
 
     Run once before starting DEM jobs in parallel, so that they do not all compile at once.
     """
-    from dem_run import penetrate as pn
+    from dem_run import jobs
 
-    secs = pn.warm(threads=threads)
+    secs = jobs.warm(threads=threads)
     if opts.state.verbosity >= 0:
         sys.stderr.write(f"dem-run: kernels ready ({secs:.1f} s)\n")
     opts.emit_summary(metrics={"seconds": secs})

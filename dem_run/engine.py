@@ -1,6 +1,6 @@
 """The DEM engine: rigid multi-sphere clumps, kinematic planes and triangle meshes, EDEM Hertz–Mindlin + JKR.
 
-This is the public, array-in/array-out API the scene runner (``dem_run.run``) drives. SI units throughout
+This is the public, array-in/array-out API the run driver (``dem_run.driver``) and the jobs drive. SI units throughout
 (m, kg, s, N). The equations are those of ``docs/physics.md`` (API: ``docs/dem_engine.md``); the
 numerical work happens in the ``@njit`` kernels of ``dem_run.kernels``; this module validates input, lays the
 state out as struct-of-arrays, and calls one kernel that runs many steps.
@@ -27,11 +27,12 @@ Conventions:
 * ``body_omega`` is the world-frame angular velocity; internally the state is the world angular momentum L.
 * Planes: ``(point, normal, material)``; particles live on the side the normal points to. A plane may be given a
   velocity (``set_plane``); it then translates with it (compaction plates).
-* Meshes: ``(vertices (nv, 3) [m], triangles (nt, 3) int, material, motion_times (k,), motion_velocities (k, 3))``.
-  The mesh translates by the integral of its velocity profile: velocity linear between knots (times in engine
-  time, seconds), held constant before the first and after the last knot; a step change is two knots at the same
-  time. Vertices are the mesh's pose at offset (0, 0, 0); ``mesh_offset(k)`` is the current translation.
-  A sixth element, a :class:`Hinge`, makes the mesh turn about an axis that translates with it: its angular speed
+* Meshes: :class:`MeshPart` records (or tuples ``(vertices, triangles, material, motion_times,
+  motion_velocities[, hinge])``): vertices (nv, 3) [m], triangles (nt, 3) int, a material index, velocity knots
+  (k,) and (k, 3). The mesh translates by the integral of its velocity profile: velocity linear between knots
+  (times in engine time, seconds), held constant before the first and after the last knot; a step change is two
+  knots at the same time. Vertices are the mesh's pose at offset (0, 0, 0); ``mesh_offset(k)`` is the current
+  translation. A :class:`Hinge` makes the mesh turn about an axis that translates with it: its angular speed
   follows the same knots; ``mesh_angle(k)`` is how far it has turned, ``mesh_hinge_torque(k)`` the torque about the
   hinge. A surface point p then moves at v + w x (p - hinge); the lists' skin covers its fastest vertex.
 * Forces reported on walls and meshes are the forces *on the geometry* (minus the sum of the contact forces on the
@@ -43,34 +44,23 @@ from __future__ import annotations
 
 import logging
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from beakplanter.errors import InputError, SimulationError
 from dem_run import clumps
+from dem_run.materials import rayleigh_step, restitution_beta  # noqa: F401  (part of the engine's API)
 
 log = logging.getLogger(__name__)
 
+#: the model names and the integer ids the kernels read (``ipar``); the scene's choices are these names. The step
+#: kernel's status codes are ``dem_run.kernels.integrate``'s (OK, NAN, OVERLAP, ...).
 CONTACT_MODELS = {"edem-jkr": 0, "hertz-mindlin": 1, "jkr-hysteretic": 2}
 FRICTION_LIMITS = {"edem": 0, "thornton": 1, "hertz": 2}
 ROLLING_MODELS = {"edem": 0, "relative": 1}
 INTEGRATORS = {"euler": 0, "verlet": 1, "explicit-euler": 2}
-
-# status codes returned by the step kernel (kernels.integrate.run_steps)
-_OK, _NAN, _OVERLAP, _ESCAPE, _ENERGY, _OVERFLOW_PAIRS, _OVERFLOW_MESH = 0, 1, 2, 3, 4, 5, 6
-
-
-def rayleigh_step(radius: float, density: float, shear_modulus: float, poisson: float) -> float:
-    """EDEM's Rayleigh time step T_R = pi R sqrt(rho/G) / (0.1631 nu + 0.8766) [s] (docs/physics.md §10)."""
-    return math.pi * radius * math.sqrt(density / shear_modulus) / (0.1631 * poisson + 0.8766)
-
-
-def restitution_beta(e):
-    """beta = ln e / sqrt(ln^2 e + pi^2) (EDEM damping); e = 1 gives 0. Accepts scalars or arrays."""
-    e = np.asarray(e, dtype=float)
-    le = np.log(e)
-    return le / np.sqrt(le * le + np.pi**2)
 
 
 # partner ids, pair ids and contact flags of the lists: 4 bytes, not 8 (the pair pass streams them every step;
@@ -256,6 +246,40 @@ class Hinge:
         return p, a, float(np.sqrt(np.max(np.sum(radial * radial, axis=1))))
 
 
+@dataclass
+class MeshPart:
+    """One kinematic mesh: ``vertices`` (nv, 3) [m] at offset (0, 0, 0), ``triangles`` (nt, 3) int, a ``material``
+    index, its velocity knots ``times`` (k,) [s, engine time] and ``velocities`` (k, 3) [m/s], the ``name`` its
+    observables carry, and a :class:`Hinge` when it turns."""
+
+    vertices: np.ndarray
+    triangles: np.ndarray
+    material: int
+    times: np.ndarray
+    velocities: np.ndarray
+    name: str = ""
+    hinge: Hinge | None = None
+
+    @classmethod
+    def of(cls, m, k: int = 0) -> MeshPart:
+        """A MeshPart as it is, or one from a tuple ``(vertices, triangles, material, times, velocities[, hinge])``
+        (named ``mesh_<k>``)."""
+        if isinstance(m, MeshPart):
+            return m
+        verts, tri, mat, times, vels = m[:5]
+        return cls(verts, tri, mat, times, vels, f"mesh_{k}", m[5] if len(m) > 5 else None)
+
+
+@dataclass(frozen=True)
+class MeshInfo:
+    """What :meth:`Engine.describe_meshes` says of mesh k: its name, whether it turns, its triangles and material."""
+
+    name: str
+    hinged: bool
+    n_triangles: int
+    material: int
+
+
 def mesh_topology(tri, tri_mesh):
     """Adjacency of a triangle soup: ``(tri_nbr (nt, 3), vt_ptr, vt_tri, tri_vid (nt, 3))``.
 
@@ -435,12 +459,12 @@ class Engine:
     def _init_meshes(self, meshes):
         from dem_run.kernels import integrate
 
-        meshes = list(meshes)
+        meshes = [MeshPart.of(m, k) for k, m in enumerate(meshes)]
         self.n_meshes = len(meshes)
+        self.mesh_names = [m.name or f"mesh_{k}" for k, m in enumerate(meshes)]
         tris, tmesh, mats, pt, pv, pw, pptr, hinges = [], [], [], [], [], [], [0], []
         for k, m in enumerate(meshes):
-            verts, tri, mat, times, vels = m[:5]
-            hinge = m[5] if len(m) > 5 else None
+            verts, tri, mat, times, vels, hinge = m.vertices, m.triangles, m.material, m.times, m.velocities, m.hinge
             verts = np.asarray(verts, float).reshape(-1, 3)
             tri = np.asarray(tri, np.int64).reshape(-1, 3)
             if len(tri) == 0:
@@ -587,9 +611,9 @@ class Engine:
                 self.time = float(self._clock[0])
                 self._need_build = False
                 self._forces_valid = True
-                if status == _OK:
+                if status == integrate.OK:
                     continue
-                if status == _OVERFLOW_PAIRS or status == _OVERFLOW_MESH:
+                if status == integrate.OVERFLOW_PAIRS or status == integrate.OVERFLOW_MESH:
                     self._grow(status)
                     continue
                 self._raise(status, info)
@@ -677,10 +701,12 @@ class Engine:
 
     def _grow(self, status):
         """Enlarge the neighbour buffers (x1.5) keeping nothing: the kernel rebuilt the lists from scratch."""
+        from dem_run.kernels import integrate
+
         cp = len(self.nbr_j)
         cm = len(self.mc_tri)
         state = self._history_snapshot()
-        if status == _OVERFLOW_PAIRS:
+        if status == integrate.OVERFLOW_PAIRS:
             cp = int(cp * 1.5) + 16
         else:
             cm = int(cm * 1.5) + 16
@@ -717,16 +743,18 @@ class Engine:
                                 integrate.PAIR_BLOCK)
 
     def _raise(self, status, info):
+        from dem_run.kernels import integrate
+
         cfg = self.cfg
         t = self.time
-        if status == _NAN:
+        if status == integrate.NAN:
             cause = "a particle position or velocity became NaN"
-        elif status == _OVERLAP:
+        elif status == integrate.OVERLAP:
             cause = (f"an overlap reached {info[0]:.3g} of the particle radius (limit {cfg.watch_overlap:g}) "
                      f"between spheres {int(info[1])} and {int(info[2])}")
-        elif status == _ESCAPE:
+        elif status == integrate.ESCAPE:
             cause = f"particle (sphere {int(info[1])}) left the domain at {np.round(info[3:6], 5).tolist()} m"
-        elif status == _ENERGY:
+        elif status == integrate.ENERGY:
             cause = (f"kinetic energy grew from {info[1]:.3g} J to {info[0]:.3g} J without the work input to "
                      "explain it")
         else:
@@ -907,9 +935,32 @@ class Engine:
 
     def wall_force(self, k) -> np.ndarray:
         """Force on plane k at the last step [N]."""
+        return self.pl_force[self._plane_index(k)].copy()
+
+    def _plane_index(self, k):
         if not 0 <= int(k) < len(self.pl_p):
             raise InputError(f"engine: plane {k} does not exist ({len(self.pl_p)} planes)")
-        return self.pl_force[int(k)].copy()
+        return int(k)
+
+    def plane(self, k) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Plane k now: a point on it [m] (where its velocity has carried it), its unit normal and its velocity
+        [m/s] (copies)."""
+        k = self._plane_index(k)
+        return self.pl_p[k].copy(), self.pl_n[k].copy(), self.pl_v[k].copy()
+
+    def describe_meshes(self) -> list[MeshInfo]:
+        """Name, hinge, triangle count and material of every mesh, in mesh order."""
+        return [MeshInfo(self.mesh_names[k], self.is_hinged(k), int(np.count_nonzero(self.tri_mesh == k)),
+                         int(self.mesh_mat[k])) for k in range(self.n_meshes)]
+
+    def list_sizes(self) -> dict:
+        """Entries in use in the contact lists: ``pairs`` (sphere pairs within the skin) and ``mesh_candidates``
+        (sphere-triangle candidates)."""
+        return {"pairs": int(self.nbr_ptr[-1]), "mesh_candidates": int(self.mc_ptr[-1])}
+
+    def state_bytes(self) -> int:
+        """Bytes held in the engine's numpy arrays (state, lists, histories)."""
+        return sum(v.nbytes for v in vars(self).values() if isinstance(v, np.ndarray))
 
     def contact_pairs(self):
         """Sphere pairs with a non-zero contact force: ``(pairs (nc, 2) sphere ids, overlap (nc,) [m])``.
@@ -949,6 +1000,13 @@ class Engine:
         ac = np.cbrt(9 * np.pi * g * rstar * rstar / (2 * E) * (0.75 - 1 / np.sqrt(2)))
         return -(ac * ac / rstar - np.sqrt(4 * np.pi * g * ac / E))
 
+    def profile(self, steps: int) -> dict:
+        """Where the time of a step goes: the step kernel's pieces run one by one from Python for ``steps`` steps
+        (after one untimed step; semi-implicit Euler only), timed in wall and CPU seconds, then the force pass
+        split into sphere pairs, walls and the rest, and JKR priced against Hertz-Mindlin. The engine advances
+        ``steps + 2`` steps (one to build the lists, one untimed), to the state :meth:`run` would reach."""
+        return _profile_steps(self, steps)
+
     # ------------------------------------------------------------------ changing the scene
     def set_mesh_motion(self, k, times, velocities, angular_velocities=None) -> None:
         """Replace mesh k's velocity profile (times in engine time [s]) and, for a hinged mesh, its angular speed
@@ -969,6 +1027,19 @@ class Engine:
         self.prof_w = np.ascontiguousarray(np.concatenate(pw))
         self.prof_ptr = np.concatenate([[0], np.cumsum([len(a) for a in pt])]).astype(np.int64)
 
+    def cap_speeds(self, vmax: float, rate: float = 0.0, z_ref: float = np.inf) -> int:
+        """Slow every body faster than ``vmax + rate * max(0, z - z_ref)`` [m/s] (z: the height of its centre [m])
+        to that speed, scaling its angular momentum by the same factor; returns how many were slowed."""
+        v = self.v
+        speed = np.linalg.norm(v, axis=1)
+        limit = vmax + rate * np.maximum(0.0, self.x[:, 2] - z_ref)
+        fast = speed > limit
+        if np.any(fast):
+            f = limit[fast] / speed[fast]
+            v[fast] *= f[:, None]
+            self.L[fast] *= f[:, None]
+        return int(np.count_nonzero(fast))
+
     def set_plane(self, k, point, normal, velocity=(0.0, 0.0, 0.0)) -> None:
         """Move plane k to ``point`` with unit ``normal``; it then translates with ``velocity`` [m/s]."""
         p = np.asarray(point, float).reshape(3)
@@ -986,6 +1057,9 @@ class Engine:
                    "prof_v", "prof_w", "mesh_rot")
     #: profile arrays whose length follows the motion given, not the system
     _PROFILE_KEYS = ("prof_ptr", "prof_t", "prof_v", "prof_w")
+    #: state entries that belong to the meshes: their motion, forces and contact lists
+    _MESH_KEYS = ("mesh_off", "mesh_vel", "mesh_force_arr", "mesh_torque_arr", "prof_ptr", "prof_t", "prof_v",
+                  "prof_w", "mesh_rot", "mc_ptr", "mc_tri", "mc_xi", "mc_a", "mc_flag", "mesh_off_ref")
 
     def get_state(self) -> dict:
         """Everything needed to resume bit-identically: body state, contact history, walls, meshes, clock."""
@@ -996,6 +1070,24 @@ class Engine:
         d["body_id"] = self._body_id.copy()  # internal order of the arrays above (see sort_interval)
         d["last_sort"] = np.array([self._last_sort], np.int64)
         return d
+
+    def adopt_state(self, state: dict, keep_meshes: bool = True) -> None:
+        """Start a new run from another engine's :meth:`get_state` (a bed's: the same bodies and planes): its bodies,
+        contact histories and walls, this engine's own meshes with their contact lists where ``keep_meshes``, the
+        clock at zero and the lists rebuilt at the first step. InputError where the state does not fit this system;
+        the engine then keeps its own state."""
+        own = self.get_state()
+        d = dict(state)
+        if keep_meshes:
+            for k in self._MESH_KEYS:
+                d[k] = own[k]
+        d["clock"] = np.array([0.0, 0.0])
+        d["flags"] = np.array([1, 0], np.int64)
+        try:
+            self.set_state(d)
+        except InputError:
+            self.set_state(own)
+            raise
 
     def set_state(self, d: dict) -> None:
         """Restore a state from :meth:`get_state` (same bodies, planes and meshes)."""
@@ -1029,3 +1121,142 @@ class Engine:
             self._forces_valid = bool(d["flags"][1])
         except KeyError as exc:
             raise InputError(f"engine state: missing {exc.args[0]!r}; the checkpoint is incomplete") from None
+
+
+# ------------------------------------------------------------------ profiling
+def _kernel_call(fn, ns: dict, **override):
+    """Call a kernel with its arguments looked up by parameter name in ``ns`` (robust to reordered signatures)."""
+    import inspect
+
+    names = list(inspect.signature(fn.py_func).parameters)
+    missing = [n for n in names if n not in override and n not in ns]
+    if missing:
+        raise InputError(f"bench profile: kernel {fn.py_func.__name__} takes {', '.join(missing)}, which the "
+                         "profiler does not know; update dem_run.engine._profile_steps")
+    return fn(*[override[n] if n in override else ns[n] for n in names])
+
+
+def _profile_steps(eng, steps: int) -> dict:
+    """:meth:`Engine.profile`: a Python loop over the step kernel's pieces (semi-implicit Euler only).
+
+    Mirrors ``kernels.integrate.run_steps`` piece by piece (neighbour check, list rebuild, contact forces,
+    kick + drift, sphere positions + angular velocities, stability watch), timing each in wall and CPU seconds;
+    then splits the force pass into sphere pairs / walls / the rest by re-running it with the pair list or the
+    planes removed, and prices JKR against Hertz-Mindlin. Kernel arguments are matched by name, but the sequence of
+    calls mirrors the step loop's private functions and must follow them if the step loop changes.
+    """
+    import inspect
+
+    import numba
+
+    from dem_run.kernels import integrate as ki
+
+    if eng.cfg.integrator != "euler":
+        raise InputError("bench profile: only the euler integrator is mirrored")
+    eng.run(1)  # lists built, forces valid
+    names = list(inspect.signature(ki.run_steps.py_func).parameters)
+    ns = dict(zip(names, eng._kernel_args(steps), strict=True))
+    nb, nsph, npl = len(ns["x"]), len(ns["s_x"]), len(ns["pl_p"])
+    fpar, ipar = ns["fpar"], ns["ipar"]
+    dt = float(fpar[ki.F_DT])
+    ns.update(omg=np.empty((nb, 3)), s_ext=np.empty((nsph, 7)),
+              pl_part=np.empty((((nsph + ki.PAIR_BLOCK - 1) // ki.PAIR_BLOCK) * npl, 3)), qtmp=np.empty((nb, 4)),
+              info=np.zeros(8), t=float(ns["clock"][0]),
+              dt=dt, skin=float(fpar[ki.F_SKIN]), nmesh=int(ipar[ki.I_NMESH]), predict=False, midpoint=True,
+              h=dt, ke_ref=-1.0, w_in=0.0)
+    # what run_steps derives once per call
+    ns["inv_mass"], ns["inv_inertia"] = 1.0 / ns["mass"], 1.0 / ns["inertia"]
+    ki.omega_into(ns["q"], ns["L"], ns["inv_inertia"], ns["omg"])
+    ns["mt"] = ki.pair_table(ns["Es"], ns["Gs"], ns["gam"], ns["beta"], ns["mu"], ns["mur"])
+    check = int(ipar[ki.I_CHECK])
+    phases = ("neighbour check", "neighbour rebuild", "contact forces",
+              "integration (kick, drift, sphere positions, omega)", "stability watch", "mesh motion")
+    acc = dict.fromkeys(phases, 0.0)
+    cpu = dict.fromkeys(phases, 0.0)
+    rebuilds = 0
+
+    def now():
+        return time.perf_counter(), time.process_time()
+
+    def add(name, a, b):
+        acc[name] += b[0] - a[0]
+        cpu[name] += b[1] - a[1]
+
+    # one untimed step first: each piece is its own numba entry point, compiled (or loaded) on first call
+    for step in range(-1, steps):
+        if step == 0:
+            for k in phases:
+                acc[k] = cpu[k] = 0.0
+            rebuilds = 0
+            t_all = now()
+        c0 = now()
+        need = _kernel_call(ki._need_rebuild, ns)
+        c1 = now()
+        add("neighbour check", c0, c1)
+        if need:
+            st = _kernel_call(ki._rebuild, ns)
+            if st != ki.OK:
+                raise SimulationError(f"bench profile: list rebuild returned status {st}; enlarge the buffers")
+            rebuilds += 1
+        c2 = now()
+        add("neighbour rebuild", c1, c2)
+        _kernel_call(ki.compute_forces, ns)
+        c3 = now()
+        add("contact forces", c2, c3)
+        _kernel_call(ki.advance_euler, ns)
+        c4 = now()
+        add("integration (kick, drift, sphere positions, omega)", c3, c4)
+        _kernel_call(ki._advance_meshes, ns)
+        ns["t"] += dt
+        _kernel_call(ki._set_mesh_vel, ns)
+        c6 = now()
+        add("mesh motion", c4, c6)
+        if (step + 1) % check == 0:
+            _kernel_call(ki._watch, ns)
+        add("stability watch", c6, now())
+    t_end = now()
+    total, total_cpu = t_end[0] - t_all[0], t_end[1] - t_all[1]
+    # split the force pass on saved histories (the split runs must not advance the real contacts)
+    hist = ("h_xi", "h_a", "h_flag", "pl_xi", "pl_a", "pl_flag", "mc_xi", "mc_a", "mc_flag")
+    saved = {k: ns[k].copy() for k in hist}
+    reps = max(3, min(50, steps // 4))
+
+    def timed(**kw):
+        # CPU seconds (all threads): robust against other jobs on the machine
+        t0 = time.process_time()
+        for _ in range(reps):
+            _kernel_call(ki.compute_forces, ns, **kw)
+        return (time.process_time() - t0) / reps
+
+    empty = np.zeros(nsph + 1, np.int64)
+    # empty arrays of the engine's own dtypes: another dtype would compile (or load) a second specialisation
+    # inside the timing
+    noplanes = {k: np.zeros((0,) + ns[k].shape[1:], ns[k].dtype)
+                for k in ("pl_p", "pl_n", "pl_v", "pl_mat", "pl_xi", "pl_a", "pl_flag", "pl_part", "pl_force")}
+    _kernel_call(ki.compute_forces, ns, nbr_ptr=empty, rev_ptr=empty)  # compile/load outside the timing
+    _kernel_call(ki.compute_forces, ns, **noplanes)
+    f_full = timed()
+    f_nopairs = timed(nbr_ptr=empty, rev_ptr=empty)
+    f_noplanes = timed(**noplanes)
+    model = int(ipar[ki.I_CONTACT])
+    ipar[ki.I_CONTACT] = 1
+    f_hertz = timed()
+    ipar[ki.I_CONTACT] = model
+    for k in hist:
+        ns[k][...] = saved[k]
+    # the engine's own arrays were advanced in place; its clock must follow
+    eng.step += steps + 1
+    eng.time = ns["t"]
+    eng._forces_valid = False
+    active = int(np.count_nonzero(ns["h_flag"][:int(ns["nbr_ptr"][-1])]))
+    return dict(steps=steps, spheres=nsph, wall_s=total, particle_steps_per_s=nsph * steps / total,
+                per_cpu_s=nsph * steps / total_cpu if total_cpu > 0 else None, rebuilds=rebuilds,
+                pairs_in_list=int(ns["nbr_ptr"][-1]), active_contacts=active,
+                mesh_candidates=int(ns["mc_ptr"][-1]), cpu_s=total_cpu, threads=int(numba.get_num_threads()),
+                threading_layer=numba.threading_layer(),
+                phases_wall_s_per_step={k: v / steps for k, v in acc.items()},
+                phases_cpu_s_per_step={k: v / steps for k, v in cpu.items()},
+                phases_cpu_fraction={k: v / total_cpu for k, v in cpu.items()},
+                force_split_cpu_s={"total": f_full, "sphere pairs": f_full - f_nopairs, "walls": f_full - f_noplanes,
+                                   "rest (meshes, gather, totals)": f_nopairs - (f_full - f_noplanes),
+                                   "sphere pairs with hertz-mindlin instead of JKR": f_hertz - f_nopairs})

@@ -1,26 +1,32 @@
-"""Files that dem-run writes and the readers other stages use.
+"""The files dem-run reads and writes, reader beside writer (the HDF5 layout itself is ``dem_run.h5md``'s).
 
-The metrics JSON and the names the run file shares with its readers live here; the HDF5 (H5MD) state files are in ``dem_run.h5md``.
+* the metrics JSON (``dem_run.metrics/1``): :func:`write_metrics`, :func:`read_metrics` (what other stages read);
+* the bed file (``dem_run.bed/1``): :func:`write_bed` (its ``/bed`` group), :func:`read_bed`;
+* the particle list CSV of ``particles.file``: :func:`read_particle_list`;
+* the planter and scene meshes (STL, millimetres): :func:`load_stl`, through ``planter_mesh.formats``;
+* the names the run file shares with its readers (:data:`CONTACT_MASS_OBSERVABLE`).
 """
 
 from __future__ import annotations
 
+import csv
+import io
 import json
+import math
 import os
 from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
 
 from beakplanter.atomic import atomic_open
-from beakplanter.checks import finite, json_nulls
+from beakplanter.checks import finite, json_nulls, read_text
 from beakplanter.errors import InputError
 from beakplanter.provenance import read_tagged_json
+from dem_run.clumps import TEMPLATE_NAMES
 
 METRICS_SCHEMA = "dem_run.metrics/1"
 
-#: the adhered-soil measures of a penetration run, the keys of ``adhered_mass_g`` [g, full-model equivalent], each
-#: defined in docs/dem_run.md ("Adhered soil"): three counted after the hold, one of soil lifted out of the bed, and
-#: four from the planter's contact mass and load sampled during the stroke
-ADHERED_MEASURES = ("contact", "layer", "cluster", "carried", "at_depth_contact", "mean_contact_descent",
-                    "mean_contact_withdrawal", "hold_load")
 #: run-file observable: mass of the bodies in contact with the planter at each force sample [kg]
 CONTACT_MASS_OBSERVABLE = "planter_contact_mass"
 
@@ -29,8 +35,8 @@ CONTACT_MASS_OBSERVABLE = "planter_contact_mass"
 class Metrics:
     """The response figures of one penetration run (``dem_run.metrics/1``).
 
-    ``adhered_mass_g`` holds the adhered-soil measures (:data:`ADHERED_MEASURES`; a run made before a measure existed
-    lacks it). ``run_id`` is the DOE run this simulation belongs to (None when not part of a
+    ``adhered_mass_g`` holds the adhered-soil measures (``dem_run.scene.ADHERED_MEASURES``; a run made before a
+    measure existed lacks it). ``run_id`` is the DOE run this simulation belongs to (None when not part of a
     design). Everything else the run reports is kept in ``extra``.
     """
 
@@ -79,3 +85,108 @@ def read_metrics(path: str | os.PathLike) -> Metrics:
     run_id = doc.pop("run_id", None)
     prov = doc.pop("provenance", {})
     return Metrics(peak, depth, adhered, None if run_id is None else str(run_id), extra=doc, provenance=prov)
+
+
+# --- the bed file ---------------------------------------------------------------------------------------------
+
+@dataclass
+class BedFile:
+    """A bed file (``dem_run.bed/1``): its scene, the relaxed bed's summary, the ``/bed`` arrays (``state/<key>``:
+    the engine state, ``body/<key>``: the bodies in the caller's order) and the file's run data."""
+
+    scene: object  # dem_run.scene.Scene
+    summary: dict
+    arrays: dict
+    data: object  # dem_run.h5md.RunData
+
+    @property
+    def state(self) -> dict:
+        """The engine state of the relaxed bed (``Engine.get_state``)."""
+        return {k[len("state/"):]: v for k, v in self.arrays.items() if k.startswith("state/")}
+
+    @property
+    def bodies(self) -> dict:
+        """The bed's bodies (``Engine.bodies``: pos, quat, vel, omega, template, scale, ...)."""
+        return {k[len("body/"):]: v for k, v in self.arrays.items() if k.startswith("body/")}
+
+
+def write_bed(rf, state: dict, bodies: dict, summary: dict) -> None:
+    """The ``/bed`` group of a bed file being written (``dem_run.h5md.RunFile`` ``rf``): the engine state, the
+    bodies and the summary."""
+    arrays = {f"state/{k}": v for k, v in state.items()}
+    arrays.update({f"body/{k}": v for k, v in bodies.items()})
+    rf.write_group("bed", arrays, {"summary_json": json.dumps(summary)})
+
+
+def read_bed(path) -> BedFile:
+    """A bed file; refuses other schemas (one-line InputError)."""
+    from dem_run import h5md
+    from dem_run import scene as sc
+
+    data = h5md.open_run(path, h5md.BED_SCHEMA)
+    arrays, attrs = data.group("bed")
+    summary = attrs.get("summary_json", {})
+    if isinstance(summary, str):
+        summary = json.loads(summary)
+    return BedFile(sc.from_dict(data.scene, f"{path}"), summary, arrays, data)
+
+
+# --- the particle list ----------------------------------------------------------------------------------------
+
+PARTICLE_COLUMNS = ["x_mm", "y_mm", "z_mm", "template", "radius_mm"]
+
+
+@dataclass
+class ParticleList:
+    """An explicit particle list: clump centres [m], templates (ids), component radii [m], unit quaternions."""
+
+    pos: np.ndarray
+    template: np.ndarray
+    scale: np.ndarray
+    quat: np.ndarray
+
+
+def read_particle_list(path: str | os.PathLike) -> ParticleList:
+    """The particle list CSV ``x_mm,y_mm,z_mm,template,radius_mm[,qw,qx,qy,qz]`` (template: single/double/triple
+    or 0-2; no quaternion: unrotated); one-line InputError naming the line otherwise."""
+    path = Path(path)
+    rows = list(csv.reader(io.StringIO(read_text(path, "particle list", "list x_mm,y_mm,z_mm,template,radius_mm"))))
+    if not rows or rows[0][:5] != PARTICLE_COLUMNS or len(rows[0]) not in (5, 9):
+        raise InputError(f"{path}: expected the header {','.join(PARTICLE_COLUMNS)}[,qw,qx,qy,qz]; got "
+                         f"{','.join(rows[0]) if rows else 'an empty file'}")
+    body = rows[1:]
+    if not body:
+        raise InputError(f"{path}: lists no particles")
+    names = {n: i for i, n in enumerate(TEMPLATE_NAMES)}
+    pos, tid, rad, quat = [], [], [], []
+    for k, row in enumerate(body, start=2):
+        try:
+            x, y, z, r = float(row[0]), float(row[1]), float(row[2]), float(row[4])
+            t = names[row[3]] if row[3] in names else int(row[3])
+            q = [float(v) for v in row[5:9]] if len(row) >= 9 else [1.0, 0.0, 0.0, 0.0]
+        except (ValueError, IndexError):
+            raise InputError(f"{path}: line {k}: expected numbers (template: single/double/triple or 0-2)") from None
+        if not (r > 0 and math.isfinite(r)):
+            raise InputError(f"{path}: line {k}: radius_mm = {row[4]}: radii must be > 0")
+        if t not in (0, 1, 2):
+            raise InputError(f"{path}: line {k}: template {row[3]!r}: use single, double or triple")
+        if not np.linalg.norm(q) > 0:
+            raise InputError(f"{path}: line {k}: the quaternion is zero")
+        pos.append((x * 1e-3, y * 1e-3, z * 1e-3))
+        tid.append(t)
+        rad.append(r * 1e-3)
+        quat.append(q)
+    q = np.asarray(quat, float)
+    return ParticleList(pos=np.asarray(pos), template=np.asarray(tid, np.int64), scale=np.asarray(rad),
+                        quat=q / np.linalg.norm(q, axis=1)[:, None])
+
+
+# --- meshes ---------------------------------------------------------------------------------------------------
+
+def load_stl(path, check_planter: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices [m] and triangles of a watertight STL in millimetres (``planter_mesh.formats.read_mesh``, whose
+    one-line InputError says what is wrong); ``check_planter`` checks its size against the planter contract."""
+    from planter_mesh import formats as pm
+
+    mesh = pm.read_mesh(path, check_planter=check_planter)
+    return np.asarray(mesh.vertices, float) * 1e-3, np.asarray(mesh.triangles, np.int64)

@@ -199,7 +199,7 @@ class RunFile:
     @property
     def ckpt_path(self) -> Path:
         """The checkpoint lives in its own file beside the run file: rewriting it never grows the run file."""
-        return self.path.with_name(self.path.name + ".ckpt")
+        return checkpoint_path(self.path)
 
     def write_checkpoint(self, step: int, time: float, state: dict, driver: dict) -> None:
         """Flush, then atomically replace the checkpoint file with ``state`` (engine arrays) and ``driver``."""
@@ -262,7 +262,28 @@ class RunFile:
         return int(attrs["step"]), float(attrs["time"]), state, json.loads(attrs["driver_json"])
 
 
+def checkpoint_path(path: str | os.PathLike) -> Path:
+    """The checkpoint file of the run file ``path`` (``<run file>.ckpt``)."""
+    p = Path(path)
+    return p.with_name(p.name + ".ckpt")
+
+
 # --- reading --------------------------------------------------------------------------------------------
+
+def read_resume(work: str | os.PathLike) -> tuple[dict, dict]:
+    """``(spec, provenance)`` an interrupted run's working file records: the job's description (``resume_json``)
+    and the run's provenance; one-line InputError when the file is unreadable or has no checkpoint."""
+    work = Path(work)
+    try:
+        f = h5py.File(work, "r")
+    except OSError:
+        raise InputError(f"{work}: the interrupted run's file is unreadable (truncated or torn: the process was "
+                         f"probably killed mid-write); start the run again") from None
+    with f:
+        if "resume_json" not in f.attrs or not checkpoint_path(work).is_file():
+            raise InputError(f"{work}: has no checkpoint to resume from; start the run again")
+        return json.loads(f.attrs["resume_json"]), json.loads(f["parameters"].attrs["provenance_json"])
+
 
 @dataclass
 class RunData:

@@ -99,16 +99,23 @@ def effective_shear(m1: Material, m2: Material) -> float:
     return 1.0 / ((2 - m1.poisson) / m1.shear_modulus + (2 - m2.poisson) / m2.shear_modulus)
 
 
+def restitution_beta(e):
+    """β = ln e / √(ln²e + π²) (EDEM Hertz–Mindlin damping; docs/physics.md §3); 0 for e = 1. Scalars or arrays,
+    unchecked: the engine's pair table takes its β from here."""
+    e = np.asarray(e, dtype=float)
+    le = np.log(e)
+    return le / np.sqrt(le * le + np.pi**2)
+
+
 def damping_beta(restitution: float) -> float:
-    """β = ln e / √(ln²e + π²) (EDEM Hertz–Mindlin damping); 0 for e = 1."""
+    """:func:`restitution_beta` of one coefficient of restitution, which must lie in (0, 1]."""
     if not (0.0 < restitution <= 1.0):
         raise InputError(f"restitution = {restitution}: must lie in (0, 1]")
-    le = math.log(restitution)
-    return le / math.sqrt(le * le + math.pi ** 2)
+    return float(restitution_beta(restitution))
 
 
 def rayleigh_step(radius: float, density: float, shear_modulus: float, poisson: float) -> float:
-    """EDEM's Rayleigh time step T_R = πR√(ρ/G)/(0.1631ν + 0.8766) [s]."""
+    """EDEM's Rayleigh time step T_R = πR√(ρ/G)/(0.1631ν + 0.8766) [s] (docs/physics.md §10)."""
     _check_positive(radius, "radius")
     return math.pi * radius * math.sqrt(density / shear_modulus) / (0.1631 * poisson + 0.8766)
 

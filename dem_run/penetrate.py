@@ -15,6 +15,9 @@ much cheaper than a new bed (docs/physics.md §14). This happens whenever a run 
 one bed and one seed, and the BBD centre points still differ) or ``--offset-seed`` is given; ``--no-offset`` keeps
 the planter centred. ``--block LABEL`` draws the offset from ``--seed`` and the block label instead of the run id, so
 every run of a block gets the same offset (common random numbers across the design points of a replicated design).
+
+The job's spec (recorded for a resume) names the bed, planter and valves files with their SHA-256 (a resume refuses
+changed inputs), the seed, the offset choice, the run id, the block and the overrides.
 """
 
 from __future__ import annotations
@@ -27,53 +30,18 @@ from pathlib import Path
 
 import numpy as np
 
-from beakplanter.checks import sniff_stl
 from beakplanter.errors import InputError, SimulationError
 from beakplanter.provenance import sha256_file
-from dem_run import bed as bd
-from dem_run import h5md
-from dem_run import run as rn
+from dem_run import assemble, h5md
+from dem_run import driver as dv
+from dem_run import formats as fmt
 from dem_run import scene as sc
+from dem_run.engine import Hinge, MeshPart
 from dem_run.formats import CONTACT_MASS_OBSERVABLE
 
 log = logging.getLogger(__name__)
 
 PLANTER = "planter"
-#: engine-state entries that belong to the meshes: a bed has none, so the penetration engine keeps its own
-MESH_KEYS = ("mesh_off", "mesh_vel", "mesh_force_arr", "mesh_torque_arr", "prof_ptr", "prof_t", "prof_v",
-             "prof_w", "mesh_rot", "mc_ptr", "mc_tri", "mc_xi", "mc_a", "mc_flag", "mesh_off_ref")
-
-
-def load_stl(path, check_planter: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices [m] and triangles of a watertight STL in millimetres; one-line InputError otherwise.
-
-    With ``check_planter`` the size is checked against the planter contract (a body of order 100-300 mm): a mesh
-    a thousand times too small or too large was almost certainly written in metres or micrometres.
-    """
-    import trimesh
-
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: no such STL file; make it with 'planter-mesh'")
-    sniff_stl(path)
-    try:
-        mesh = trimesh.load(path, file_type="stl", force="mesh", process=True)
-    except Exception as exc:  # trimesh raises many types on bad files
-        raise InputError(f"{path}: not a readable STL ({type(exc).__name__}: {exc}); regenerate it") from None
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise InputError(f"{path}: holds no triangles; regenerate it with 'planter-mesh'")
-    if not mesh.is_watertight:
-        raise InputError(f"{path}: the mesh is not watertight ({len(mesh.faces)} triangles); "
-                         f"regenerate it with 'planter-mesh' or repair it")
-    extent = float(np.max(mesh.extents))
-    if check_planter:
-        if extent < 5.0:
-            raise InputError(f"{path}: the mesh is only {extent:.3g} mm across; it looks like metres, but planter "
-                             f"STLs are in millimetres (scale it by 1000)")
-        if extent > 5000.0:
-            raise InputError(f"{path}: the mesh is {extent:.3g} mm across; it looks like micrometres or the wrong "
-                             f"units (planter STLs are in millimetres)")
-    return np.asarray(mesh.vertices, float) * 1e-3, np.asarray(mesh.faces, np.int64)
 
 
 def half_mesh(verts: np.ndarray, tris: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -246,7 +214,7 @@ def draw_offset(spec, scene, seed: int, use: bool, run_id: str | None = None) ->
     return np.array([r * math.cos(ang), r * math.sin(ang)])
 
 
-class PenetrationProtocol(rn.FixedDuration):
+class PenetrationProtocol(dv.FixedDuration):
     kind = "penetrate"
 
     def __init__(self, n_steps: int, layer_m: float, n_parts: int = 1, surface_z: float = float("nan")):
@@ -379,14 +347,16 @@ def read_valves(valves_dir, planter_path, spec) -> tuple:
         raise InputError(f"penetration.valve_open_angle_deg = {spec.valve_open_angle_deg:g} is beyond the "
                          f"{vf.max_open_angle_deg:g} deg the valves allow (limited by {vf.limited_by}, "
                          f"{valves_dir}/valves.json); open them less")
-    return vf, {name: load_stl(vf.stl_path(name), check_planter=False) for name in vf.valves}
+    return vf, {name: fmt.load_stl(vf.stl_path(name), check_planter=False) for name in vf.valves}
 
 
 def _build(bed_path, planter_path, seed: int, offset_seed: bool, threads, run_id=None, overrides=(),
-           valves_dir=None, block=None):
-    verts, tris = load_stl(planter_path)
-    scene, summary, arrays, bed_data = bd.read_bed(bed_path)
-    scene = stroke_scene(scene, overrides)
+           valves_dir=None, block=None) -> tuple[dv.Built, np.ndarray, np.ndarray, np.ndarray]:
+    """The penetration's Built (its parameters without the run's names) and the planter (vertices [m] as read,
+    triangles, placement [m])."""
+    verts, tris = fmt.load_stl(planter_path)
+    bed = fmt.read_bed(bed_path)
+    scene, summary = stroke_scene(bed.scene, overrides), bed.summary
     spec = scene.penetration
     if valves_dir is None and spec.valves != "closed":
         raise InputError(f"penetration.valves = {spec.valves!r} needs the planter's valves: give --valves DIR "
@@ -411,15 +381,13 @@ def _build(bed_path, planter_path, seed: int, offset_seed: bool, threads, run_id
     depth, up = spec.depth_mm * 1e-3, spec.withdraw_above_mm * 1e-3
     # adhered soil rides up to the withdrawn tip height + the buried length; park the plate above all of it
     park = surface + up + depth + 6 * scene.particles.radius_range_m[1] + 0.02
-    setup = rn.bin_setup(scene, top_z=park, extra_top=float(verts[:, 2].max() + place[2]) + up + depth)
+    setup = assemble.bin_setup(scene, top_z=park, extra_top=float(verts[:, 2].max() + place[2]) + up + depth)
     pa = setup.pairs
     mat = pa.index(spec.material)
     if valve_parts is None:
-        setup.meshes = [(verts + place, tris, mat, np.asarray(st["times"]), np.asarray(st["velocities"], float),
-                         PLANTER)]
+        setup.meshes = [MeshPart(verts + place, tris, mat, np.asarray(st["times"]),
+                                 np.asarray(st["velocities"], float), PLANTER)]
     else:
-        from dem_run.engine import Hinge
-
         vf, parts = valve_parts
         spin = st.get("angular", [0.0] * len(st["times"]))
         for name, (vv, vt) in parts.items():
@@ -428,41 +396,44 @@ def _build(bed_path, planter_path, seed: int, offset_seed: bool, threads, run_id
             rec = vf.valves[name]
             hinge = Hinge(point=tuple(np.asarray(rec.hinge_point_mm, float) * 1e-3 + place),
                           axis=tuple(rec.hinge_axis), angular_velocity=tuple(spin))
-            setup.meshes.append((vv + place, vt, mat, np.asarray(st["times"]), np.asarray(st["velocities"], float),
-                                 f"valve_{name}", hinge))
-    bodies = {k[len("body/"):]: v for k, v in arrays.items() if k.startswith("body/")}
-    eng = rn.make_engine(setup, bodies, threads)
-    state = {k[len("state/"):]: v for k, v in arrays.items() if k.startswith("state/")}
-    own = eng.get_state()
-    for k in MESH_KEYS:
-        state[k] = own[k]
-    state["clock"] = np.array([0.0, 0.0])
-    state["flags"] = np.array([1, 0], np.int64)
+            setup.meshes.append(MeshPart(vv + place, vt, mat, np.asarray(st["times"]),
+                                         np.asarray(st["velocities"], float), f"valve_{name}", hinge))
+    eng = assemble.make_engine(setup, bed.bodies, threads)
     try:
-        eng.set_state(state)
+        eng.adopt_state(bed.state, keep_meshes=True)
     except InputError as exc:  # an engine that cannot adopt the bed's contacts still gets its bodies
         log.warning("could not carry the bed's contact history over (%s); starting from its bodies only", exc)
-    plate = setup.plane_names.index(bd.PLATE)
+    plate = setup.plane_names.index(assemble.PLATE)
     eng.set_plane(plate, (0.0, 0.0, park), (0.0, 0.0, -1.0), (0.0, 0.0, 0.0))
     n_steps = int(math.ceil(st["t_end"] / setup.rayleigh.dt_s))
     layer = spec.layer_mm * 1e-3 if spec.layer_mm >= 0 else scene.particles.mean_diameter_m
     proto = PenetrationProtocol(n_steps, layer, n_parts=len(setup.meshes), surface_z=surface)
-    params = rn.run_parameters(setup, seed, stroke=st, planter_offset_m=list(map(float, off)),
-                               planter_place_m=list(map(float, place)), offset_seed=bool(offset_seed),
-                               replicate="offset" if offset_seed else "none",
-                               symmetry_factor=2.0 if scene.bin.half_model else 1.0,
-                               bed_summary=summary, layer_m=layer, bed_key=bed_data.attrs.get("bed_key"),
-                               bed_seed=bed_data.provenance.get("seed"),
-                               **({} if block is None else {"block": block}))
+    params = assemble.run_parameters(setup, seed, stroke=st, planter_offset_m=list(map(float, off)),
+                                     planter_place_m=list(map(float, place)), offset_seed=bool(offset_seed),
+                                     replicate="offset" if offset_seed else "none",
+                                     symmetry_factor=2.0 if scene.bin.half_model else 1.0,
+                                     bed_summary=summary, layer_m=layer, bed_key=bed.data.attrs.get("bed_key"),
+                                     bed_seed=bed.data.provenance.get("seed"),
+                                     **({} if block is None else {"block": block}))
     if valve_parts is not None:
         vf = valve_parts[0]
         params["valves"] = {"mode": spec.valves, "folder": str(valves_dir),
                             "max_open_angle_deg": vf.max_open_angle_deg,
                             "open_angle_deg": spec.valve_open_angle_deg if spec.valves != "closed" else 0.0,
                             "close": spec.valve_close,
-                            "hinges": {m[5]: {"point_m": list(map(float, m[6].point)), "axis": list(m[6].axis)}
+                            "hinges": {m.name: {"point_m": list(map(float, m.hinge.point)), "axis": list(m.hinge.axis)}
                                        for m in setup.meshes}}
-    return setup, eng, proto, params, verts, tris, place
+
+    def extra(rf):
+        rf.set_attrs("/", run_id="" if run_id is None else run_id)
+        rf.write_group("planter", {"vertices": verts, "triangles": tris, "place": place}, {"unit": "m"})
+        hinged = [m for m in setup.meshes if m.hinge is not None]
+        if hinged:  # the valves where they start (metres, placed): a figure turns them by their sampled angle
+            rf.write_group("valves", {f"{m.name}_{k}": a for m in hinged
+                                      for k, a in (("vertices", m.vertices), ("triangles", m.triangles))},
+                           {"unit": "m"})
+
+    return dv.Built(setup, eng, proto, params, extra), verts, tris, place
 
 
 def penetrate(bed_path: str, planter_path: str, out: str, *, seed: int = 0, offset_seed: bool | None = None,
@@ -483,7 +454,7 @@ def penetrate(bed_path: str, planter_path: str, out: str, *, seed: int = 0, offs
             return _penetrate_once(bed_path, planter_path, out, seed, offset_seed, run_id, threads, overrides,
                                    provenance, progress, valves_dir, block)
         except SimulationError as err:
-            half = stroke_scene(bd.read_bed(bed_path)[0], overrides).solver.dt_fraction / 2.0
+            half = stroke_scene(fmt.read_bed(bed_path).scene, overrides).solver.dt_fraction / 2.0
             log.warning("%s; running again from the bed at solver.dt_fraction = %g (retry %d of %d)",
                         str(err).removeprefix("dem-run: "), half, retry, int(retry_unstable))
             overrides = [o for o in overrides if not o.replace(" ", "").startswith("solver.dt_fraction=")]
@@ -494,30 +465,17 @@ def penetrate(bed_path: str, planter_path: str, out: str, *, seed: int = 0, offs
 
 def _penetrate_once(bed_path, planter_path, out, seed, offset_seed, run_id, threads, overrides, provenance,
                     progress, valves_dir=None, block=None):
-    setup, eng, proto, params, verts, tris, place = _build(bed_path, planter_path, seed, offset_seed, threads,
-                                                           run_id, overrides, valves_dir, block)
-    params["run_id"] = run_id
-    params["overrides"] = overrides
-    params["bed_file"] = str(bed_path)
-    params["planter_file"] = str(planter_path)
-    resume = {"command": "penetrate", "bed": str(Path(bed_path).resolve()), "planter":
-              str(Path(planter_path).resolve()), "seed": seed, "offset_seed": offset_seed, "run_id": run_id,
-              "overrides": overrides, "block": block,
-              "bed_sha256": sha256_file(bed_path), "planter_sha256": sha256_file(planter_path)}
+    built, _, _, _ = _build(bed_path, planter_path, seed, offset_seed, threads, run_id, overrides, valves_dir,
+                            block)
+    built.parameters.update(run_id=run_id, overrides=overrides, bed_file=str(bed_path),
+                            planter_file=str(planter_path))
+    spec = {"bed": str(Path(bed_path).resolve()), "planter": str(Path(planter_path).resolve()), "seed": seed,
+            "offset_seed": offset_seed, "run_id": run_id, "overrides": overrides, "block": block,
+            "bed_sha256": sha256_file(bed_path), "planter_sha256": sha256_file(planter_path)}
     if valves_dir is not None:
-        resume["valves"] = str(Path(valves_dir).resolve())
-        resume["valves_sha256"] = _valves_digest(valves_dir)
-
-    def extra(rf):
-        rf.set_attrs("/", resume_json=resume, run_id="" if run_id is None else run_id)
-        rf.write_group("planter", {"vertices": verts, "triangles": tris, "place": place}, {"unit": "m"})
-        hinged = [m for m in setup.meshes if len(m) > 6]
-        if hinged:  # the valves where they start (metres, placed): a figure turns them by their sampled angle
-            rf.write_group("valves", {f"{m[5]}_{k}": a for m in hinged
-                                      for k, a in (("vertices", m[0]), ("triangles", m[1]))}, {"unit": "m"})
-
-    return rn.execute(out, schema=h5md.RUN_SCHEMA, setup=setup, eng=eng, protocol=proto, provenance=provenance,
-                      parameters=params, progress=progress, write_extra=extra)
+        spec["valves"] = str(Path(valves_dir).resolve())
+        spec["valves_sha256"] = _valves_digest(valves_dir)
+    return dv.start(out, JOB, spec, built, provenance=provenance, progress=progress)
 
 
 def _valves_digest(valves_dir) -> str:
@@ -533,54 +491,19 @@ def _valves_digest(valves_dir) -> str:
     return h.hexdigest()
 
 
-def resume_penetrate(out, info: dict, *, threads=None, progress=None):
-    import h5py
-
-    for key, path in (("bed_sha256", info["bed"]), ("planter_sha256", info["planter"])):
-        if not Path(path).is_file() or sha256_file(path) != info[key]:
+def _check(spec: dict) -> None:
+    """Refuse to resume a penetration whose bed, planter or valves changed since it started."""
+    for key, path in (("bed_sha256", spec["bed"]), ("planter_sha256", spec["planter"])):
+        if not Path(path).is_file() or sha256_file(path) != spec[key]:
             raise InputError(f"{path}: changed or missing since the run started; start the penetration again")
-    valves_dir = info.get("valves")
-    if valves_dir is not None and _valves_digest(valves_dir) != info["valves_sha256"]:
+    valves_dir = spec.get("valves")
+    if valves_dir is not None and _valves_digest(valves_dir) != spec["valves_sha256"]:
         raise InputError(f"{valves_dir}: the valves changed since the run started; start the penetration again")
-    setup, eng, proto, _, _, _, _ = _build(info["bed"], info["planter"], int(info["seed"]),
-                                           bool(info["offset_seed"]), threads, info.get("run_id"),
-                                           info.get("overrides", ()), valves_dir, info.get("block"))
-    with h5py.File(rn.work_path(out), "r") as f:
-        prov = json.loads(f["parameters"].attrs["provenance_json"])
-    return rn.execute(out, schema=h5md.RUN_SCHEMA, setup=setup, eng=eng, protocol=proto, provenance=prov,
-                      parameters={}, progress=progress, resume=True)
 
 
-def warm(threads: int | None = None) -> float:
-    """A tiny bed, penetration and metrics in a scratch folder: compiles or loads every kernel signature."""
-    import tempfile
-    import time
+def _rebuild(spec: dict, threads: int | None) -> dv.Built:
+    return _build(spec["bed"], spec["planter"], int(spec["seed"]), bool(spec["offset_seed"]), threads,
+                  spec.get("run_id"), spec.get("overrides", ()), spec.get("valves"), spec.get("block"))[0]
 
-    import trimesh
 
-    from dem_run import metrics as mx
-
-    t0 = time.perf_counter()
-    sets = ["particles.count=12", "bin.length_mm=120.0", "bin.width_mm=120.0", "bed.settle_check_s=0.01",
-            "bed.settle_max_s=0.02", "bed.compact_pressure_kPa=0.2", "bed.compact_max_s=0.02",
-            "bed.compact_hold_s=0.0", "bed.relax_s=0.0", "penetration.speed_m_s=0.5", "penetration.depth_mm=2.0",
-            "penetration.dwell_s=0.0", "penetration.withdraw_above_mm=1.0", "penetration.hold_s=0.0",
-            "penetration.start_gap_mm=1.0", "penetration.floor_clearance_mm=0.0", "output.checkpoint_interval_s=1.0", "output.frame_interval_s=1.0"]
-    quiet = logging.getLogger("dem_run")
-    level = quiet.level
-    quiet.setLevel(logging.ERROR)  # the scratch bed is deliberately unsettled: no warnings about it
-    try:
-        with tempfile.TemporaryDirectory(prefix="dem-run-warm-") as d:
-            d = Path(d)
-            bd.make_bed("test", str(d / "bed.h5"), threads=threads, overrides=sets,
-                        provenance={"tool": "dem-run warm"})
-            cone = trimesh.creation.cone(20.0, 40.0, sections=12)
-            cone.apply_transform(trimesh.transformations.rotation_matrix(np.pi, [1, 0, 0]))
-            cone.apply_translation([0.0, 0.0, 40.0])  # tip down at the origin, as the planter contract says
-            cone.export(d / "cone.stl")
-            penetrate(str(d / "bed.h5"), str(d / "cone.stl"), str(d / "run.h5"), threads=threads,
-                      provenance={"tool": "dem-run warm"})
-            mx.compute(d / "run.h5")
-    finally:
-        quiet.setLevel(level)
-    return time.perf_counter() - t0
+JOB = dv.Job("penetrate", h5md.RUN_SCHEMA, _rebuild, _check)

@@ -25,14 +25,22 @@ from importlib import resources
 from pathlib import Path
 
 from beakplanter.errors import InputError
+from dem_run import engine
 from dem_run import materials as mt
-from dem_run.formats import ADHERED_MEASURES
+
+#: the adhered-soil measures of a penetration run, the keys of its metrics' ``adhered_mass_g`` [g, full-model
+#: equivalent], each defined in docs/dem_run.md ("Adhered soil"): three counted after the hold, one of soil lifted
+#: out of the bed, and four from the planter's contact mass and load sampled during the stroke;
+#: ``penetration.adhesion`` names the one a study reads as Y2
+ADHERED_MEASURES = ("contact", "layer", "cluster", "carried", "at_depth_contact", "mean_contact_descent",
+                    "mean_contact_withdrawal", "hold_load")
 
 PRESETS = ("paper", "default", "test")
-INTEGRATORS = ("euler", "verlet", "explicit-euler")
-CONTACTS = ("edem-jkr", "hertz-mindlin", "jkr-hysteretic")
-FRICTION_LIMITS = ("edem", "thornton", "hertz")
-ROLLING_MODELS = ("edem", "relative")
+# the solver's model choices are the engine's model names
+INTEGRATORS = tuple(engine.INTEGRATORS)
+CONTACTS = tuple(engine.CONTACT_MODELS)
+FRICTION_LIMITS = tuple(engine.FRICTION_LIMITS)
+ROLLING_MODELS = tuple(engine.ROLLING_MODELS)
 SIZE_BASES = ("component", "diameter")
 ADHESION = ADHERED_MEASURES
 REPLICATE = ("bed", "offset")

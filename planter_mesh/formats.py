@@ -22,11 +22,13 @@ import json
 import math
 import os
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from beakplanter import __version__
 from beakplanter.atomic import atomic_open
+from beakplanter.checks import sniff_stl
 from beakplanter.errors import InputError
 from beakplanter.provenance import check_schema
 
@@ -112,6 +114,88 @@ def read_stl(path: str | os.PathLike) -> StlFile:
     rec = np.frombuffer(data, _STL_RECORD, int(count), 84)
     header = data[:80].rstrip(b" \0").decode("ascii", "replace")
     return StlFile(header, rec["v"].astype(np.float64), rec["normal"].astype(np.float64))
+
+
+@dataclass
+class TriangleMesh:
+    """A closed triangle mesh as an STL describes it: welded ``vertices`` (nv, 3) [mm] in the order their first
+    corner appears in the file, and ``triangles`` (nt, 3) int indices into them, in file order."""
+
+    vertices: np.ndarray
+    triangles: np.ndarray
+
+    @property
+    def extent_mm(self) -> float:
+        """The longest side of the axis-aligned bounding box [mm]."""
+        return float(np.max(self.vertices.max(axis=0) - self.vertices.min(axis=0)))
+
+
+#: corners closer than this [mm] are one vertex when an STL is welded (STL stores every triangle's corners)
+WELD_DIGITS = 8
+
+
+def read_mesh(path: str | os.PathLike, check_planter: bool = True) -> TriangleMesh:
+    """The watertight mesh of a binary or ASCII STL in millimetres (any producer); one-line InputError otherwise.
+
+    Corners that agree to :data:`WELD_DIGITS` decimals are welded into one vertex (the first one's coordinates);
+    triangles with a non-finite corner are dropped. Watertight: every edge belongs to exactly two triangles. With
+    ``check_planter`` the size is checked against the planter contract (a body of order 100-300 mm): a mesh a
+    thousand times too small or too large was almost certainly written in metres or micrometres.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such STL file; make it with 'planter-mesh'")
+    sniff_stl(path)
+    try:
+        corners = _stl_corners(path)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: not a readable STL ({type(exc).__name__}: {exc}); regenerate it") from None
+    corners = corners[np.all(np.isfinite(corners), axis=(1, 2))]
+    if len(corners) == 0:
+        raise InputError(f"{path}: holds no triangles; regenerate it with 'planter-mesh'")
+    mesh = _weld(corners)
+    edges = np.sort(mesh.triangles[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+    _, count = np.unique(edges, axis=0, return_counts=True)
+    if not np.all(count == 2):
+        raise InputError(f"{path}: the mesh is not watertight ({len(mesh.triangles)} triangles); "
+                         f"regenerate it with 'planter-mesh' or repair it")
+    extent = mesh.extent_mm
+    if check_planter:
+        if extent < 5.0:
+            raise InputError(f"{path}: the mesh is only {extent:.3g} mm across; it looks like metres, but planter "
+                             f"STLs are in millimetres (scale it by 1000)")
+        if extent > 5000.0:
+            raise InputError(f"{path}: the mesh is {extent:.3g} mm across; it looks like micrometres or the wrong "
+                             f"units (planter STLs are in millimetres)")
+    return mesh
+
+
+def _stl_corners(path) -> np.ndarray:
+    """The triangles' corners (nt, 3, 3) float64 of a binary STL (its size matches its count) or an ASCII one."""
+    with open(path, "rb") as fh:
+        data = fh.read()
+    if len(data) >= 84 and len(data) == 84 + 50 * int(np.frombuffer(data, "<u4", 1, 80)[0]):
+        return read_stl(path).triangles
+    values = []
+    for line in data.decode("ascii").splitlines():
+        words = line.split()
+        if words and words[0].lower() == "vertex":
+            if len(words) != 4:
+                raise ValueError(f"vertex line {line.strip()!r} does not hold three numbers")
+            values += [float(w) for w in words[1:]]
+    if len(values) % 9:
+        raise ValueError("the vertices do not make whole triangles")
+    return np.asarray(values, np.float64).reshape(-1, 3, 3)
+
+
+def _weld(corners: np.ndarray) -> TriangleMesh:
+    pts = corners.reshape(-1, 3)
+    key = np.round(pts * 10**WELD_DIGITS).astype(np.int64)
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first)  # vertices in the order of their first corner
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return TriangleMesh(pts[first[order]], rank[np.ravel(inverse)].reshape(-1, 3).astype(np.int64))
 
 
 @dataclass

@@ -155,25 +155,27 @@ def apply_overrides(scene, overrides):
 
 @contextlib.contextmanager
 def penetration_overrides(overrides):
-    """While active, ``dem_run.bed.read_bed`` returns the bed's scene with ``overrides`` applied.
+    """While active, ``dem_run.formats.read_bed`` returns the bed's scene with ``overrides`` applied.
 
     ``dem_run.penetrate`` takes dt, integrator, contact law and friction limit from the bed's scene; this lets a
     configuration change them for the stroke alone, on the same bed (a workaround until penetrate takes
     overrides itself).
     """
-    from dem_run import bed as bd
+    import dataclasses
 
-    orig = bd.read_bed
+    from dem_run import formats
+
+    orig = formats.read_bed
 
     def patched(path):
-        scene, summary, arrays, data = orig(path)
-        return apply_overrides(scene, overrides), summary, arrays, data
+        bed = orig(path)
+        return dataclasses.replace(bed, scene=apply_overrides(bed.scene, overrides))
 
-    bd.read_bed = patched
+    formats.read_bed = patched
     try:
         yield
     finally:
-        bd.read_bed = orig
+        formats.read_bed = orig
 
 
 def planter_stl(work: Path, which: str, max_edge: float) -> Path:

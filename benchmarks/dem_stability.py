@@ -49,7 +49,7 @@ def restitution(frac, integrator, armed):
     gap = v0 * dt * 1.5
     eng = Engine(cfg, soil(False), body_pos=[[-R - gap / 2, 0, 0], [R + gap / 2, 0, 0]],
                  body_vel=[[v0 / 2, 0, 0], [-v0 / 2, 0, 0]], body_scale=[R, R])
-    t_h = 2.87 * ((eng.mass[0] / 2) ** 2 / (R / 2 * soil(False).E_star[0, 0] ** 2 * v0)) ** 0.2
+    t_h = 2.87 * ((eng.body_masses()[0] / 2) ** 2 / (R / 2 * soil(False).E_star[0, 0] ** 2 * v0)) ** 0.2
     try:
         eng.run(int(3 * t_h / dt) + 20)
     except SimulationError as exc:

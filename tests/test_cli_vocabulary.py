@@ -86,7 +86,7 @@ def test_json_is_the_one_document_on_stdout(tmp_path):
 
 def test_progress_lines_name_the_run(capsys):
     from dem_run import cli as dc
-    from dem_run.run import Progress
+    from dem_run.driver import Progress
 
     assert dc._label("build/x/pb/run/pb03/run.h5") == "pb03" and dc._label("build/x/bed.h5") == "bed"
     show = dc._progress("pb03")

@@ -6,9 +6,8 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
+from dem_run import assemble, formats, h5md
 from dem_run import bed as bd
-from dem_run import h5md
-from dem_run import run as rn
 from dem_run import scene as sc
 from dem_run.cli import cli
 from tests.helpers import invoke
@@ -25,8 +24,8 @@ def _spheres(scene, parts, pos):
 
     cs, rs = [], []
     for t, s, q, x in zip(parts["template"], parts["scale"], parts["quat"], pos, strict=True):
-        tp = clumps.template(rn.TEMPLATE_NAMES[t])
-        off = rn._quat_rotate(q[None], (tp.offsets * s)[None])[0]
+        tp = clumps.template(clumps.TEMPLATE_NAMES[t])
+        off = assemble._quat_rotate(q[None], (tp.offsets * s)[None])[0]
         cs.append(x + off)
         rs.append(tp.radii * s)
     return np.concatenate(cs), np.concatenate(rs), np.repeat(np.arange(len(pos)), [len(r) for r in rs])
@@ -36,8 +35,8 @@ def _spheres(scene, parts, pos):
 def test_insertion_has_no_overlaps_and_stays_in_the_bin(preset, half):
     scene = sc.load(preset, ["particles.count=300", f"bin.half_model={'true' if half else 'false'}"])
     rng = np.random.default_rng(1)
-    parts = rn.draw_particles(scene, rng)
-    pos, top = rn.insert_particles(scene, parts, rng)
+    parts = assemble.draw_particles(scene, rng)
+    pos, top = assemble.insert_particles(scene, parts, rng)
     c, r, owner = _spheres(scene, parts, pos)
     pairs = cKDTree(c).query_pairs(2 * r.max(), output_type="ndarray")
     d = np.linalg.norm(c[pairs[:, 0]] - c[pairs[:, 1]], axis=1)
@@ -52,7 +51,7 @@ def test_insertion_has_no_overlaps_and_stays_in_the_bin(preset, half):
 
 def test_particle_draw_follows_mix_and_size_range():
     scene = sc.load("paper", ["particles.count=20000"])
-    parts = rn.draw_particles(scene, np.random.default_rng(0))
+    parts = assemble.draw_particles(scene, np.random.default_rng(0))
     frac = np.bincount(parts["template"], minlength=3) / 20000
     np.testing.assert_allclose(frac, [0.60, 0.25, 0.15], atol=0.015)
     assert parts["scale"].min() >= 1.5e-3 and parts["scale"].max() <= 3.0e-3
@@ -87,7 +86,8 @@ def test_tiny_bed_end_to_end_and_reuse(tmp_path):
     out = tmp_path / "bed.h5"
     code, _, err = make_tiny_bed(out)
     assert code == 0, err
-    scene, summary, arrays, data = bd.read_bed(out)
+    read = formats.read_bed(out)
+    scene, summary, arrays, data = read.scene, read.summary, read.arrays, read.data
     assert data.schema == h5md.BED_SCHEMA
     assert summary["n_bodies"] == 40 and summary["phase"] == "done"
     assert summary["surface_z_m"] > 0 and summary["bulk_density_kg_m3"] > 0

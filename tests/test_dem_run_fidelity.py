@@ -70,19 +70,19 @@ def test_apply_overrides_changes_and_validates():
 
 
 def test_penetration_overrides_patch_and_restore(monkeypatch):
-    from dem_run import bed as bd
+    from dem_run import formats
     from dem_run import scene as sc
 
     base = sc.load("test")
-    monkeypatch.setattr(bd, "read_bed", lambda path: (base, {"surface_z_m": 0.1}, {}, None))
-    before = bd.read_bed
+    monkeypatch.setattr(formats, "read_bed", lambda path: formats.BedFile(base, {"surface_z_m": 0.1}, {}, None))
+    before = formats.read_bed
     with fid.penetration_overrides(["solver.friction_limit='thornton'"]):
-        scene, summary, _, _ = bd.read_bed("x.h5")
-        assert scene.solver.friction_limit == "thornton" and summary["surface_z_m"] == 0.1
-    assert bd.read_bed is before
+        bed = formats.read_bed("x.h5")
+        assert bed.scene.solver.friction_limit == "thornton" and bed.summary["surface_z_m"] == 0.1
+    assert formats.read_bed is before
     with pytest.raises(RuntimeError), fid.penetration_overrides(["solver.dt_fraction=0.1"]):
         raise RuntimeError("a failing run still restores the reader")
-    assert bd.read_bed is before
+    assert formats.read_bed is before
 
 
 def _row(config, group, planter, s, peak, adh, cpu, bin_mm=160.0):

@@ -61,7 +61,7 @@ def test_stl_in_micrometres_refused(tmp_path):
     p = tmp_path / "um.stl"
     trimesh.creation.cone(55000.0, 250000.0).export(p)
     with pytest.raises(InputError, match="micrometres"):
-        pn.load_stl(p)
+        formats.load_stl(p)
 
 
 @pytest.fixture(scope="module")
@@ -160,7 +160,8 @@ def test_half_model_bed_and_penetration(tmp_path):
     bed = tmp_path / "half.h5"
     code, _, err = make_tiny_bed(bed, extra=[*STROKE, "bin.half_model=true", "particles.count=25"])
     assert code == 0, err
-    scene, summary, arrays, data = pn.bd.read_bed(bed)
+    read = formats.read_bed(bed)
+    scene, arrays, data = read.scene, read.arrays, read.data
     assert scene.bin.half_model and "symmetry" in data.parameters["planes"]
     assert np.all(arrays["body/pos"][:, 0] > 0)  # nothing crossed the symmetry wall
     stl = _planter_cone(tmp_path / "cone.stl", 30.0, 120.0)
@@ -312,6 +313,6 @@ def test_every_preset_bed_carries_its_own_stroke_with_the_largest_offset(tmp_pat
         scene = sc.load(name)
         rmax = scene.particles.mean_diameter_m
         for stl in stls:
-            v, t = pn.load_stl(stl)
+            v, t = formats.load_stl(stl)
             for off in ([rmax, 0.0], [0.0, rmax]):
                 pn.check_stroke_fits(scene, v, t, surface, np.asarray(off), name)

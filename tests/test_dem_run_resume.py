@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from beakplanter.errors import SimulationError
+from dem_run import driver, h5md, jobs
 from dem_run import run as rn
 from dem_run.cli import cli
 from tests.helpers import invoke
@@ -30,7 +31,7 @@ class Killed(KeyboardInterrupt):
 
 
 def _interrupting(monkeypatch, at_step):
-    orig = rn.FixedDuration.after
+    orig = driver.FixedDuration.after
 
     def after(self, eng):
         orig(self, eng)
@@ -38,7 +39,7 @@ def _interrupting(monkeypatch, at_step):
             after.fired = True
             raise Killed()
 
-    monkeypatch.setattr(rn.FixedDuration, "after", after)
+    monkeypatch.setattr(driver.FixedDuration, "after", after)
 
 
 @pytest.mark.parametrize("sort", ["solver.sort_interval=0", "solver.sort_interval=7"])
@@ -53,10 +54,10 @@ def test_resume_is_bit_identical(tmp_path, monkeypatch, sort):
     with pytest.raises(Killed):
         rn.run_scene("test", str(cut), seed=0, overrides=sets, provenance={"tool": "test"})
     assert not cut.exists()
-    assert rn.work_path(cut).exists()
+    assert driver.work_path(cut).exists()
     code, _, err = invoke(cli, "dem-run", ["-q", "run", "--resume", str(cut)])
     assert code == 0, err
-    assert cut.exists() and not rn.work_path(cut).exists()
+    assert cut.exists() and not driver.work_path(cut).exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.h5", "cut.view.h5", "cut.xmf", "full.h5", "full.view.h5",
                                                          "full.xmf"]
     assert cut.with_suffix(".xmf").exists()
@@ -76,7 +77,7 @@ def test_failure_leaves_no_output(tmp_path, monkeypatch):
     def boom(self, eng):
         raise SimulationError("dem-run: unstable at step 3: test; reduce dt_fraction")
 
-    monkeypatch.setattr(rn.FixedDuration, "after", boom)
+    monkeypatch.setattr(driver.FixedDuration, "after", boom)
     code, _, err = invoke(cli, "dem-run", ["run", "test", "-o", str(out), *sum([["--set", s] for s in SMALL], [])])
     assert code == 1 and "unstable at step 3" in err and err.count("\n") == 1
     assert list(tmp_path.iterdir()) == []
@@ -104,7 +105,7 @@ def test_bed_and_penetration_resume_bit_identical(tmp_path, monkeypatch):
     with pytest.raises(Killed):
         bd.make_bed("test", str(cut), overrides=sets, provenance={})
     monkeypatch.undo()
-    rn.resume_run(str(cut))
+    jobs.resume(str(cut))
     a, b = _datasets(full), _datasets(cut)
     for name in a:
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
@@ -153,10 +154,10 @@ def test_sigterm_leaves_a_resumable_run(tmp_path):
     _, err = p.communicate(timeout=300)  # a loaded machine may be mid-way through a long chunk
     assert p.returncode != 0
     assert "resume with 'dem-run run --resume" in err
-    assert not out.exists() and rn.work_path(out).exists() and ckpt.exists()
-    step = rn.h5md.RunFile(rn.work_path(out), "r+")
+    assert not out.exists() and driver.work_path(out).exists() and ckpt.exists()
+    step = h5md.RunFile(driver.work_path(out), "r+")
     try:
-        s, t, state, driver = step.read_checkpoint()
+        s, t, state, _ = step.read_checkpoint()
     finally:
         step.close()
     assert s > 0

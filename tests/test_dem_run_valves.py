@@ -12,10 +12,9 @@ import shutil
 import numpy as np
 import pytest
 
-from dem_run import h5md
+from dem_run import driver, h5md
 from dem_run import metrics as mx
 from dem_run import penetrate as pn
-from dem_run import run as rn
 from dem_run import scene as sc
 from dem_run.cli import cli
 from planter_mesh.cli import cli as mesh_cli
@@ -113,7 +112,7 @@ def test_resume_in_the_middle_of_the_opening_is_bit_identical(valved, monkeypatc
         pn.penetrate(str(bed), str(d / "p.stl"), str(cut), offset_seed=False, overrides=scene_sets, provenance={},
                      valves_dir=str(d / "v"))
     monkeypatch.undo()
-    with h5py_file(rn.work_path(str(cut))) as f:
+    with h5py_file(driver.work_path(str(cut))) as f:
         ang = f["observables/valve_a_angle/value"][()]
     assert 0.0 < float(ang[-1]) < math.radians(10.0)  # stopped while the valves were opening
     code, _, err = invoke(cli, "dem-run", ["-q", "run", "--resume", str(cut)])

@@ -1,4 +1,5 @@
-"""planter-mesh formats: binary STL writer/reader and the info JSON reader."""
+"""planter-mesh formats: binary STL writer/reader, the welded-mesh reader the DEM reads planters with, and the info
+JSON reader."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import pytest
 
 from beakplanter.errors import InputError, SchemaError
 from planter_mesh.cli import cli
-from planter_mesh.formats import read_info, read_stl, stl_header, write_stl
+from planter_mesh.formats import read_info, read_mesh, read_stl, stl_header, write_stl
 from tests.helpers import invoke
 
 TETRA_V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float)
@@ -38,6 +39,43 @@ def test_truncated_and_ascii_stl_are_refused(tmp_path):
     path.write_bytes(b"solid x\n" + b" " * 200)
     with pytest.raises(InputError, match="ASCII"):
         read_stl(path)
+
+
+def test_read_mesh_welds_corners_in_file_order_as_trimesh_does(tmp_path):
+    """The welded vertices and triangles equal trimesh's processed load of the same file, binary or ASCII."""
+    import trimesh
+
+    cone = trimesh.creation.cone(30.0, 120.0, sections=24)
+    for name, kind in (("b.stl", "stl"), ("a.stl", "stl_ascii")):
+        cone.export(tmp_path / name, file_type=kind)
+        ref = trimesh.load(tmp_path / name, file_type="stl", force="mesh", process=True)
+        mesh = read_mesh(tmp_path / name)
+        np.testing.assert_array_equal(mesh.vertices, np.asarray(ref.vertices, float))
+        np.testing.assert_array_equal(mesh.triangles, np.asarray(ref.faces))
+        assert mesh.extent_mm == pytest.approx(float(np.max(ref.extents)))
+
+
+def test_read_mesh_refuses_open_empty_and_wrongly_scaled_meshes(tmp_path):
+    path = tmp_path / "t.stl"
+    big = TETRA_V * 100.0
+    write_stl(path, big, TETRA_F[:3], "0" * 64)
+    with pytest.raises(InputError, match=r"t.stl: the mesh is not watertight \(3 triangles\); regenerate it"):
+        read_mesh(path)
+    write_stl(path, TETRA_V * 1e-3, TETRA_F, "0" * 64)
+    with pytest.raises(InputError, match="looks like metres"):
+        read_mesh(path)
+    assert len(read_mesh(path, check_planter=False).triangles) == 4
+    write_stl(path, TETRA_V * 1e4, TETRA_F, "0" * 64)
+    with pytest.raises(InputError, match="micrometres"):
+        read_mesh(path)
+    path.write_bytes(b"solid empty\nendsolid empty\n")
+    with pytest.raises(InputError, match="holds no triangles"):
+        read_mesh(path)
+    path.write_bytes(b"solid x\nfacet normal 0 0 1\nouter loop\nvertex 0 0\nendloop\nendfacet\nendsolid x\n")
+    with pytest.raises(InputError, match="not a readable STL"):
+        read_mesh(path)
+    with pytest.raises(InputError, match="no such STL file"):
+        read_mesh(tmp_path / "none.stl")
 
 
 def test_read_info_refuses_other_schemas_and_missing_fields(tmp_path):

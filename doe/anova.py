@@ -1,11 +1,20 @@
-"""Least-squares response-surface models with Design-Expert's ANOVA.
+"""Least-squares response-surface models with Design-Expert's ANOVA, on top of statsmodels.
+
+statsmodels does the least squares (``OLS``: coefficients, standard errors and confidence intervals, residuals,
+the coefficient covariance), the Type III sums of squares (``anova_lm(typ=3)``), every F test of one fit nested
+in another (``anova_lm(small, big)``: the model row, lack of fit, the fit summary's sequential tests), the hat
+matrix, studentized residuals, Cook's distance and PRESS (``get_influence``), the VIFs and the prediction
+intervals (``get_prediction``). What Design-Expert reports and statsmodels does not is computed here from those
+results: which fits are compared, adequate precision, predicted R^2, the blocks' treatment, and the figures that
+are undefined rather than round-off (an exact fit, leverage 1).
 
 Conventions (each checked against the paper's Table 8 and eqs. 3-4 in the tests; docs/doe.md):
 
 - the model is fitted in coded units (-1..+1); terms are named ``a2``, ``a2:c2``, ``a2^2``, ``Intercept``;
-- per-term sums of squares are Type III (partial): SSE(model without the term) - SSE(full model), which is
-  what statsmodels' ``anova_lm(typ=3)`` gives; F and p are against the residual mean square;
-- pure error comes from replicated design points, lack of fit = residual - pure error, F_LOF = MS_LOF / MS_PE;
+- per-term sums of squares are Type III (partial): SSE(model without the term) - SSE(full model); F and p are
+  against the residual mean square;
+- pure error is the residual of the cell-means model (one mean per distinct design point), lack of fit =
+  residual - pure error, F_LOF = MS_LOF / MS_PE;
 - PRESS = sum (e_i / (1 - h_ii))^2, predicted R^2 = 1 - PRESS / SS_total (corrected);
 - adequate precision = (max yhat - min yhat) / sqrt(p MSE / n), yhat at the design points, p terms including
   the intercept (Stat-Ease's definition; mean prediction variance = p sigma^2 / n);
@@ -26,13 +35,13 @@ from __future__ import annotations
 
 import logging
 import math
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import stats
 
 from beakplanter.errors import FitError, InputError
-from doe.blocks import block_columns, pure_error_blocked
+from doe.blocks import block_columns, cells
 from doe.formats import ALIASES, DesignTable, ResponseModel, clean_json, model_matrix, parse_term
 
 log = logging.getLogger(__name__)
@@ -80,38 +89,82 @@ def _check_estimable(X: np.ndarray, terms: list[str], model: str, where: str) ->
                        f"response surface design)")
 
 
-def _sse(X: np.ndarray, y: np.ndarray) -> float:
-    beta, *_ = np.linalg.lstsq(X, y, rcond=None)
-    r = y - X @ beta
-    return float(r @ r)
+#: A residual (or pure error) sum of squares at or below this fraction of the total is round-off of an exact
+#: fit, not an estimate of the error: there is then no F, p or studentized residual.
+EXACT_RTOL = 1e-24
 
 
-def _f_row(ss: float, df: int, ms_err: float, df_err: int) -> dict:
-    ms = ss / df if df > 0 else math.nan
-    if df_err > 0 and ms_err > 0 and df > 0:
-        F = ms / ms_err
-        p = float(stats.f.sf(F, df, df_err))
-    else:
+def _exact(ss: float, sst: float) -> bool:
+    return ss <= EXACT_RTOL * sst
+
+
+def _names(p: int) -> list[str]:
+    return ["Intercept", *(f"x{j}" for j in range(1, p))]
+
+
+def ols(X: np.ndarray, y: np.ndarray):
+    """statsmodels' OLS of ``y`` on the columns of ``X``, the first of which is the intercept."""
+    from statsmodels.regression.linear_model import OLS
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return OLS(np.asarray(y, dtype=float), np.asarray(X, dtype=float)).fit()
+
+
+def _ols_terms(X: np.ndarray, y: np.ndarray):
+    """:func:`ols` through the formula API, one variable per column (``x1``, ``x2``, ... in the order of ``X``),
+    so that the results carry the term structure ``anova_lm(typ=3)`` needs; :func:`_names` gives the parameter
+    names."""
+    import pandas as pd
+    import statsmodels.formula.api as smf
+
+    X = np.asarray(X, dtype=float)
+    names = _names(X.shape[1])
+    frame = pd.DataFrame(X[:, 1:], columns=names[1:])
+    frame["y"] = np.asarray(y, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return smf.ols("y ~ " + (" + ".join(names[1:]) or "1"), frame).fit()
+
+
+def _row(ss: float, df: float, F: float, p: float, ms_error: float) -> dict:
+    """An ANOVA row from a statsmodels F test: a sum of squares below zero by round-off is zero, and without an
+    error estimate (``ms_error`` 0) there is no F or p."""
+    ss, df = float(ss), int(round(float(df)))
+    if ss < 0:
+        ss, F, p = 0.0, 0.0, 1.0
+    if not (df > 0 and ms_error > 0):
         F = p = math.nan
-    return {"df": int(df), "ss": float(ss), "ms": float(ms), "F": float(F), "p": p}
+    return {"df": df, "ss": ss, "ms": ss / df if df > 0 else math.nan, "F": float(F), "p": float(p)}
 
 
-def replicate_groups(coded: np.ndarray) -> list[np.ndarray]:
-    """Indices of runs at the same design point, for groups with more than one run."""
-    keys = [tuple(np.round(row, 9)) for row in coded]
-    groups: dict[tuple, list[int]] = {}
-    for i, k in enumerate(keys):
-        groups.setdefault(k, []).append(i)
-    return [np.array(v) for v in groups.values() if len(v) > 1]
+def _nested(small, big, ms_error: float) -> dict:
+    """The F test of what ``big`` adds to the nested fit ``small`` (statsmodels' ``anova_lm(small, big)``, against
+    ``big``'s residual mean square)."""
+    from statsmodels.stats.anova import anova_lm
+
+    with np.errstate(divide="ignore", invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        r = anova_lm(small, big).iloc[1]
+    return _row(r["ss_diff"], r["df_diff"], r["F"], r["Pr(>F)"], ms_error)
 
 
-def pure_error(coded: np.ndarray, y: np.ndarray) -> tuple[float, int]:
-    ss, df = 0.0, 0
-    for g in replicate_groups(coded):
-        yy = y[g]
-        ss += float(np.sum((yy - yy.mean()) ** 2))
-        df += len(g) - 1
-    return ss, df
+def pure_error(coded: np.ndarray, y: np.ndarray, blocks=None) -> tuple[float, int, object | None]:
+    """Pure error (SS, df) and its fit: the residual of the cell-means model, one mean per distinct design point
+    plus the blocks (``doe.blocks``); (0, 0, None) when no point is replicated. An SS that is round-off of
+    replicates that agree exactly is 0."""
+    y = np.asarray(y, dtype=float)
+    c = cells(coded)
+    B = block_columns(blocks)
+    n_cells = int(c.max()) + 1
+    if n_cells + (B.shape[1] if B.size else 0) >= len(y):
+        return 0.0, 0, None
+    onehot = np.zeros((len(y), n_cells))
+    onehot[np.arange(len(y)), c] = 1.0
+    res = ols(np.column_stack([np.ones(len(y)), onehot[:, 1:], *([B] if B.size else [])]), y)
+    df = int(round(res.df_resid))
+    if df <= 0:
+        return 0.0, 0, None
+    ss = float(res.ssr)
+    return (0.0 if _exact(ss, float(np.sum((y - y.mean()) ** 2))) else ss), df, res
 
 
 def real_coefficients(terms: list[str], names: list[str], factors: dict[str, tuple[float, float]],
@@ -179,6 +232,8 @@ class Fit:
     warnings: list[str] = field(default_factory=list)
     notices: list[str] = field(default_factory=list)
     predictions: list[dict] = field(default_factory=list)
+    #: the statsmodels results of the fit (with the block columns, if any); not written to the model file
+    results: object | None = field(default=None, repr=False, compare=False)
 
     def response_model(self) -> ResponseModel:
         return ResponseModel(self.response, self.model, dict(self.factors), dict(self.fixed), list(self.terms),
@@ -224,11 +279,10 @@ def _blocked(table: DesignTable, X: np.ndarray) -> tuple[np.ndarray, int]:
     return (np.column_stack([X, B]) if B.size else X), (B.shape[1] if B.size else 0)
 
 
-def _pure_error(table: DesignTable, y: np.ndarray) -> tuple[float, int]:
-    return pure_error_blocked(table.coded, y, table.blocks) if table.n_blocks > 1 else pure_error(table.coded, y)
-
-
 def _fit(table: DesignTable, col: str, y: np.ndarray, model: str, alpha: float) -> Fit:
+    from statsmodels.stats.anova import anova_lm
+    from statsmodels.stats.outliers_influence import variance_inflation_factor
+
     where = f"{table.source}: {col}"
     names = table.names
     terms = model_terms(names, model)
@@ -237,34 +291,41 @@ def _fit(table: DesignTable, col: str, y: np.ndarray, model: str, alpha: float) 
     X, nb = _blocked(table, XM)
     _check_estimable(X, terms + [f"block {k + 1}" for k in range(nb)], model, where)
     n, p = XM.shape
-    xtx_inv_full = np.linalg.inv(X.T @ X)
-    beta_full = xtx_inv_full @ X.T @ y
-    beta = beta_full[:p]
-    xtx_inv = xtx_inv_full[:p, :p].copy()
-    fitted = X @ beta_full
-    resid = y - fitted
-    sse = float(resid @ resid)
-    df_res = n - p - nb
-    mse = sse / df_res
+    res = _ols_terms(X, y)
+    base = ols(X[:, [0, *range(p, p + nb)]], y)  # the mean and the blocks: what the model is measured against
+    pnames = _names(p + nb)
+    beta = res.params[pnames].to_numpy()
+    cov = res.normalized_cov_params.loc[pnames, pnames].to_numpy()  # (X'X)^-1
+    fitted = res.fittedvalues.to_numpy()
+    resid = res.resid.to_numpy()
+    sse = float(res.ssr)
+    df_res = int(round(res.df_resid))
     ybar = float(y.mean())
-    sst = float(np.sum((y - ybar) ** 2))
-    warnings: list[str] = []
+    sst = float(res.centered_tss)
+    sst_eff = float(base.ssr)  # the total less the block SS: the variation the model is asked to explain
+    exact = _exact(sse, sst)
+    mse = 0.0 if exact else float(res.mse_resid)
+    warnings_: list[str] = []
     notices: list[str] = []
 
     anova: dict[str, dict | None] = {}
-    ss_block = 0.0
     if nb:
-        ss_block = max(sst - _sse(X[:, [0, *range(p, p + nb)]], y), 0.0)
-        anova["block"] = {"df": nb, "ss": ss_block, "ms": ss_block / nb}
-    ss_model = sst - ss_block - sse
-    anova["model"] = _f_row(ss_model, p - 1, mse, df_res)
-    for j, t in enumerate(terms):
-        if t == "Intercept":
-            continue
-        ss = _sse(np.delete(X, j, axis=1), y) - sse
-        anova[t] = _f_row(max(ss, 0.0), 1, mse, df_res)
-    anova["residual"] = {"df": df_res, "ss": sse, "ms": mse}
-    ss_pe, df_pe = _pure_error(table, y)
+        anova["block"] = {"df": nb, "ss": float(base.ess), "ms": float(base.ess) / nb}
+    # statsmodels' own model F (res.fvalue) tests the block columns with the terms; Design-Expert takes the blocks
+    # out first, so the model row is the nested test of the full fit against the mean-and-blocks fit (without
+    # blocks the two are the same test).
+    anova["model"] = _nested(base, res, mse)
+    # Type III (partial) SS of each term from statsmodels' Wald tests, one column per term; an exact fit has no
+    # error variance to scale them by, and there the partial SS is the same quadratic form b_j^2 / (X'X)^-1_jj
+    with np.errstate(divide="ignore", invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        typ3 = anova_lm(res, typ=3)
+    for j, t in enumerate(terms[1:], start=1):
+        r = typ3.loc[pnames[j]]
+        ss = float(r["sum_sq"]) if not exact else float(beta[j] ** 2 / cov[j, j])
+        anova[t] = _row(ss, r["df"], r["F"], r["PR(>F)"], mse)
+    anova["residual"] = {"df": df_res, "ss": sse, "ms": sse / df_res}
+    ss_pe, df_pe, cell = pure_error(Z, y, table.blocks)
     df_lof = df_res - df_pe
     if df_pe == 0:
         anova["lack_of_fit"] = anova["pure_error"] = None
@@ -275,65 +336,63 @@ def _fit(table: DesignTable, col: str, y: np.ndarray, model: str, alpha: float) 
         notices.append("the residual is all pure error (no lack-of-fit degrees of freedom); lack of fit is not tested")
     else:
         ms_pe = ss_pe / df_pe
-        anova["lack_of_fit"] = _f_row(max(sse - ss_pe, 0.0), df_lof, ms_pe, df_pe)
+        anova["lack_of_fit"] = _nested(res, cell, ms_pe)  # the model within the cell-means model
         anova["pure_error"] = {"df": df_pe, "ss": ss_pe, "ms": ms_pe}
         lof = anova["lack_of_fit"]
         if math.isfinite(lof["p"]) and lof["p"] < alpha:
-            warnings.append(f"lack of fit is significant (F = {lof['F']:.2f}, p = {lof['p']:.4f} < {alpha:g}): "
-                            f"the model misses structure that the replicates resolve; treat predictions as "
-                            f"empirical within the design space")
+            warnings_.append(f"lack of fit is significant (F = {lof['F']:.2f}, p = {lof['p']:.4f} < {alpha:g}): "
+                             f"the model misses structure that the replicates resolve; treat predictions as "
+                             f"empirical within the design space")
         elif ss_pe == 0:
             notices.append("the replicates agree exactly (pure error 0); the lack-of-fit F is undefined")
     anova["total"] = {"df": n - 1, "ss": sst}
-    if sse <= 1e-24 * sst:
+    if exact:
         notices.append("the model reproduces every run exactly (residual 0): F, p and the studentized residuals "
                        "are undefined")
 
-    lev = np.einsum("ij,jk,ik->i", X, xtx_inv_full, X)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        one_minus = 1.0 - lev
-        press_terms = resid / one_minus
-        full_lev = one_minus < LEVERAGE_ONE_TOL
+    infl = res.get_influence()
+    lev = np.asarray(infl.hat_matrix_diag)
+    full_lev = 1.0 - lev < LEVERAGE_ONE_TOL
+    # a leverage-1 run makes its leave-one-out refit singular and its ratios round-off: statsmodels warns, and
+    # those figures are undefined here (set below)
+    with np.errstate(divide="ignore", invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
         if np.any(full_lev):
             press = pred_r2 = None
             ids = ", ".join(table.run_ids[i] for i in np.flatnonzero(full_lev))
             notices.append(f"run(s) {ids} have leverage 1: PRESS and predicted R2 are undefined")
         else:
-            press = float(np.sum(press_terms**2))
-            pred_r2 = 1.0 - press / (sst - ss_block)
-        r_int = resid / np.sqrt(mse * one_minus)
-        dfe1 = df_res - 1
-        r_ext = r_int * np.sqrt(dfe1 / np.maximum(df_res - r_int**2, 1e-300)) if dfe1 > 0 else np.full(n, np.nan)
-        cooks = r_int**2 * lev / ((p + nb) * one_minus)
-    r_int[full_lev] = np.nan
-    r_ext[full_lev] = np.nan
-    cooks[full_lev] = np.nan
-    sst_eff = sst - ss_block  # the variation the model is asked to explain
-    adeq = float(np.ptp(XM @ beta) / math.sqrt(p * mse / n)) if mse > 0 else math.nan
+            press = float(infl.ess_press)
+            pred_r2 = 1.0 - press / sst_eff
+        r_int = np.array(infl.resid_studentized_internal, dtype=float)
+        r_ext = (np.array(infl.resid_studentized_external, dtype=float) if df_res > 1 else np.full(n, np.nan))
+        cooks = np.array(infl.cooks_distance[0], dtype=float)
+    undefined = full_lev | exact
+    r_int[undefined] = np.nan
+    r_ext[undefined] = np.nan
+    cooks[undefined] = np.nan
+    adeq = float(np.ptp(XM @ beta[:p]) / math.sqrt(p * mse / n)) if mse > 0 else math.nan
     r2 = 1.0 - sse / sst_eff
     adj = 1.0 - (sse / df_res) / (sst_eff / (n - 1 - nb))
     sd = math.sqrt(mse)
     stat = {"r2": r2, "adj_r2": adj, "pred_r2": pred_r2, "press": press, "adeq_precision": adeq, "std_dev": sd,
             "mean": ybar, "cv_pct": 100.0 * sd / abs(ybar) if ybar != 0 else math.nan}
 
-    se = np.sqrt(mse * np.diag(xtx_inv))
-    tq = stats.t.ppf(1 - alpha / 2, df_res)
-    vif = {}
-    for j, t in enumerate(terms):
-        if t == "Intercept":
-            continue
-        xc = X[:, j] - X[:, j].mean()
-        vif[t] = float(xtx_inv_full[j, j] * (xc @ xc))
-    coef = {t: float(b) for t, b in zip(terms, beta, strict=True)}
+    se = res.bse[pnames].to_numpy()[:p]
+    ci = res.conf_int(alpha).loc[pnames].to_numpy()[:p]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # its condition-number warning: _check_estimable vetted X
+        vif = {t: float(variance_inflation_factor(X, j)) for j, t in enumerate(terms) if t != "Intercept"}
+    coef = {t: float(b) for t, b in zip(terms, beta[:p], strict=True)}
     fit = Fit(
         response=col, model=model, names=list(names), factors=dict(table.factors), fixed=dict(table.fixed),
         terms=terms, coef=coef, se={t: float(s) for t, s in zip(terms, se, strict=True)},
-        ci95={t: (float(b - tq * s), float(b + tq * s)) for t, b, s in zip(terms, beta, se, strict=True)},
+        ci95={t: (float(lo), float(hi)) for t, (lo, hi) in zip(terms, ci, strict=True)},
         vif=vif, coef_real=real_coefficients(terms, names, table.factors, coef), anova=anova, stats=stat,
         run_ids=list(table.run_ids), std_order=list(table.std_order), coded=Z.copy(), observed=y.copy(),
         fitted=fitted, residual=resid, leverage=lev, student_int=r_int, student_ext=r_ext, cooks=cooks,
-        sigma2=mse, df_resid=df_res, xtx_inv=xtx_inv, alpha=alpha, warnings=warnings, notices=notices,
-        blocks=None if table.blocks is None else list(table.blocks))
+        sigma2=mse, df_resid=df_res, xtx_inv=cov[:p, :p].copy(), alpha=alpha, warnings=warnings_,
+        notices=notices, blocks=None if table.blocks is None else list(table.blocks), results=res)
     _diagnostic_warnings(fit)
     return fit
 
@@ -364,10 +423,10 @@ def fit_summary(table: DesignTable, response: str, alpha: float = 0.05) -> dict:
     col, y = _design_y(table, response)
     n = len(y)
     names = table.names
-    base, nb = _blocked(table, np.ones((n, 1)))
-    sst = float(np.sum((y - y.mean()) ** 2)) if nb == 0 else _sse(base, y)  # the total less the block SS
-    ss_pe, df_pe = _pure_error(table, y)
-    prev_sse, prev_p = sst, 1 + nb
+    base_X, nb = _blocked(table, np.ones((n, 1)))
+    prev, prev_exact = ols(base_X, y), False
+    sst = float(prev.ssr)  # the total less the block SS
+    ss_pe, df_pe, cell = pure_error(table.coded, y, table.blocks)
     rows: dict[str, dict] = {}
     suggested = None
     for order in MODELS:
@@ -377,24 +436,25 @@ def fit_summary(table: DesignTable, response: str, alpha: float = 0.05) -> dict:
         if p >= n or aliased_terms(X, terms + [f"block {k + 1}" for k in range(nb)]):
             rows[order] = {"aliased": True, "terms": len(terms)}
             continue
-        sse = _sse(X, y)
-        df_res = n - p
+        res = ols(X, y)
+        sse = float(res.ssr)
+        df_res = int(round(res.df_resid))
         mse = sse / df_res
-        seq_ss = max(prev_sse - sse, 0.0)
-        seq = _f_row(seq_ss, p - prev_p, mse, df_res)
-        lev = np.einsum("ij,jk,ik->i", X, np.linalg.inv(X.T @ X), X)
-        beta, *_ = np.linalg.lstsq(X, y, rcond=None)
-        e = y - X @ beta
-        press = float(np.sum((e / (1 - lev)) ** 2)) if np.all(lev < 1 - LEVERAGE_ONE_TOL) else None
+        exact = _exact(sse, sst)
+        seq = _nested(prev, res, 0.0 if exact else mse)
+        lev = np.asarray(res.get_influence().hat_matrix_diag)
+        press = float(res.get_influence().ess_press) if np.all(lev < 1 - LEVERAGE_ONE_TOL) else None
         lof = None
         if df_pe > 0 and df_res - df_pe > 0:
-            lof = _f_row(max(sse - ss_pe, 0.0), df_res - df_pe, ss_pe / df_pe, df_pe)
+            lof = _nested(res, cell, ss_pe / df_pe)
         rows[order] = {"aliased": False, "terms": len(terms), "sequential": seq, "lack_of_fit": lof,
                        "std_dev": math.sqrt(mse), "r2": 1 - sse / sst, "adj_r2": 1 - mse / (sst / (n - 1 - nb)),
                        "pred_r2": None if press is None else 1 - press / sst, "press": press}
         if math.isfinite(seq["p"]) and seq["p"] < alpha:
             suggested = order
-        prev_sse, prev_p = sse, p
+        elif exact and not prev_exact:
+            suggested = order  # the lowest order that reproduces every run: its terms explain all there is
+        prev, prev_exact = res, exact
     note = None
     if suggested is None:
         estimable = [o for o in MODELS if not rows[o]["aliased"]]
@@ -408,9 +468,10 @@ def fit_summary(table: DesignTable, response: str, alpha: float = 0.05) -> dict:
 
 
 def predict_points(fit: Fit, points: list[dict[str, float]]) -> list[dict]:
-    """Predictions with 95 % prediction intervals; a point outside the design space gets a warning."""
-    rm = fit.response_model()
-    out = []
+    """Predictions with prediction intervals (statsmodels' ``get_prediction``, at ``fit.alpha``) for the average
+    block; a point outside the design space gets a warning."""
+    import pandas as pd
+
     for pt in points:
         unknown = set(pt) - set(fit.names)
         missing = [n for n in fit.names if n not in pt]
@@ -418,14 +479,23 @@ def predict_points(fit: Fit, points: list[dict[str, float]]) -> list[dict]:
             raise InputError(f"prediction point {pt}: give exactly the factors {', '.join(fit.names)}"
                              + (f" (unknown: {', '.join(sorted(unknown))})" if unknown else "")
                              + (f" (missing: {', '.join(missing)})" if missing else ""))
-        x = np.array([[pt[n] for n in fit.names]])
-        yhat = float(rm.predict(x)[0])
-        lo, hi = rm.prediction_interval(x, alpha=fit.alpha)
-        inside = bool(rm.in_design_space(x)[0])
-        rec = {"at": {n: float(pt[n]) for n in fit.names}, "predicted": yhat, "pi_low": float(lo[0]),
-               "pi_high": float(hi[0]), "in_design_space": inside}
-        out.append(rec)
-        if not inside:
+    if not points:
+        return []
+    rm = fit.response_model()
+    x = np.array([[pt[n] for n in fit.names] for pt in points])
+    X = model_matrix(fit.terms, fit.names, rm.to_coded(x))
+    nb = len(fit.results.params) - len(fit.terms)
+    X = np.column_stack([X, np.zeros((len(x), nb))])  # effect-coded blocks at 0: the average block
+    names = _names(X.shape[1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        frame = fit.results.get_prediction(pd.DataFrame(X[:, 1:], columns=names[1:])).summary_frame(alpha=fit.alpha)
+    inside = rm.in_design_space(x)
+    out = []
+    for k, pt in enumerate(points):
+        out.append({"at": {n: float(pt[n]) for n in fit.names}, "predicted": float(frame["mean"].iloc[k]),
+                    "pi_low": float(frame["obs_ci_lower"].iloc[k]), "pi_high": float(frame["obs_ci_upper"].iloc[k]),
+                    "in_design_space": bool(inside[k])})
+        if not inside[k]:
             outside = [f"{n}={pt[n]:g} not in [{a:g}, {b:g}]" for n, (a, b) in fit.factors.items()
                        if not a - 1e-12 <= pt[n] <= b + 1e-12]
             fit.warnings.append(f"extrapolation: the prediction at {', '.join(f'{n}={pt[n]:g}' for n in fit.names)} "

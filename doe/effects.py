@@ -80,24 +80,25 @@ def main_effects(table: DesignTable, response: str, alpha: float = 0.05) -> Resp
     total = float(e2.sum())
     contribution = {f: (float(100.0 * effects[f] ** 2 / total) if total > 0 else 0.0) for f in names}
 
-    from doe.blocks import block_columns, pure_error_blocked
+    from doe.anova import ols, pure_error
+    from doe.blocks import block_columns
 
     B = block_columns(table.blocks)
     X = np.column_stack([np.ones(n), x, B]) if B.size else np.column_stack([np.ones(n), x])
     if np.linalg.matrix_rank(X) < X.shape[1]:
         raise FitError(f"{table.source}: the factor columns are not independent (of each other or of the blocks); "
                        f"the main effects are aliased")
-    beta, *_ = np.linalg.lstsq(X, y, rcond=None)
-    resid = y - X @ beta
-    df_resid = n - X.shape[1]
-    ss_total = float(np.sum((y - y.mean()) ** 2))
+    res = ols(X, y)  # columns: Intercept, x1..xk (the factors), then the blocks
+    beta = np.asarray(res.params)
+    df_resid = int(round(res.df_resid))
+    ss_total = float(res.centered_tss)
     # the same value in every run (to round-off): no effect is estimable against anything, so no t or p
     constant = ss_total <= n * (1e-12 * float(np.max(np.abs(y)))) ** 2
-    xtx_inv = np.linalg.inv(X.T @ X)
+    xtx_inv = np.asarray(res.normalized_cov_params)
     b = beta[1:k + 1]
     coef = {f: float(beta[j + 1]) for j, f in enumerate(names)}
-    ms_resid = float(resid @ resid / df_resid) if df_resid > 0 else None
-    ss_pe, df_pe = pure_error_blocked(x, y, table.blocks) if table.blocks is not None else (0.0, 0)
+    ms_resid = float(res.ssr / df_resid) if df_resid > 0 else None
+    ss_pe, df_pe, _ = pure_error(x, y, table.blocks) if table.blocks is not None else (0.0, 0, None)
     if df_pe > 0 or df_resid > 0:
         if df_pe > 0:
             ms, df_err, method = ss_pe / df_pe, df_pe, "pure_error"

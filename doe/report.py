@@ -33,7 +33,8 @@ def fixed(v: float, digits: int) -> str:
 def _f(v, digits: int = 4) -> str:
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return ""
-    return fixed(v, digits)
+    s = fixed(v, digits)
+    return s[1:] if s.startswith("-") and float(s) == 0 else s  # round-off below zero prints as 0, unsigned
 
 
 def _F(v) -> str:
@@ -53,10 +54,11 @@ def _term(t: str) -> str:
 
 
 def _equation(coef: dict[str, float], terms: list[str], response: str, digits: int) -> str:
-    parts = [f"{coef['Intercept']:.{digits}f}"]
+    """The fitted polynomial, each coefficient printed as the coefficient table prints it (ties half away from 0)."""
+    parts = [_f(coef["Intercept"], digits)]
     for t in terms[1:]:
-        c = coef[t]
-        parts.append(f"{'-' if c < 0 else '+'} {abs(c):.{digits}f}·{_term(t)}")
+        c = _f(coef[t], digits)
+        parts.append(f"{'- ' + c[1:] if c.startswith('-') else '+ ' + c}·{_term(t)}")
     return f"{response} = " + " ".join(parts)
 
 

@@ -232,6 +232,8 @@ class Fit:
     warnings: list[str] = field(default_factory=list)
     notices: list[str] = field(default_factory=list)
     predictions: list[dict] = field(default_factory=list)
+    #: the metrics key the response was collected from, where the results table records it
+    metrics_key: str | None = None
     #: the statsmodels results of the fit (with the block columns, if any); not written to the model file
     results: object | None = field(default=None, repr=False, compare=False)
 
@@ -270,6 +272,7 @@ def fit_model(table: DesignTable, response: str, model: str = "auto", alpha: flo
         summary = fit_summary(table, col, alpha)
     fit.fit_summary = summary
     fit.warnings[:0] = pre_warnings
+    fit.metrics_key = table.metrics_keys.get(col)
     return fit
 
 
@@ -510,6 +513,7 @@ def model_document(fit: Fit) -> dict:
     doc = {
         "response": fit.response,
         **({"response_alias": alias} if alias else {}),
+        **({"metrics_key": fit.metrics_key} if fit.metrics_key else {}),
         "model": fit.model,
         "factors": {k: {"low": lo, "high": hi} for k, (lo, hi) in fit.factors.items()},
         "fixed": fit.fixed,
@@ -567,6 +571,7 @@ def constant_model_document(table: DesignTable, response: str, alpha: float = 0.
     return {
         "response": col,
         **({"response_alias": alias} if alias else {}),
+        **({"metrics_key": table.metrics_keys[col]} if col in table.metrics_keys else {}),
         "model": "constant",
         "factors": {k: {"low": lo, "high": hi} for k, (lo, hi) in table.factors.items()},
         "fixed": dict(table.fixed),

@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import re
 from pathlib import Path
 
 import click
@@ -126,23 +127,65 @@ def ids(input, make_var, block_prefix, out):
     opts.emit_summary(outputs=[out] if out else [], metrics={"runs": table.n_runs})
 
 
+def _parse_response_keys(values) -> dict[str, str]:
+    """``--response NAME=METRICS_KEY`` values over the defaults: response column -> metrics key."""
+    from doe import formats
+
+    keys = dict(formats.DEFAULT_METRICS_KEYS)
+    given: set[str] = set()
+    for v in values:
+        name, sep, key = (part.strip() for part in v.partition("="))
+        if not sep or not name or not key:
+            raise click.BadParameter(f"{v!r}: expected NAME=METRICS_KEY, e.g. Y2=adhered_mass_g.carried",
+                                     param_hint="--response")
+        col = formats.resolve_response(name)
+        if not re.match(r"^[A-Za-z][A-Za-z0-9_]*$", col) or col.endswith("_coded"):
+            raise click.BadParameter(f"{v!r}: {name!r} is not a column name (a letter, then letters, digits or "
+                                     f"'_'; or Y1, Y2)", param_hint="--response")
+        if not formats.METRICS_KEY.match(key):
+            raise click.BadParameter(f"{v!r}: {key!r} is not a metrics key (names joined by '.', e.g. "
+                                     f"adhered_mass_g.carried)", param_hint="--response")
+        if col in given:
+            raise click.BadParameter(f"{v!r}: {name} is given twice", param_hint="--response")
+        want, got = formats.metrics_key_unit(col), formats.metrics_key_unit(key)
+        if want is not None and want != got:
+            where = f"{name} is the column {col}" if col != name else f"the column {col} is"
+            raise click.BadParameter(f"{v!r}: {where} in {want} and {key} is in {got or 'no unit'}; give the "
+                                     f"figure a column of its own (--response NAME={key}, NAME ending in its unit)",
+                                     param_hint="--response")
+        given.add(col)
+        keys[col] = key
+    return keys
+
+
 @cli.command()
 @opts.common
 @opts.input_arg
 @click.argument("sources", nargs=-1, required=True, type=click.Path(dir_okay=False))
 @opts.out_opt()
-def collect(input, sources, out):
-    """Join the responses in SOURCES (dem_run.metrics/1 JSON, or CSV with run_id) to the design INPUT."""
+@click.option("--response", "responses", multiple=True, metavar="NAME=METRICS_KEY",
+              help="collect response NAME (Y1, Y2 or a new column) from the dotted METRICS_KEY of each metrics JSON, "
+                   "e.g. Y2=adhered_mass_g.carried (repeatable) [default: Y1=peak_resistance_N, "
+                   "Y2=adhered_mass_g.contact]")
+def collect(input, sources, out, responses):
+    """Join the responses in SOURCES (dem_run.metrics/1 JSON, or CSV with run_id) to the design INPUT.
+
+    The results table's provenance records the metrics key of each response collected from metrics JSON, and
+    'doe fit' reports it.
+    """
     from doe import collect as col
     from doe import formats
 
+    keys = _parse_response_keys(responses)
     table = formats.read_design(input)
     records = []
     for s in sources:
         if s.lower().endswith(".csv"):
             records += col.records_from_csv(s, table)
         else:
-            records.append(col.records_from_metrics(s, table.run_ids))
+            records.append(col.records_from_metrics(s, table.run_ids, keys))
+    if responses and all(s.lower().endswith(".csv") for s in sources):
+        log.warning("--response picks figures of metrics JSON files; the CSV sources give their own columns")
     joined = col.join(table, records)
     formats.write_design(out, joined)
     opts.emit_summary(outputs=[out], metrics={"runs": joined.n_runs, "responses": list(joined.responses)})
@@ -272,7 +315,10 @@ def fit(input, response, model, out, report, plots, points, alpha, allow_constan
         log.warning("%s: %s", doc["response"], doc["notices"][0])
         if report:
             with atomic_open(report) as fh:
-                fh.write(f"# No model for {doc['response']}\n\nData: `{input}`. {doc['notices'][0]}.\n")
+                from doe.report import response_line
+
+                fh.write(f"# No model for {doc['response']}\n\nData: `{input}`. "
+                         f"{response_line(doc['response'], doc.get('metrics_key'))} {doc['notices'][0]}.\n")
         opts.emit_summary(outputs=[out] + ([report] if report else []),
                           metrics={"response": doc["response"], "model": "constant"})
         return

@@ -6,30 +6,33 @@ import csv
 import logging
 import math
 import os
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from beakplanter.errors import InputError
-from doe.formats import RESPONSES, DesignTable, check_name
+from doe.formats import DEFAULT_METRICS_KEYS, DesignTable, check_name, metrics_value
 
 log = logging.getLogger(__name__)
 
 
 @dataclass
 class Record:
-    """The responses of one run, and the file they came from (for error messages)."""
+    """The responses of one run, the file they came from (for error messages) and, for a metrics file, the
+    metrics key of each response."""
 
     source: str
     run_id: str
     values: dict[str, float]
+    keys: dict[str, str] = field(default_factory=dict)
 
 
 def join(table: DesignTable, records: list[Record]) -> DesignTable:
     """A results table: the design with one response column per collected figure.
 
-    Every design run needs exactly one record; a record for a run the design lacks is an error too.
+    Every design run needs exactly one record; a record for a run the design lacks is an error too. A column's
+    metrics key is recorded (``metrics_keys``) when every record that gives the column has the same one.
     """
     by_run: dict[str, Record] = {}
     for rec in records:
@@ -62,7 +65,12 @@ def join(table: DesignTable, records: list[Record]) -> DesignTable:
         absent = [r for r in table.run_ids if not math.isfinite(responses[c][table.run_ids.index(r)])]
         if absent:
             log.warning("response %s has no value for run(s) %s", c, ", ".join(absent[:8]))
-    return replace(table, responses=responses)
+    keys = {k: v for k, v in table.metrics_keys.items() if k not in columns}
+    for c in columns:
+        used = {rec.keys.get(c) for rec in records if c in rec.values}
+        if len(used) == 1 and None not in used:
+            keys[c] = used.pop()
+    return replace(table, responses=responses, metrics_keys=keys)
 
 
 def _infer_run_id(path: str, run_ids: list[str]) -> str | None:
@@ -73,18 +81,19 @@ def _infer_run_id(path: str, run_ids: list[str]) -> str | None:
     return None
 
 
-def records_from_metrics(path: str | os.PathLike, run_ids: list[str]) -> Record:
-    """One run's responses from a ``dem_run.metrics/1`` file; the run id is taken from the file, else
-    from its name or folder (``run/bbd03/metrics.json``)."""
+def records_from_metrics(path: str | os.PathLike, run_ids: list[str], keys: dict[str, str] | None = None) -> Record:
+    """One run's responses from a ``dem_run.metrics/1`` file: column -> the figure at its metrics key (``keys``,
+    by default Y1 = ``peak_resistance_N`` and Y2 = ``adhered_mass_g.contact``). The run id is taken from the file,
+    else from its name or folder (``run/bbd03/metrics.json``)."""
     from dem_run.formats import read_metrics
 
+    keys = dict(DEFAULT_METRICS_KEYS) if keys is None else dict(keys)
     m = read_metrics(path)
     rid = m.run_id if m.run_id is not None else _infer_run_id(str(path), run_ids)
     if rid is None:
         raise InputError(f"{path}: metrics carry no run_id and neither the file nor its folder is named after a "
                          f"run; rerun with 'dem-run penetrate --run-id ID' or rename it")
-    return Record(str(path), str(rid), {RESPONSES[0]: float(m.peak_resistance_N),
-                                        RESPONSES[1]: float(m.adhered_mass_g["contact"])})
+    return Record(str(path), str(rid), {c: metrics_value(m, k, str(path)) for c, k in keys.items()}, keys)
 
 
 def records_from_csv(path: str | os.PathLike, table: DesignTable) -> list[Record]:

@@ -6,7 +6,9 @@
   replicate a run belongs to), then per factor ``<name>_coded`` and ``<name>``
   (real units), then one column per fixed parameter, then one column per response. The row order of the file
   is the run order (``doe pb --randomize`` shuffles the rows; ``std_order`` and ``run_id`` stay with the run).
-  The schema tag (``doe.design/1``), the design's digest and the provenance are in the sidecar
+  The schema tag (``doe.design/1``), the design's digest, the provenance and, in a results table, the metrics key
+  each response was collected from (``metrics_keys``: column -> dotted key of the ``dem_run.metrics/1`` files,
+  ``adhered_mass_g -> adhered_mass_g.carried``) are in the sidecar
   ``<name>.csv.prov.json`` (:func:`beakplanter.provenance.write_csv`), checked when present; a table without one
   (typed in by hand) is read by its header alone: the reader recognises a factor by its
   ``<name>_coded`` partner, takes the numeric columns after the factors that hold one value in every row as
@@ -34,7 +36,7 @@ from scipy import stats
 from beakplanter.atomic import atomic_open
 from beakplanter.checks import read_text
 from beakplanter.errors import InputError
-from beakplanter.provenance import check_csv, check_schema, csv_out, read_tagged_json
+from beakplanter.provenance import CSV_SIDECAR_SUFFIX, check_csv, check_schema, csv_out, read_tagged_json
 
 FACTORS_SCHEMA = "doe.factors/1"
 DESIGN_SCHEMA = "doe.design/1"
@@ -86,6 +88,59 @@ def response_label(name: str) -> str:
     words, unit = (stem, UNIT_SUFFIXES[suffix]) if stem and suffix in UNIT_SUFFIXES else (col, None)
     text = words.replace("_", " ") + (f" [{unit}]" if unit else "")
     return f"{alias}, {text}" if alias else text
+
+
+#: The metrics key each contracted response is collected from unless ``doe collect --response`` says otherwise.
+DEFAULT_METRICS_KEYS = {RESPONSES[0]: "peak_resistance_N", RESPONSES[1]: "adhered_mass_g.contact"}
+#: A metrics key: a dotted path into a ``dem_run.metrics/1`` file (``energy_J``, ``adhered_mass_g.carried``).
+METRICS_KEY = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*$")
+
+
+def metrics_key_unit(key: str) -> str | None:
+    """The unit of a metrics key: the suffix of its innermost part that has one (``adhered_mass_g.carried`` -> g)."""
+    for part in reversed(key.split(".")):
+        stem, _, suffix = part.rpartition("_")
+        if stem and suffix in UNIT_SUFFIXES:
+            return UNIT_SUFFIXES[suffix]
+    return None
+
+
+def measure_label(column: str, key: str | None) -> str:
+    """What a response column measures: ``Y2: adhered_mass_g.carried [g]``; the column alone when not recorded."""
+    alias = next((a for a, c in ALIASES.items() if c == column), column)
+    if key is None:
+        return f"{alias}: {column}"
+    unit = metrics_key_unit(key)
+    return f"{alias}: {key}" + (f" [{unit}]" if unit else "")
+
+
+def metrics_value(metrics, key: str, where: str) -> float:
+    """The figure at the dotted ``key`` of a ``dem_run.metrics/1`` record (NaN where the file holds null)."""
+    node: object = {"peak_resistance_N": metrics.peak_resistance_N, "depth_at_peak_mm": metrics.depth_at_peak_mm,
+                    "adhered_mass_g": dict(metrics.adhered_mass_g), **metrics.extra}
+    done: list[str] = []
+    for part in key.split("."):
+        if not isinstance(node, dict) or part not in node:
+            at = ".".join(done)
+            if isinstance(node, dict):
+                has = ", ".join(k for k, v in node.items() if isinstance(v, (int, float, dict))
+                                and not isinstance(v, bool)) or "none"
+                what = f"{at} holds {has}" if done else f"its figures: {has}"
+            else:
+                what = f"{at} is a single figure"
+            raise InputError(f"{where}: no {key} in the metrics ({what}); collect a key the file has, or "
+                             f"regenerate it with a 'dem-run metrics' that writes {key}")
+        node = node[part]
+        done.append(part)
+    if node is None:
+        return math.nan
+    if isinstance(node, dict):
+        first = f", e.g. {key}.{next(iter(node))}" if node else ""
+        raise InputError(f"{where}: {key} in the metrics is not a figure but holds {', '.join(node) or 'nothing'}; "
+                         f"name one of them{first}")
+    if isinstance(node, bool) or not isinstance(node, (int, float)):
+        raise InputError(f"{where}: {key} in the metrics is {node!r}, not a number; name a figure")
+    return float(node)
 
 
 def factor_label(name: str, unit: str | None = None) -> str:
@@ -294,6 +349,8 @@ class DesignTable:
     responses: dict[str, np.ndarray] = field(default_factory=dict)
     source: str = "design"
     blocks: list[int] | None = None
+    #: the metrics key each response column was collected from (``doe collect``), where the table records it
+    metrics_keys: dict[str, str] = field(default_factory=dict)
 
     @property
     def names(self) -> list[str]:
@@ -354,7 +411,9 @@ def write_design(path: str | os.PathLike, table: DesignTable) -> None:
     if len(set(header)) != len(header):
         dup = sorted({h for h in header if header.count(h) > 1})
         raise InputError(f"{path}: column name(s) {', '.join(dup)} used twice; rename the factor or response")
-    with csv_out(path, DESIGN_SCHEMA, design_sha256=design_digest(table), runs=table.n_runs) as fh:
+    keys = {c: k for c, k in table.metrics_keys.items() if c in table.responses}
+    with csv_out(path, DESIGN_SCHEMA, design_sha256=design_digest(table), runs=table.n_runs,
+                 **({"metrics_keys": keys} if keys else {})) as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(header)
         for i, rid in enumerate(table.run_ids):
@@ -488,11 +547,26 @@ def read_design(path: str | os.PathLike) -> DesignTable:
                                  f"keep one of them")
             responses = {long if k == alias else k: v for k, v in responses.items()}
     table = DesignTable(run_ids, std_order, factors, coded, real, fixed, responses, source=where,
-                        blocks=blocks)
+                        blocks=blocks, metrics_keys=_metrics_keys(meta, responses, where))
     if meta is not None and meta.get("design_sha256") not in (None, design_digest(table)):
         raise InputError(f"{where}: its runs do not make the design recorded in its provenance (a run added, "
                          f"removed or changed); regenerate it with 'doe pb'/'doe bbd' and 'doe collect'")
     return table
+
+
+def _metrics_keys(meta: dict | None, responses: dict, where: str) -> dict[str, str]:
+    """The sidecar's ``metrics_keys`` (response column -> metrics key), checked."""
+    keys = (meta or {}).get("metrics_keys", {})
+    name = os.path.basename(where) + CSV_SIDECAR_SUFFIX
+    if not isinstance(keys, dict) or not all(isinstance(k, str) and isinstance(v, str) and METRICS_KEY.match(v)
+                                             for k, v in keys.items()):
+        raise InputError(f"{where}: its provenance {name} has a garbled metrics_keys (expected column: dotted "
+                         f"key); regenerate the table with 'doe collect'")
+    stray = sorted(set(keys) - set(responses))
+    if stray:
+        raise InputError(f"{where}: its provenance {name} names the metrics key of {stray[0]}, which is not a "
+                         f"response column; regenerate the table with 'doe collect'")
+    return dict(keys)
 
 
 def check_two_level_complete(table: DesignTable) -> None:

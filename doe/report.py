@@ -5,6 +5,15 @@ from __future__ import annotations
 import math
 
 from doe.anova import MODELS, Fit
+from doe.formats import measure_label
+
+
+def response_line(column: str, metrics_key: str | None) -> str:
+    """What the response measures: ``Response Y2: adhered_mass_g.carried [g] (column `adhered_mass_g`).``"""
+    if metrics_key is None:
+        return (f"Response {measure_label(column, None)}; the results table does not record the metrics key it "
+                f"was collected from.")
+    return f"Response {measure_label(column, metrics_key)} (column `{column}`)."
 
 
 def _p(p) -> str:
@@ -67,6 +76,7 @@ def render(fit: Fit, source: str = "") -> str:
     L = [f"# ANOVA for the {fit.model} model of {fit.response}", ""]
     if source:
         L += [f"Data: `{source}` ({len(fit.run_ids)} runs). Type III (partial) sums of squares, coded factors.", ""]
+    L += [response_line(fit.response, fit.metrics_key), ""]
     L += ["| Source | Sum of squares | df | Mean square | F-value | p-value | |", "|---|---|---|---|---|---|---|"]
     if a.get("block"):
         b = a["block"]

@@ -298,10 +298,16 @@ def solve(ms: ModelSet, desir: Desirability, *, seed: int = 0, n_starts: int = 3
                    dropped_from_D=dropped_from_d(ms, desir),
                    goals={g.response: g.as_dict() for g in desir.goals}, solutions=solutions,
                    on_boundary=top["on_boundary"], plateau=plateau, search=search,
-                   models=[{"path": p, "response": str(m.response), "model": getattr(m, "model", None),
-                            "warnings": list((getattr(m, "doc", None) or {}).get("warnings") or [])}
-                           for m, p in zip(ms.models, ms.paths, strict=True)],
+                   models=[_model_entry(m, p) for m, p in zip(ms.models, ms.paths, strict=True)],
                    factor_ranges={n: [lo, hi] for n, (lo, hi) in ms.factors.items()})
+
+
+def _model_entry(model, path: str) -> dict:
+    """What ``optimum.json`` records of a model: its file, response, order, metrics key (if any) and warnings."""
+    doc = getattr(model, "doc", None) or {}
+    return {"path": path, "response": str(model.response), "model": getattr(model, "model", None),
+            **({"metrics_key": str(doc["metrics_key"])} if doc.get("metrics_key") else {}),
+            "warnings": list(doc.get("warnings") or [])}
 
 
 def _effect_coded(blocks: np.ndarray) -> np.ndarray:
@@ -410,12 +416,18 @@ def bootstrap(ms: ModelSet, desir: Desirability, n_boot: int, *, seed: int = 0, 
             "D": _spread(np.array(Ds))}
 
 
-def metric_value(metrics, response: str, where: str) -> float:
+def metric_value(metrics, response: str, where: str, key: str | None = None) -> float:
     """The simulated value of ``response`` in a ``dem_run.metrics/1`` record.
 
-    ``adhered_mass_g`` is the ``contact`` definition (the contract's Y2); ``adhered_mass_<def>_g`` picks
-    another definition; any other name is looked up among the run's extra figures.
+    ``key`` is the metrics key the response's model was fitted on (``doe collect --response``, recorded in the
+    model and the optimum); without one, ``adhered_mass_g`` is the ``contact`` definition (the contract's Y2),
+    ``adhered_mass_<def>_g`` picks another definition, and any other name is looked up among the run's extra
+    figures.
     """
+    if key is not None:
+        from doe.formats import metrics_value
+
+        return metrics_value(metrics, key, where)
     name = ALIASES.get(response, response)
     if name == "peak_resistance_N":
         return float(metrics.peak_resistance_N)
@@ -443,6 +455,12 @@ def _mean_ci(v: np.ndarray, alpha: float = 0.05) -> tuple[float, float | None, f
     sd = float(v.std(ddof=1))
     half = float(stats.t.ppf(1 - alpha / 2, len(v) - 1)) * sd / math.sqrt(len(v))
     return m, sd, m - half, m + half
+
+
+def _metrics_keys(opt: Optimum) -> dict[str, str]:
+    """The metrics key of each response whose model records one (``optimize`` copies it from the model)."""
+    return {str(m["response"]): str(m["metrics_key"]) for m in opt.models
+            if isinstance(m, dict) and m.get("response") and m.get("metrics_key")}
 
 
 def _block_of(metrics, k: int) -> str:
@@ -494,9 +512,10 @@ def verify_replicates(opt: Optimum, sims: Sequence, sim_paths: Sequence[str], re
     if refs and set(sim_blocks) != set(ref_blocks):
         raise InputError(f"the optimum runs (blocks {', '.join(sim_blocks)}) and the reference runs (blocks "
                          f"{', '.join(ref_blocks)}) do not pair up; give one of each per block")
+    keys = _metrics_keys(opt)
     rows = []
     for name, pred in opt.predicted.items():
-        v = np.array([metric_value(m, name, p) for m, p in zip(sims, sim_paths, strict=True)])
+        v = np.array([metric_value(m, name, p, keys.get(name)) for m, p in zip(sims, sim_paths, strict=True)])
         mean, sd, lo, hi = _mean_ci(v, alpha)
         rel = abs(mean - pred) / abs(pred) * 100 if pred != 0 else float("nan")
         row = VerifyRow(response=name, predicted=pred, simulated=mean, difference=mean - pred,
@@ -506,7 +525,7 @@ def verify_replicates(opt: Optimum, sims: Sequence, sim_paths: Sequence[str], re
             row.pi_low, row.pi_high = float(pi["low"]), float(pi["high"])
             row.within_pi = bool(row.pi_low <= mean <= row.pi_high)
         if refs:
-            r = np.array([metric_value(m, name, p) for m, p in zip(refs, ref_paths, strict=True)])
+            r = np.array([metric_value(m, name, p, keys.get(name)) for m, p in zip(refs, ref_paths, strict=True)])
             order = [ref_blocks.index(b) for b in sim_blocks]
             rmean, rsd, _, _ = _mean_ci(r, alpha)
             row.reference, row.reference_n, row.reference_sd = rmean, len(r), rsd
@@ -522,9 +541,10 @@ def verify(opt: Optimum, metrics, metrics_path: str, reference=None, reference_p
     """Table 9: predicted vs simulated and relative errors; reductions of the simulated values vs a reference."""
     if not opt.predicted:
         raise InputError("the optimum has no predicted responses; regenerate it with 'optimize'")
+    keys = _metrics_keys(opt)
     rows = []
     for name, pred in opt.predicted.items():
-        sim = metric_value(metrics, name, metrics_path)
+        sim = metric_value(metrics, name, metrics_path, keys.get(name))
         rel = abs(sim - pred) / abs(pred) * 100 if pred != 0 else float("nan")
         row = VerifyRow(response=name, predicted=pred, simulated=sim, difference=sim - pred, relative_error_pct=rel)
         pi = opt.prediction_interval.get(name)
@@ -532,7 +552,7 @@ def verify(opt: Optimum, metrics, metrics_path: str, reference=None, reference_p
             row.pi_low, row.pi_high = float(pi["low"]), float(pi["high"])
             row.within_pi = bool(row.pi_low <= sim <= row.pi_high)
         if reference is not None:
-            ref = metric_value(reference, name, reference_path or "reference")
+            ref = metric_value(reference, name, reference_path or "reference", keys.get(name))
             row.reference = ref
             row.reduction_pct = (ref - sim) / ref * 100 if ref != 0 else float("nan")
         rows.append(row)

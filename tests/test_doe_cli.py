@@ -219,3 +219,100 @@ def test_pipeline_pb_select_bbd_fit_recovers_a_known_surface(tmp_path):
     assert m.doc["anova"]["lack_of_fit"]["F"] is None
     assert any("pure error 0" in n for n in m.doc["notices"])
     assert "pure error 0" in (tmp_path / "y1.md").read_text()
+
+
+# ------------------------------------------------------------------------ collect --response NAME=METRICS_KEY
+
+
+def _measure_metrics(tmp_path, adhered) -> list[str]:
+    """Metrics of the Table 7 runs whose adhered_mass_g holds ``adhered(i, y2)`` and whose energy_J is i / 10."""
+    from dem_run.formats import Metrics, write_metrics
+
+    d = formats.read_design(T7)
+    y1, y2 = d.response("Y1"), d.response("Y2")
+    paths = []
+    for i, rid in enumerate(d.run_ids):
+        p = tmp_path / "run" / rid / "metrics.json"
+        p.parent.mkdir(parents=True)
+        write_metrics(p, Metrics(float(y1[i]), 40.0, adhered(i, float(y2[i])), run_id=rid,
+                                 extra={"energy_J": i / 10}), provenance.make(tool="dem-run"))
+        paths.append(str(p))
+    return paths
+
+
+def _new_measures(i, y2):
+    return {"contact": y2, "layer": 1.0, "cluster": 2.0, "carried": y2 / 2 + i / 100, "hold_load": 3.0}
+
+
+def test_collect_takes_a_response_by_metrics_key_and_records_it(tmp_path):
+    design = _design_only(tmp_path)
+    paths = _measure_metrics(tmp_path, _new_measures)
+    out = tmp_path / "results.csv"
+    code, _, err = invoke(cli, "doe", ["collect", str(design), *paths, "--response", "Y2=adhered_mass_g.carried",
+                                       "--response", "energy_J=energy_J", "-o", str(out)])
+    assert code == 0, err
+    t, ref = formats.read_design(out), formats.read_design(T7)
+    assert list(t.responses) == ["peak_resistance_N", "adhered_mass_g", "energy_J"]
+    np.testing.assert_array_equal(t.response("Y1"), ref.response("Y1"))  # Y1 keeps its default
+    np.testing.assert_allclose(t.response("Y2"), ref.response("Y2") / 2 + np.arange(17) / 100, rtol=1e-15)
+    assert t.response("energy_J")[4] == 0.4
+    assert t.metrics_keys == {"peak_resistance_N": "peak_resistance_N", "adhered_mass_g": "adhered_mass_g.carried",
+                              "energy_J": "energy_J"}
+    side = json.loads((tmp_path / "results.csv.prov.json").read_text())
+    assert side["metrics_keys"]["adhered_mass_g"] == "adhered_mass_g.carried"
+    # the defaults are recorded too, and the table itself is byte for byte the Table 7 fixture
+    out2 = tmp_path / "default.csv"
+    assert invoke(cli, "doe", ["collect", str(design), *paths, "-o", str(out2)])[0] == 0
+    assert out2.read_text() == T7.read_text()
+    assert formats.read_design(out2).metrics_keys == {"peak_resistance_N": "peak_resistance_N",
+                                                      "adhered_mass_g": "adhered_mass_g.contact"}
+
+
+def test_collect_of_a_key_the_metrics_lack_names_the_file_the_key_and_its_keys(tmp_path):
+    design = _design_only(tmp_path)
+    paths = _metrics(tmp_path)  # contact, layer and cluster only
+    out = tmp_path / "results.csv"
+    code, _, err = invoke(cli, "doe", ["collect", str(design), *paths, "--response", "Y2=adhered_mass_g.carried",
+                                       "-o", str(out)])
+    assert code == 1 and not out.exists()
+    assert err == (f"doe: error: {paths[0]}: no adhered_mass_g.carried in the metrics (adhered_mass_g holds contact, "
+                   f"layer, cluster); collect a key the file has, or regenerate it with a 'dem-run metrics' that "
+                   f"writes adhered_mass_g.carried\n")
+    code, _, err = invoke(cli, "doe", ["collect", str(design), *paths, "--response", "Y2=adhered_mass_g",
+                                       "-o", str(out)])
+    assert code == 1 and err.count("\n") == 1
+    assert "adhered_mass_g in the metrics is not a figure but holds contact, layer, cluster" in err
+
+
+@pytest.mark.parametrize("value, message", [
+    ("Y2", "expected NAME=METRICS_KEY"), ("Y2=adhered_mass_g..carried", "is not a metrics key"),
+    ("2y=energy_J", "is not a column name"), ("Y1=energy_J", "Y1 is the column peak_resistance_N in N and energy_J "
+                                                             "is in J"),
+])
+def test_collect_response_option_syntax(tmp_path, value, message):
+    design = _design_only(tmp_path)
+    code, _, err = invoke(cli, "doe", ["collect", str(design), "m.json", "--response", value, "-o", "o.csv"])
+    assert code == 2 and message in err and err.count("\n") == 1
+
+
+def test_fit_report_and_model_name_the_measure(tmp_path):
+    design = _design_only(tmp_path)
+    paths = _measure_metrics(tmp_path, _new_measures)
+    res = tmp_path / "results.csv"
+    assert invoke(cli, "doe", ["collect", str(design), *paths, "--response", "Y2=adhered_mass_g.carried",
+                               "-o", str(res)])[0] == 0
+    for tag, line in (("Y2", "Response Y2: adhered_mass_g.carried [g] (column `adhered_mass_g`)."),
+                      ("Y1", "Response Y1: peak_resistance_N [N] (column `peak_resistance_N`).")):
+        out, md = tmp_path / f"{tag}.json", tmp_path / f"{tag}.md"
+        code, _, err = invoke(cli, "doe", ["fit", str(res), "--response", tag, "-o", str(out), "--report", str(md),
+                                           "-q"])
+        assert code == 0, err
+        assert line in md.read_text().splitlines()
+    assert formats.read_model(tmp_path / "Y2.json").doc["metrics_key"] == "adhered_mass_g.carried"
+    # a table typed in by hand records no key, and the report says so
+    md = tmp_path / "t7.md"
+    assert invoke(cli, "doe", ["fit", str(T7), "--response", "Y2", "-o", str(tmp_path / "t7.json"), "--report",
+                               str(md), "-q"])[0] == 0
+    assert ("Response Y2: adhered_mass_g; the results table does not record the metrics key it was collected from."
+            in md.read_text())
+    assert "metrics_key" not in json.loads((tmp_path / "t7.json").read_text())

@@ -135,3 +135,17 @@ def test_adhered_mass_definition_can_be_chosen():
     opt = formats.Optimum(factors={"a2": 0.3}, fixed={}, D=1.0, d={}, predicted={"adhered_mass_layer_g": 10.0})
     ver = verify(opt, Metrics(1.0, 1.0, {"contact": 5.0, "layer": 12.0}), "m")
     assert ver.rows[0].simulated == 12.0 and np.isclose(ver.rows[0].relative_error_pct, 20.0)
+
+
+def test_verification_reads_the_metrics_key_the_model_was_fitted_on():
+    """A model of Y2 = adhered_mass_g.carried (doe collect --response) is verified against that figure."""
+    opt = formats.Optimum(factors={"a2": 0.3}, fixed={}, D=1.0, d={}, predicted={"adhered_mass_g": 10.0},
+                          models=[{"path": "y2.json", "response": "adhered_mass_g",
+                                   "metrics_key": "adhered_mass_g.carried"}])
+    sim = Metrics(1.0, 1.0, {"contact": 5.0, "layer": 12.0, "carried": 8.0}, run_id="opt")
+    ref = Metrics(1.0, 1.0, {"contact": 9.0, "layer": 12.0, "carried": 16.0}, run_id="conv")
+    row = verify(opt, sim, "m.json", ref, "r.json").rows[0]
+    assert row.simulated == 8.0 and row.reference == 16.0 and row.reduction_pct == 50.0
+    with pytest.raises(InputError, match=r"^m.json: no adhered_mass_g.carried in the metrics \(adhered_mass_g holds "
+                                         r"contact, layer\)"):
+        verify(opt, Metrics(1.0, 1.0, {"contact": 5.0, "layer": 12.0}), "m.json")

@@ -104,6 +104,29 @@ def _doe_written_factors_truncated(d):
 
 TABLE7_Y = _edit("t7.csv", "peak_resistance_N,adhered_mass_g", "Y1,Y2")
 
+
+def _run_metrics(d):
+    # the pool's metrics as run pb01's (doe collect takes the run id from the folder)
+    (d / "pb01").mkdir()
+    shutil.copy(d / "m.json", d / "pb01" / "metrics.json")
+    (d / "m.json").unlink()
+
+
+def _results_with_keys(old: str, new: str):
+    # a results table doe wrote (Table 7 with Y2 collected as adhered_mass_g.carried), its sidecar then edited
+    def setup(d):
+        from dataclasses import replace
+
+        from doe import formats
+
+        t = formats.read_design(d / "t7.csv")
+        formats.write_design(d / "r.csv", replace(t, metrics_keys={"adhered_mass_g": "adhered_mass_g.carried"}))
+        side = d / "r.csv.prov.json"
+        side.write_text(side.read_text().replace(old, new, 1))
+        (d / "t7.csv").unlink()
+    return setup
+
+
 ROWS = [
     # 3. silent wrong answers: NaN, inf, 1e308 in options
     Row("beakfit-synth-curve-nan", "beakfit", "synth --curve 1,0.5,nan -o x.png", r"value 3 \(nan\) must be a finite",
@@ -220,6 +243,35 @@ ROWS = [
         r"columns Y1 and peak_resistance_N are both present", 1, ("t7.csv",),
         lambda d: (d / "t7b.csv").write_text((d / "t7.csv").read_text().replace(
             "peak_resistance_N,adhered_mass_g", "Y1,peak_resistance_N"))),
+    # 11. doe collect --response NAME=METRICS_KEY
+    Row("doe-collect-response-key-missing", "doe", "collect pb.csv pb01/metrics.json --response Y2=adhered_mass_g.wet "
+        "-o r.csv", r"pb01/metrics.json: no adhered_mass_g\.wet in the metrics \(adhered_mass_g holds contact, layer, "
+        r"cluster.*\); collect a key the file has", 1, ("pb.csv", "pb.csv.prov.json", "m.json"), _run_metrics),
+    Row("doe-collect-response-top-key-missing", "doe", "collect pb.csv pb01/metrics.json --response draft_N=draft_N "
+        "-o r.csv", r"no draft_N in the metrics \(its figures: peak_resistance_N, depth_at_peak_mm, adhered_mass_g, ",
+        1, ("pb.csv", "pb.csv.prov.json", "m.json"), _run_metrics),
+    Row("doe-collect-response-group-not-figure", "doe", "collect pb.csv pb01/metrics.json --response "
+        "Y2=adhered_mass_g -o r.csv", r"adhered_mass_g in the metrics is not a figure but holds contact, layer, "
+        r"cluster.*; name one of them, e\.g\. adhered_mass_g\.contact", 1, ("pb.csv", "pb.csv.prov.json", "m.json"),
+        _run_metrics),
+    Row("doe-collect-response-text-not-figure", "doe", "collect pb.csv pb01/metrics.json --response "
+        "preset=scene -o r.csv", r"scene in the metrics is '[^']*', not a number; name a figure", 1,
+        ("pb.csv", "pb.csv.prov.json", "m.json"), _run_metrics),
+    Row("doe-collect-response-no-equals", "doe", "collect pb.csv m.json --response Y2 -o r.csv",
+        r"'Y2': expected NAME=METRICS_KEY", 2, ("pb.csv", "m.json")),
+    Row("doe-collect-response-bad-key", "doe", "collect pb.csv m.json --response Y2=adhered_mass_g. -o r.csv",
+        r"'adhered_mass_g\.' is not a metrics key", 2, ("pb.csv", "m.json")),
+    Row("doe-collect-response-twice", "doe", "collect pb.csv m.json --response Y2=adhered_mass_g.layer --response "
+        "adhered_mass_g=adhered_mass_g.cluster -o r.csv", r"adhered_mass_g is given twice", 2, ("pb.csv", "m.json")),
+    Row("doe-collect-response-other-unit", "doe", "collect pb.csv m.json --response Y1=energy_J -o r.csv",
+        r"Y1 is the column peak_resistance_N in N and energy_J is in J; give the figure a column of its own", 2,
+        ("pb.csv", "m.json")),
+    Row("doe-fit-results-metrics-key-garbled", "doe", "fit r.csv --response Y2 -o y.json",
+        r"r.csv: its provenance r.csv.prov.json has a garbled metrics_keys", 1, ("t7.csv",),
+        _results_with_keys('"adhered_mass_g.carried"', '"adhered mass"')),
+    Row("doe-fit-results-metrics-key-stray", "doe", "fit r.csv --response Y2 -o y.json",
+        r"r.csv: its provenance r.csv.prov.json names the metrics key of energy_J, which is not a response column", 1,
+        ("t7.csv",), _results_with_keys('"adhered_mass_g": ', '"energy_J": ')),
 ]
 
 

@@ -4,7 +4,9 @@
 # Variables: PRESET (test|default|paper), SEED, THREADS (per DEM run), LAUNCH (prefix for DEM recipes, e.g.
 # LAUNCH="srun -N1 -n1 -c8"), REPLICATES (K blocks of the PB and BBD designs and K verification runs of the
 # optimum and the conventional planter; each block has its own planter offset, shared by every run of the block),
-# BOOTSTRAP (resamples of the optimum's spread), B (build folder; preset, seed and K > 1 are in its default name).
+# BOOTSTRAP (resamples of the optimum's spread), Y1 and Y2 (the metrics key each response is collected from, e.g.
+# Y2=adhered_mass_g.carried; 'doe collect --response'), B (build folder; preset, seed, a K other than the preset's
+# and a Y1 or Y2 other than the default are in its default name).
 # Never end a variable line with a comment: the spaces before '#' become part of the value.
 
 PRESET ?= default
@@ -15,7 +17,9 @@ LAUNCH ?=
 REPLICATES_OF_PRESET := $(if $(filter default,$(PRESET)),3,1)
 REPLICATES ?= $(REPLICATES_OF_PRESET)
 BOOTSTRAP ?= $(if $(filter 1,$(REPLICATES)),0,50)
-B ?= build/$(PRESET)-s$(SEED)$(if $(filter-out $(REPLICATES_OF_PRESET),$(REPLICATES)),-r$(REPLICATES))
+Y1 ?= peak_resistance_N
+Y2 ?= adhered_mass_g.contact
+B ?= build/$(PRESET)-s$(SEED)$(if $(filter-out $(REPLICATES_OF_PRESET),$(REPLICATES)),-r$(REPLICATES))$(if $(filter-out peak_resistance_N,$(Y1)),-Y1-$(Y1))$(if $(filter-out adhered_mass_g.contact,$(Y2)),-Y2-$(Y2))
 MODEL_Y1 ?= quadratic
 MODEL_Y2 ?= linear
 MESH_FLAGS ?=
@@ -79,7 +83,7 @@ $(B)/pb/run/%/planter.stl: $(B)/pb/design.csv
 	$(BIN)/planter-mesh --design $< --run $* $(MESH_FLAGS) -o $@
 
 $(B)/pb/results.csv: $(B)/pb/design.csv $(PB_RUNS:%=$(B)/pb/run/%/metrics.json)
-	$(BIN)/doe collect $^ -o $@
+	$(BIN)/doe collect $^ --response Y1=$(Y1) --response Y2=$(Y2) -o $@
 
 $(B)/pb/effects.json $(B)/pb/effects.png &: $(B)/pb/results.csv
 	$(BIN)/doe effects $< -o $(B)/pb/effects.json --plot $(B)/pb/effects.png
@@ -100,7 +104,7 @@ $(B)/bbd/run/%/planter.stl: $(B)/bbd/design.csv
 	$(BIN)/planter-mesh --design $< --run $* $(MESH_FLAGS) -o $@
 
 $(B)/bbd/results.csv: $(B)/bbd/design.csv $(BBD_RUNS:%=$(B)/bbd/run/%/metrics.json)
-	$(BIN)/doe collect $^ -o $@
+	$(BIN)/doe collect $^ --response Y1=$(Y1) --response Y2=$(Y2) -o $@
 
 $(B)/bbd/model_Y1.json $(B)/bbd/anova_Y1.md &: $(B)/bbd/results.csv
 	$(BIN)/doe fit $< --response Y1 --model $(MODEL_Y1) --allow-constant -o $(B)/bbd/model_Y1.json --report $(B)/bbd/anova_Y1.md \

@@ -161,3 +161,22 @@ def test_headless_chromium_renders_every_image(built, tmp_path):
     assert r["rc"] == 0, r["stderr"]
     assert r["images"] == report.check_html(build / "report.html")["images"] and r["broken"] == 0
     assert (tmp_path / "report.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_report_states_the_measure_of_each_response(build):
+    """The results tables' provenance records the metrics key of each response (doe collect --response); the report
+    says which figure Y1 and Y2 are, and that a Y2 other than the paper's contact measure is another figure."""
+    from dataclasses import replace
+
+    from doe import formats
+
+    for stage, keys in (("pb", {}), ("bbd", {"peak_resistance_N": "peak_resistance_N",
+                                             "adhered_mass_g": "adhered_mass_g.carried"})):
+        path = build / stage / "results.csv"
+        formats.write_design(path, replace(formats.read_design(path), metrics_keys=keys))
+    md, _ = _build(build)
+    assert ("Responses: the results table `results.csv` does not record the metrics keys they were collected from"
+            in md.split("## 4.")[0])
+    bbd = md.split("## 5.")[1].split("## 6.")[0]
+    assert ("Responses (`doe collect --response`): Y1: peak_resistance_N [N]; Y2: adhered_mass_g.carried [g]. The "
+            "paper measured Y2: adhered_mass_g.contact [g]: its columns quote another figure." in bbd)

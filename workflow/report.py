@@ -160,6 +160,21 @@ _DIAGNOSTIC_CAPTIONS = {
 }
 
 
+def _measures(table) -> list[str]:
+    """Which metrics figure each response of a results table is (``doe collect --response``, in its provenance)."""
+    from doe.formats import DEFAULT_METRICS_KEYS, measure_label
+
+    cols = [c for c in DEFAULT_METRICS_KEYS if c in table.responses]
+    if not any(c in table.metrics_keys for c in cols):
+        return [f"Responses: the results table `{Path(table.source).name}` does not record the metrics keys they "
+                f"were collected from ('doe collect' writes them to its provenance).", ""]
+    said = "; ".join(measure_label(c, table.metrics_keys.get(c)) for c in cols)
+    other = [c for c in cols if table.metrics_keys.get(c, DEFAULT_METRICS_KEYS[c]) != DEFAULT_METRICS_KEYS[c]]
+    note = (" The paper measured " + " and ".join(f"{measure_label(c, DEFAULT_METRICS_KEYS[c])}" for c in other)
+            + ": its columns quote another figure." if other else "")
+    return [f"Responses (`doe collect --response`): {said}.{note}", ""]
+
+
 def _degenerate_notes(pb, eff: dict) -> list[str]:
     """A visible note for a screening response that cannot rank the factors."""
     out = []
@@ -416,6 +431,7 @@ def build_report(b: Path, preset: str, seed: int) -> str:
         rows.append([rid] + [f"{pb.coded[i, j]:+.0f}" for j in range(len(pb.names))]
                     + [_f(pb.responses["peak_resistance_N"][i], 2), _f(pb.responses["adhered_mass_g"][i], 2)])
     lines += _table(["run"] + pb.names + ["Y1 [N]", "Y2 [g]"], rows)
+    lines += _measures(pb)
     y1, y2 = pb.responses["peak_resistance_N"], pb.responses["adhered_mass_g"]
     lines += [f"Range: Y1 {y1.min():.2f}–{y1.max():.2f} N (paper 25.21–34.12 N); "
               f"Y2 {y2.min():.2f}–{y2.max():.2f} g (paper 12.40–21.80 g).", ""]
@@ -446,6 +462,7 @@ def build_report(b: Path, preset: str, seed: int) -> str:
             + [_f(bbd.responses["peak_resistance_N"][i], 2), _f(bbd.responses["adhered_mass_g"][i], 2)]
             for i, rid in enumerate(bbd.run_ids)]
     lines += _table(["run", "std order"] + bbd.names + ["Y1 [N]", "Y2 [g]"], rows)
+    lines += _measures(bbd)
 
     lines += ["## 6. ANOVA of the response models (Table 8)", ""]
     models = {}

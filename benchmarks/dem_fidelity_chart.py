@@ -6,7 +6,7 @@ adhered mass), in %. The Pareto front (no configuration both cheaper and more ac
 10 % band and the replicate noise as horizontal lines; open markers flag configurations that reverse the
 conventional > biomimetic ordering of the reference.
 
-    python benchmarks/dem_fidelity_chart.py [--json benchmarks/out/dem_fidelity.json] [-o benchmarks/dem_fidelity.png]
+    python benchmarks/dem_fidelity_chart.py [--json benchmarks/out/dem_fidelity.json] [-o benchmarks/out/dem_fidelity.png]
 """
 
 from __future__ import annotations
@@ -69,7 +69,7 @@ def chart(doc: dict, path: Path) -> Path:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "out" / "dem_fidelity.json")
-    ap.add_argument("-o", "--out", type=Path, default=ROOT / "benchmarks" / "dem_fidelity.png")
+    ap.add_argument("-o", "--out", type=Path, default=ROOT / "benchmarks" / "out" / "dem_fidelity.png")
     a = ap.parse_args(argv)
     doc = json.loads(a.json.read_text())
     p = chart(doc, a.out)

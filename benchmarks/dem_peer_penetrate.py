@@ -23,7 +23,7 @@ Pairs:
     python benchmarks/dem_peer_penetrate.py [--pairs plain,cohesive] [--work build/dem_peer_penetrate]
 
 Writes ``benchmarks/out/dem_peer_penetrate.json`` (peak, depth at peak, 5 mm binned forces, wall and CPU seconds of
-each run) and ``benchmarks/dem_peer_penetrate.png`` (force against depth). dem-run runs single-threaded, LIGGGHTS
+each run) and ``benchmarks/out/dem_peer_penetrate.png`` (force against depth). dem-run runs single-threaded, LIGGGHTS
 on one process: timings from a shared 2-core machine, compare them only as a ratio measured in the same call.
 """
 
@@ -46,7 +46,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 CONE = Path(os.environ.get("DEM_PEER_CONE", ROOT / "benchmarks" / "peers" / "meshes" / "cone_d100_h100.stl"))
 OUT_JSON = ROOT / "benchmarks" / "out" / "dem_peer_penetrate.json"
-OUT_PNG = ROOT / "benchmarks" / "dem_peer_penetrate.png"
+OUT_PNG = ROOT / "benchmarks" / "out" / "dem_peer_penetrate.png"
 SCHEMA = "benchmarks.dem_peer_penetrate/1"
 
 BOX = (0.14, 0.14, 0.35)

@@ -8,7 +8,7 @@ Every point is run twice: with the stability watch as configured (default limits
 (huge limits) to see where the scheme truly blows up. Filled markers: run completed; 'x': the watch stopped it;
 '+': with the watch disarmed the run produced NaN or an overlap beyond the particle radius.
 
-    .venv/bin/python benchmarks/dem_stability.py [--quick] [-o benchmarks/dem_stability.png]
+    .venv/bin/python benchmarks/dem_stability.py [--quick] [-o benchmarks/out/dem_stability.png]
 
 Prints one line per point and writes the PNG. Timings are irrelevant here; run on a shared machine it takes
 ~1-3 min (``--quick``: fewer dt values).
@@ -95,7 +95,7 @@ def bed(frac, integrator, armed, n=250, t_end=0.03, seed=0):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("-o", "--out", default=os.path.join(os.path.dirname(__file__), "dem_stability.png"))
+    ap.add_argument("-o", "--out", default=os.path.join(os.path.dirname(__file__), "out", "dem_stability.png"))
     args = ap.parse_args(argv)
     fracs = [0.05, 0.2, 0.5, 1.0, 1.5, 2.0] if args.quick else [0.05, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0, 1.2, 1.5, 2.0]
     integrators = ["euler", "verlet", "explicit-euler"]

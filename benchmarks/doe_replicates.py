@@ -20,7 +20,7 @@ Standard errors for K blocks with common random numbers (block effects removed):
 2 sigma sqrt((1 - rho) / (12 K)); a linear BBD coefficient (3 factors, 17 runs, each factor at +-1 in 8 of them)
 sigma sqrt((1 - rho) / (8 K)). Without common random numbers (an independent offset per run) drop (1 - rho).
 
-    python benchmarks/doe_replicates.py [--json benchmarks/out/dem_fidelity.json] [-o benchmarks/doe_replicates.png]
+    python benchmarks/doe_replicates.py [--json benchmarks/out/dem_fidelity.json] [-o benchmarks/out/doe_replicates.png]
 
 Writes the chart and ``benchmarks/out/doe_replicates.json``; prints the table and the ``make`` wall-time estimates.
 """
@@ -123,7 +123,7 @@ def chart(m: dict, path: Path, ks=range(1, 9)) -> Path:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--json", type=Path, default=ROOT / "benchmarks" / "out" / "dem_fidelity.json")
-    ap.add_argument("-o", "--out", type=Path, default=ROOT / "benchmarks" / "doe_replicates.png")
+    ap.add_argument("-o", "--out", type=Path, default=ROOT / "benchmarks" / "out" / "doe_replicates.png")
     a = ap.parse_args(argv)
     if not a.json.exists():
         print(f"doe_replicates: {a.json} is missing; run benchmarks/dem_fidelity.py first", file=sys.stderr)

@@ -1,6 +1,6 @@
 """planter-mesh speed and size: one design at the default resolution, and triangles/time against --max-edge.
 
-Prints the figures and writes benchmarks/planter_mesh_max_edge.png. Run:
+Prints the figures and writes benchmarks/out/planter_mesh_max_edge.png. Run:
     .venv/bin/python benchmarks/planter_mesh_speed.py [--repeat 5] [--png PATH]
 Times are wall-clock on whatever machine runs it (medians of --repeat runs); the library figure is the
 in-process call (analyse + mesh + valves + checks + STL bytes), the CLI figure adds Python start-up and
@@ -44,7 +44,7 @@ def one(profile, res):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=5)
-    ap.add_argument("--png", default=str(HERE / "planter_mesh_max_edge.png"))
+    ap.add_argument("--png", default=str(HERE / "out" / "planter_mesh_max_edge.png"))
     args = ap.parse_args()
     profiles = {k: Profile.from_flat(v, k) for k, v in DESIGNS.items()}
     profiles["conventional"] = Profile.cone()

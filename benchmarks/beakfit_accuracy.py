@@ -11,6 +11,9 @@ error [°]. Targets: median parameter error <= 0.01 and curve error <= 0.02. Bot
 pipeline and the plain one (no sub-pixel edge, no tip repair) run on every photo.
 
     .venv/bin/python benchmarks/beakfit_accuracy.py [--quick] [-o benchmarks/out/beakfit_accuracy.png]
+        [--rows build/beakfit_accuracy/rows.json]
+
+Writes the chart (``-o``) and one JSON row per photo and pipeline (``--rows``).
 """
 
 from __future__ import annotations
@@ -112,6 +115,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="a 32+8 photo subset")
     ap.add_argument("-o", "--out", default="benchmarks/out/beakfit_accuracy.png")
+    ap.add_argument("--rows", default="build/beakfit_accuracy/rows.json", help="one JSON row per photo and pipeline")
     args = ap.parse_args(argv)
     rows = []
     t0 = time.perf_counter()
@@ -123,7 +127,9 @@ def main(argv=None):
     print(f"{len(rows) // 2} photos in {time.perf_counter() - t0:.0f} s")
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.with_suffix(".json").write_text(json.dumps(rows, indent=1))
+    rows_path = Path(args.rows)
+    rows_path.parent.mkdir(parents=True, exist_ok=True)
+    rows_path.write_text(json.dumps(rows, indent=1))
 
     for variant in ("default", "plain"):
         vr = [r for r in rows if r["variant"] == variant]

@@ -12,6 +12,9 @@ Single-threaded (OpenCV and BLAS pinned to one thread), so times are per core.
 4. End to end (read PNG, extract, fit) per photo.
 
     .venv/bin/python benchmarks/beakfit_speed.py [--seeds 3] [-o benchmarks/out/beakfit_speed.png]
+        [--work build/beakfit_speed]
+
+Writes the chart (``-o``) and its figures as JSON beside it; the rendered photos go to ``--work``/photos.
 """
 
 from __future__ import annotations
@@ -25,7 +28,6 @@ os.environ.setdefault("MKL_NUM_THREADS", "1")
 import argparse  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
-import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -54,9 +56,11 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("-o", "--out", default="benchmarks/out/beakfit_speed.png")
+    ap.add_argument("--work", default="build/beakfit_speed", help="folder for the rendered photos")
     args = ap.parse_args(argv)
     photos = []
-    tmp = Path(tempfile.mkdtemp(prefix="beakfit_speed_"))
+    tmp = Path(args.work) / "photos"
+    tmp.mkdir(parents=True, exist_ok=True)
     for name in TABLE1:
         for seed in range(args.seeds):
             s = synth.render(synth.SynthSpec(TABLE1[name], name=name, seed=500 + seed))

@@ -6,7 +6,8 @@ adhered mass), in %. The Pareto front (no configuration both cheaper and more ac
 10 % band and the replicate noise as horizontal lines; open markers flag configurations that reverse the
 conventional > biomimetic ordering of the reference.
 
-    python benchmarks/dem_fidelity_chart.py [--json benchmarks/out/dem_fidelity.json] [-o benchmarks/out/dem_fidelity.png]
+    python benchmarks/dem_fidelity_chart.py [--json benchmarks/out/dem_fidelity.json]
+        [-o benchmarks/out/dem_fidelity.png]
 """
 
 from __future__ import annotations

@@ -7,9 +7,10 @@ Each TREE is a directory holding a ``dem_run/`` package (e.g. a copy of this che
 every round runs each tree once in a fresh process (A, B, A, B, ...), each repeat timing ``eng.run(steps)`` by
 ``time.process_time()`` after 21 untimed steps. CPU time, not wall time: on a shared machine only interleaved runs
 compare. With ``--threads N`` (N > 1) the figure is wall ms per step (CPU time would hide poor scaling), which
-needs a quiet machine. Prints the per-repeat figures and writes ``build/dem_bench/results/dem_kernel_ab.png``
-(best per round).
-Needs the LIGGGHTS-settled bed of dem_bench.py (``build/dem_bench/beds``) or falls back to bench's lattice bed.
+needs a quiet machine. Prints the per-repeat figures and writes ``build/dem_kernel_ab/dem_kernel_ab.png``
+(best per round; ``-o``).
+Needs the LIGGGHTS-settled bed of dem_bench.py (``build/dem_bench/beds``, ``DEM_BENCH_WORK``) or falls back to
+bench's lattice bed.
 """
 
 from __future__ import annotations
@@ -78,6 +79,8 @@ def main(argv=None) -> int:
                     help="cut or tile the scene's bed to about this many spheres (bench.scaled_bed; 0: as is)")
     ap.add_argument("--cone", action="store_true",
                     help="with the peers' cone mesh pushed into the bed (bench.with_cone): the mesh pass included")
+    ap.add_argument("-o", "--out", type=Path, default=ROOT / "build" / "dem_kernel_ab" / "dem_kernel_ab.png",
+                    help="the chart (best per round)")
     a = ap.parse_args(argv)
     best = {str(t): [] for t in a.trees}
     for r in range(a.rounds):
@@ -102,7 +105,7 @@ def main(argv=None) -> int:
     ax.set_ylabel(("CPU" if a.threads == 1 else "wall") + " ms per step (best repeat)")
     ax.set_title(f"{a.scene}{f' ({a.spheres} spheres)' if a.spheres else ''}, {a.threads} thread(s), interleaved A/B")
     ax.legend(fontsize=7)
-    out = ROOT / "build" / "dem_bench" / "results" / "dem_kernel_ab.png"
+    out = a.out
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
     fig.savefig(out, dpi=100)

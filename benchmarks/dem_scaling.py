@@ -13,6 +13,10 @@ Where LIGGGHTS is installed, each size is also run by LIGGGHTS at the same proce
 it): the same spheres, walls, materials and time step, read from a data file (``bench_data.in``, sjkr + cdt as in
 the bed decks, 100 untimed steps, then as many timed steps as dem-run's point), so the chart shows what this
 machine's caches do to a compiled peer on the same beds.
+
+Writes the results as ``--out-dir``/dem_scaling_<stamp>.json (default ``build/dem_scaling``) and the chart to
+``--png`` (default ``benchmarks/out/dem_scaling.png``, the one docs/dem_performance.md shows); the settled bed is
+``dem-run bench``'s, cached in its work folder (``--work``, ``DEM_BENCH_WORK``, default ``build/dem_bench``).
 """
 
 from __future__ import annotations
@@ -111,12 +115,15 @@ def main(argv=None):
     ap.add_argument("--threads", default="1,2", help="thread counts for the size sweep")
     ap.add_argument("--thread-sweep", default=None, help="threads for the 20k sweep [1..cpu count]")
     ap.add_argument("--budget", type=float, default=1.2e7, help="particle-steps per point")
-    ap.add_argument("--work", default=None)
-    ap.add_argument("--out-dir", default=None, help="[build/dem_bench/results]")
+    ap.add_argument("--work", default=None, help="beds and logs [$DEM_BENCH_WORK or build/dem_bench]")
+    ap.add_argument("--out-dir", type=Path, default=ROOT / "build" / "dem_scaling",
+                    help="results JSON [build/dem_scaling]")
+    ap.add_argument("--png", type=Path, default=ROOT / "benchmarks" / "out" / "dem_scaling.png",
+                    help="the chart [benchmarks/out/dem_scaling.png]")
     ap.add_argument("--no-peer", action="store_true", help="skip the LIGGGHTS points")
     a = ap.parse_args(argv)
     work = B.work_dir(a.work)
-    outdir = Path(a.out_dir or work / "results")
+    outdir = a.out_dir
     outdir.mkdir(parents=True, exist_ok=True)
     base = B.SCENES["bed20k"]
     bed = B.load_bed(base, work)
@@ -159,7 +166,8 @@ def main(argv=None):
     res["meta"]["wall_s"] = time.perf_counter() - t0
     stamp = time.strftime("%Y%m%dT%H%M%S")
     (outdir / f"dem_scaling_{stamp}.json").write_text(json.dumps(res, indent=1))
-    png = outdir / f"dem_scaling_{stamp}.png"
+    png = a.png
+    png.parent.mkdir(parents=True, exist_ok=True)
     chart(res, png)
     print(f"wrote {png} ({res['meta']['wall_s']:.0f} s)")
 

@@ -17,7 +17,7 @@ combined search. Accuracy is the distance to the reference in unit-cube coordina
 range) and the shortfall in D; cost is function evaluations (each evaluates both models at one point) and
 wall time. Prints a table and writes a chart.
 
-    .venv/bin/python benchmarks/optimize_search.py [--seeds 5] [-o build/benchmarks/optimize_search.png]
+    .venv/bin/python benchmarks/optimize_search.py [--seeds 5] [-o build/optimize_search/optimize_search.png]
 """
 
 from __future__ import annotations
@@ -76,7 +76,7 @@ def run_method(f, t, method: str, param, seed: int):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", type=int, default=5)
-    ap.add_argument("-o", "--out", default="build/benchmarks/optimize_search.png")
+    ap.add_argument("-o", "--out", default="build/optimize_search/optimize_search.png")
     args = ap.parse_args()
 
     configs = [("grid", n) for n in (5, 11, 21, 41, 81)]

@@ -1,7 +1,7 @@
 """Fidelity study of the soil-bin experiment: how much model the penetration scene needs.
 
 Runs configurations one choice at a time around a base scene and, on the conventional planter and the biomimetic
-design of the issue (a2, b2, c2 = 0.3048, 0.3532, 0.1861, the design-box corner nearest the paper's optimum
+design (a2, b2, c2 = 0.3048, 0.3532, 0.1861, the design-box corner nearest the paper's optimum
 0.30/0.35/0.19, with a1, b1, c1 = 0.969, 0.9378, 0.3883 at the PB centre of Table 2), records peak resistance,
 the three adhered-mass definitions, depth at peak, bed bulk density and coordination number, the mass-conservation
 and zero-force-before-contact checks, and the cost of every run (wall seconds AND CPU seconds of this process:
@@ -182,7 +182,7 @@ def planter_stl(work: Path, which: str, max_edge: float) -> Path:
     stl = work / f"planter_{which}_e{max_edge:g}.stl"
     if stl.exists():
         return stl
-    exe = str(ROOT / ".venv" / "bin" / "planter-mesh")
+    exe = str(Path(sys.executable).with_name("planter-mesh"))
     if which == "conventional":
         args = ["--conventional"]
     else:

@@ -101,6 +101,12 @@ print "PEN_DONE"
 """
 
 
+def _shown(path: Path) -> str:
+    """``path`` relative to the checkout where it lies inside it (as the results record it), else as given."""
+    p = Path(path).resolve()
+    return p.relative_to(ROOT).as_posix() if p.is_relative_to(ROOT) else str(path)
+
+
 def _load_analyze():
     path = ROOT / "benchmarks" / "peers" / "tools" / "analyze.py"
     spec = importlib.util.spec_from_file_location("peer_analyze", path)
@@ -304,7 +310,7 @@ def main(argv=None):
             results = list(old.values())
             doc = dict(schema=SCHEMA, bed=dict(name="pen20k", spheres=N_SPHERES, box_m=BOX, surface_m=zs,
                                                settle_cost=settle_cost),
-                       cone=str(CONE), speed_m_s=SPEED, depth_m=DEPTH, gap_m=GAP, dt_s=bench.DT,
+                       cone=_shown(CONE), speed_m_s=SPEED, depth_m=DEPTH, gap_m=GAP, dt_s=bench.DT,
                        sjkr_k=dict(soil_soil=K_SS, soil_steel=K_SW), results=results,
                        updated=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
             a.out.parent.mkdir(parents=True, exist_ok=True)

@@ -707,7 +707,7 @@ def measure_peer_bed(bed: Bed, procs: int, steps: int, relax: int = 100, contact
 
 
 def result_json(dem: DemResult | dict, peer: PeerResult | None) -> dict:
-    """The issue's JSON: scene, particles, threads, particle_steps_per_s, peak_rss_mb, peer{...}, ratio (+ detail)."""
+    """The result as JSON: scene, particles, threads, particle_steps_per_s, peak_rss_mb, peer{...}, ratio (+ detail)."""
     d = dataclasses.asdict(dem) if isinstance(dem, DemResult) else dict(dem)
     out = {"schema": SCHEMA, "scene": d["scene"], "particles": d["particles"], "threads": d["threads"],
            "particle_steps_per_s": d["particle_steps_per_s"], "peak_rss_mb": d["peak_rss_mb"]}

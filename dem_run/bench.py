@@ -734,12 +734,14 @@ def profile_engine(eng, steps: int) -> dict:
 @click.option("--threads", type=click.IntRange(1, 1024), default=1, show_default=True,
               help="dem-run threads (and LIGGGHTS MPI processes with --peer)")
 @click.option("--peer", type=click.Choice(["liggghts"]), default=None,
-              help="also time the peer on the same bed, right after dem-run")
+              help="also time the peer on the same bed, right after dem-run (left out, with a warning, where "
+                   "LIGGGHTS is not installed)")
 @click.option("--steps", type=click.IntRange(1), default=None, help="timed steps (default: the scene's)")
 @click.option("--relax", type=click.IntRange(0), default=0, show_default=True,
               help="untimed dem-run steps before the timing (the peer's bed relaxing into dem-run's contact law)")
 @click.option("--work", type=click.Path(file_okay=False), default=None,
-              help="folder for the cached beds and peer logs [default: $DEM_BENCH_WORK or build/dem_bench]")
+              help="folder for the cached beds and peer logs [default: $DEM_BENCH_WORK or the checkout's "
+                   "build/dem_bench]")
 @click.option("--json", "as_json", is_flag=True, help="print the result as one JSON object on stdout")
 @click.option("-o", "--out", type=click.Path(dir_okay=False, writable=True), default=None,
               help="also write the JSON to this file (atomically)")
@@ -747,7 +749,9 @@ def bench(scene, threads, peer, steps, relax, work, as_json, out):
     """Particle-steps per second and peak memory of dem-run on a benchmark SCENE (beside LIGGGHTS with --peer).
 
     SCENE: bed20k, bed50k, bed20k-plain (Hertz-Mindlin only), clumps7k, or tiny (tests). The bed is settled
-    once by LIGGGHTS where it is installed (else by dem-run from a lattice) and cached in the work folder.
+    once by LIGGGHTS where it is installed (else by dem-run from a lattice; clumps7k needs LIGGGHTS) and cached
+    in the work folder. The LIGGGHTS decks are the checkout's benchmarks/peers ($DEM_BENCH_PEERS);
+    DEM_BENCH_NO_PEER=1 hides LIGGGHTS, DEM_BENCH_SKIN sets dem-run's skin [m] (docs/dem_performance.md).
     """
     sc = get_scene(scene)
     res = measure_dem(sc, threads, steps, work=work, relax=relax)

@@ -51,6 +51,14 @@ test-mutants: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
+# The engine beside LIGGGHTS on the settled 20k bed (docs/dem_performance.md): dem-run bench at THREADS threads, the
+# peer at as many processes where it is installed; another scene with BENCH_SCENE. The studies: benchmarks/README.md.
+BENCH_SCENE ?= bed20k
+bench: $(STAMP)
+	@mkdir -p build/dem_bench/results
+	$(BIN)/dem-run bench $(BENCH_SCENE) --threads $(THREADS) --peer liggghts \
+	  -o build/dem_bench/results/bench_$(BENCH_SCENE)_t$(THREADS).json
+
 include workflow.mk
 
 clean:
@@ -59,4 +67,4 @@ clean:
 distclean: clean
 	rm -rf $(VENV) .numba_cache
 
-.PHONY: all venv test test-slow test-cluster test-mutants lint clean distclean
+.PHONY: all venv test test-slow test-cluster test-mutants lint bench clean distclean

@@ -193,11 +193,13 @@ def depth_cells(depths=DEPTHS) -> list[Cell]:
     return out
 
 
-def ofat_cells(scale: float, depth: int, valves: str) -> list[Cell]:
+def ofat_cells(scale: float, depth: int, valves: str, planters=tuple(PLANTERS)) -> list[Cell]:
+    """One factor at a time about the base protocol (2 kPa, 0.2 m/s, 0.05 s dwell, the paper's soil-steel gamma),
+    whose own cell is the depth phase's; the surface energy is a sensitivity, never a default."""
     levels = {"compaction_kPa": (5.0, 10.0), "speed_m_s": (0.1, 0.4), "dwell_s": (0.0, 0.2),
               "gamma_factor": (0.5, 2.0)}
     return [Cell(scale, depth, valves, planter, block, factor, level) for factor, lv in levels.items()
-            for level in lv for planter in PLANTERS for block in BLOCKS]
+            for level in lv for planter in planters for block in BLOCKS]
 
 
 def run(cells: list[Cell], workers: int) -> None:
@@ -321,26 +323,26 @@ def chart(doc: dict, path: Path) -> None:
     base = [g for g in doc["cells"].values() if g["factor"] == "base"]
     for ax, key in zip(axes.flat, keys, strict=True):
         for planter, colour in colours.items():
-            for valves, ls in (("closed", "-"), ("open-at-depth", "--")):
-                for scale, marker in ((2.0, "o"), (3.0, "s")):
-                    pts = sorted((g["depth_mm"], g["planters"][planter]["stats"][key]) for g in base
-                                 if g["valves"] == valves and g["scale"] == scale and planter in g["planters"])
-                    if not pts:
-                        continue
-                    x = np.array([p[0] for p in pts]) + (2 if valves != "closed" else -2) + (1 if scale == 3 else 0)
-                    y = [p[1]["mean"] for p in pts]
-                    e = [p[1]["sd"] for p in pts]
-                    ax.errorbar(x, y, yerr=e, color=colour, ls=ls, marker=marker, ms=4, capsize=2, lw=1,
-                                mfc=colour if scale == 2 else "white",
-                                label=f"{planter}, {valves}, s={scale:g}")
+            for valves, ls, dx in (("closed", "-", -2), ("open-at-depth", "--", 2)):
+                pts = sorted((g["depth_mm"], g["planters"][planter]["stats"][key]) for g in base
+                             if g["valves"] == valves and planter in g["planters"])
+                if not pts:
+                    continue
+                x = np.array([p[0] for p in pts]) + dx
+                y = np.array([p[1]["mean"] for p in pts])
+                e = np.nan_to_num(np.array([p[1]["sd"] for p in pts]))
+                lower = e if key == "peak_resistance_N" else np.minimum(e, y)  # a mass is never below 0
+                ax.errorbar(x, y, yerr=[lower, e], color=colour, ls=ls, marker="o", ms=4, capsize=2, lw=1,
+                            mfc=colour if valves == "closed" else "white", label=f"{planter}, valves {valves}")
         ax.set_title(labels[key], fontsize=10)
         ax.grid(alpha=0.3)
     for ax in axes[-1]:
         ax.set_xlabel("stroke depth [mm]")
     handles, names = axes.flat[0].get_legend_handles_labels()
     fig.legend(handles, names, loc="lower center", ncol=4, fontsize=7)
-    fig.suptitle("Penetration experiment: every measure against stroke depth (mean ± sd over 4 planter offsets; "
-                 "solid: valves closed, dashed: opened at depth; filled: s = 2, open: s = 3)", fontsize=10)
+    fig.suptitle("Penetration experiment at the default particle scale: every measure against stroke depth\n"
+                 "mean ± sd over 4 planter offsets (the sd clipped at 0 g); solid: valves closed, dashed and open "
+                 "markers: valves opened at depth", fontsize=10)
     fig.tight_layout(rect=(0, 0.08, 1, 0.97))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=80)
@@ -387,6 +389,7 @@ def main(argv=None) -> int:
     r.add_argument("--scale", type=float, default=2.0)
     r.add_argument("--valves", default="open-at-depth", choices=VALVES)
     r.add_argument("--depths", default=",".join(map(str, DEPTHS)), help="depth phase: stroke depths [mm]")
+    r.add_argument("--planters", default=",".join(PLANTERS), help="ofat phase: the planters")
     sub.add_parser("summary")
     sub.add_parser("tables", help="print the doc page's tables from the summary JSON")
     a = ap.parse_args(argv)
@@ -395,7 +398,8 @@ def main(argv=None) -> int:
         return 0
     if a.cmd == "run":
         depths = tuple(int(x) for x in a.depths.split(","))
-        cells = depth_cells(depths) if a.phase == "depth" else ofat_cells(a.scale, a.depth, a.valves)
+        cells = depth_cells(depths) if a.phase == "depth" else \
+            ofat_cells(a.scale, a.depth, a.valves, tuple(a.planters.split(",")))
         run(cells, a.workers)
         return 0
     doc = summary()

@@ -18,8 +18,9 @@ REPLICATES_OF_PRESET := $(if $(filter default,$(PRESET)),3,1)
 REPLICATES ?= $(REPLICATES_OF_PRESET)
 BOOTSTRAP ?= $(if $(filter 1,$(REPLICATES)),0,50)
 Y1 ?= peak_resistance_N
-Y2 ?= adhered_mass_g.contact
-B ?= build/$(PRESET)-s$(SEED)$(if $(filter-out $(REPLICATES_OF_PRESET),$(REPLICATES)),-r$(REPLICATES))$(if $(filter-out peak_resistance_N,$(Y1)),-Y1-$(Y1))$(if $(filter-out adhered_mass_g.contact,$(Y2)),-Y2-$(Y2))
+# the adhered measure of Y2 chosen by the experiment study (docs/dem_experiment.md)
+Y2 ?= adhered_mass_g.mean_contact_descent
+B ?= build/$(PRESET)-s$(SEED)$(if $(filter-out $(REPLICATES_OF_PRESET),$(REPLICATES)),-r$(REPLICATES))$(if $(filter-out peak_resistance_N,$(Y1)),-Y1-$(Y1))$(if $(filter-out adhered_mass_g.mean_contact_descent,$(Y2)),-Y2-$(Y2))
 MODEL_Y1 ?= quadratic
 MODEL_Y2 ?= linear
 MESH_FLAGS ?=

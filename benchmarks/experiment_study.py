@@ -211,8 +211,8 @@ def run(cells: list[Cell], workers: int) -> None:
         if key not in beds:
             beds[key] = bed_for(c)
     todo = [c for c in cells if not (OUT / "runs" / c.name / "metrics.json").exists()]
-    # the coarse scale first (every depth, cheap), then the default scale: a study cut short still has a picture
-    todo.sort(key=lambda c: (-c.scale, c.depth, c.name))
+    # shallow before deep, and one-factor cells block by block: a study cut short still has a picture of everything
+    todo.sort(key=lambda c: (c.depth, c.block if c.factor != "base" else 0, c.name))
     t0 = time.perf_counter()
     done = 0
 

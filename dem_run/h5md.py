@@ -382,6 +382,13 @@ def open_run(path: str | os.PathLike, expect: str | tuple[str, ...] = (RUN_SCHEM
 
 # --- ParaView view: XDMF sidecar + its HDF5 -------------------------------------------------------------
 
+# The type of the per-vertex arrays that every grid of the view carries (velocity, speed). ParaView's default XDMF
+# reader (Xdmf3ReaderS) returns the spheres and each mesh as pieces of one dataset, and its surface
+# representation appends the pieces into one, which keeps only the arrays that every piece holds with the same
+# name, type and number of components; an array whose type differs between grids colours nothing.
+VIEW_FLOAT = np.float32
+
+
 def view_path(h5_path: str | os.PathLike) -> Path:
     """The HDF5 file the XDMF sidecar reads beside the run file (``run.h5`` -> ``run.view.h5``)."""
     p = Path(h5_path)
@@ -415,8 +422,8 @@ def write_view(h5_path: str | os.PathLike) -> Path:
     Per frame ``/frames/<k>/``: ``position`` (a virtual dataset into the run file: no copy), ``velocity`` and
     ``speed`` of every sphere (from its clump's velocity and spin), and for every moving mesh (the planter)
     ``<name>/position``, its vertices in metres where the run had moved it then, with its ``velocity`` and
-    ``speed`` (the rate of its recorded offset), so that one colour scale serves spheres and planter;
-    ``/time``, and per mesh ``/<name>/triangles``. Written atomically.
+    ``speed`` (the rate of its recorded offset), so that one colour scale serves spheres and planter (both
+    ``VIEW_FLOAT``); ``/time``, and per mesh ``/<name>/triangles``. Written atomically.
     """
     h5_path = Path(h5_path)
     out = view_path(h5_path)
@@ -443,8 +450,8 @@ def write_view(h5_path: str | os.PathLike) -> Path:
                 fr["position"].attrs["unit"] = "m"
                 vel = sphere_velocities(soil["position/value"][k], soil["velocity/value"][k],
                                         soil["angular_velocity/value"][k], sph["position/value"][k], body)
-                fr.create_dataset("velocity", data=vel.astype(np.float32), **COMPRESSION).attrs["unit"] = "m s-1"
-                fr.create_dataset("speed", data=np.linalg.norm(vel, axis=1).astype(np.float32),
+                fr.create_dataset("velocity", data=vel.astype(VIEW_FLOAT), **COMPRESSION).attrs["unit"] = "m s-1"
+                fr.create_dataset("speed", data=np.linalg.norm(vel, axis=1).astype(VIEW_FLOAT),
                                   **COMPRESSION).attrs["unit"] = "m s-1"
                 for name, verts, _, series in surfaces:
                     shift, move = np.zeros(3), np.zeros(3)
@@ -455,19 +462,23 @@ def write_view(h5_path: str | os.PathLike) -> Path:
                             rate = np.gradient(sv, st, axis=0)
                             move = np.array([np.interp(times[k], st, rate[:, i]) for i in range(3)])
                     fr.create_dataset(f"{name}/position", data=verts + shift).attrs["unit"] = "m"
-                    fr.create_dataset(f"{name}/velocity", data=np.tile(move, (len(verts), 1))).attrs["unit"] = "m s-1"
-                    fr.create_dataset(f"{name}/speed", data=np.full(len(verts), np.linalg.norm(move)))
+                    fr.create_dataset(f"{name}/velocity", data=np.tile(move, (len(verts), 1)).astype(VIEW_FLOAT)
+                                      ).attrs["unit"] = "m s-1"
+                    fr.create_dataset(f"{name}/speed", data=np.full(len(verts), np.linalg.norm(move), VIEW_FLOAT)
+                                      ).attrs["unit"] = "m s-1"
     return out
 
 
 def write_xdmf(xmf_path: str | os.PathLike, h5_name: str, times=None, n_spheres: int | None = None) -> None:
     """The ParaView sidecar of a finished run or bed file: ``<stem>.xmf`` (XDMF 3) and ``<stem>.view.h5``.
 
-    ParaView's default XDMF reader (Xdmf3ReaderS/T) opens the ``.xmf`` as it is: two time series in one
-    multiblock, ``spheres`` (a vertex per sphere; ``radius`` [m], ``body`` (clump id), ``species``, ``velocity``
-    [m/s], ``speed`` [m/s]) and each mesh the run moved (``planter``: a triangle surface in metres, where it
-    was at each frame, with its own ``velocity`` and ``speed``). Every array is read directly (Xdmf3 cannot
-    read HyperSlab items): the frame positions are virtual datasets of the run file, so nothing is copied.
+    Two time series: ``spheres`` (a vertex per sphere; ``radius`` [m], ``body`` (clump id), ``species``,
+    ``velocity`` [m/s], ``speed`` [m/s]) and each mesh the run moved (``planter``: a triangle surface in metres,
+    where it was at each frame, with its own ``velocity`` and ``speed``). ParaView's default XDMF reader
+    (Xdmf3ReaderS) opens it as one block whose pieces are the series, Xdmf3ReaderT as one block per series;
+    ``velocity`` and ``speed`` have one type on every series, so that either colours spheres and planter by
+    them. Every array is read directly (Xdmf3 cannot read HyperSlab items): the frame positions are virtual
+    datasets of the run file, so nothing is copied.
     ``h5_name`` is the run file's name in the sidecar's folder; ``times`` and ``n_spheres`` are read from that
     file (kept for callers that pass them).
     """
@@ -479,6 +490,7 @@ def write_xdmf(xmf_path: str | os.PathLike, h5_name: str, times=None, n_spheres:
         n = int(f["particles/spheres/radius"].shape[0])
         surfaces = [(name, len(verts), len(tris)) for name, verts, tris, _ in _moving_surfaces(f)]
     src, vsrc = f"{h5_name}:/particles/spheres", f"{view.name}:"
+    vprec = np.dtype(VIEW_FLOAT).itemsize  # velocity and speed: one type on every grid (VIEW_FLOAT)
 
     def item(dims: str, path: str, number: str = "Float", precision: int = 4) -> str:
         return (f'<DataItem Dimensions="{dims}" NumberType="{number}" Precision="{precision}" Format="HDF">'
@@ -499,8 +511,8 @@ def write_xdmf(xmf_path: str | os.PathLike, h5_name: str, times=None, n_spheres:
                   attribute("radius", "Scalar", str(n), f"{src}/radius", precision=8),
                   attribute("body", "Scalar", str(n), f"{src}/body", "Int", 8),
                   attribute("species", "Scalar", str(n), f"{src}/species", "Int", 4),
-                  attribute("velocity", "Vector", f"{n} 3", f"{vsrc}/frames/{k}/velocity"),
-                  attribute("speed", "Scalar", str(n), f"{vsrc}/frames/{k}/speed"),
+                  attribute("velocity", "Vector", f"{n} 3", f"{vsrc}/frames/{k}/velocity", precision=vprec),
+                  attribute("speed", "Scalar", str(n), f"{vsrc}/frames/{k}/speed", precision=vprec),
                   "      </Grid>"]
     lines += ["    </Grid>"]
     for name, nv, nt in surfaces:
@@ -512,8 +524,9 @@ def write_xdmf(xmf_path: str | os.PathLike, h5_name: str, times=None, n_spheres:
                       f'{item(f"{nt} 3", f"{vsrc}/{name}/triangles", "Int", 8)}</Topology>',
                       f'        <Geometry GeometryType="XYZ">'
                       f'{item(f"{nv} 3", f"{vsrc}/frames/{k}/{name}/position", precision=8)}</Geometry>',
-                      attribute("velocity", "Vector", f"{nv} 3", f"{vsrc}/frames/{k}/{name}/velocity", precision=8),
-                      attribute("speed", "Scalar", str(nv), f"{vsrc}/frames/{k}/{name}/speed", precision=8),
+                      attribute("velocity", "Vector", f"{nv} 3", f"{vsrc}/frames/{k}/{name}/velocity",
+                                precision=vprec),
+                      attribute("speed", "Scalar", str(nv), f"{vsrc}/frames/{k}/{name}/speed", precision=vprec),
                       "      </Grid>"]
         lines += ["    </Grid>"]
     lines += ["  </Domain>", "</Xdmf>", ""]

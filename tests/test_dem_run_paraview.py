@@ -1,14 +1,17 @@
 """The ParaView view of a run: run.xmf + run.view.h5 (sphere velocities, the planter moving in metres).
 
-The fast tests check the files against the rigid-body formula and the planter's recorded offsets. The ParaView
-test opens the sidecar with ParaView's default XDMF reader in ``pvpython`` (Debian/Ubuntu: apt-get install
-paraview) and is skipped where pvpython is not installed; ``python tests/test_dem_run_paraview.py OUT.png``
-makes the picture in docs/ from the same script (spheres coloured by speed, the planter in place).
+The fast tests check the files against the rigid-body formula and the planter's recorded offsets, and that the
+arrays every grid carries have one type. The ParaView tests open the sidecar with ParaView's default XDMF reader
+(and Xdmf3ReaderT) in ``pvpython`` (Debian/Ubuntu: apt-get install paraview) and are skipped where pvpython is
+not installed; one renders the middle frame through the default reader coloured by speed and checks the colours
+(it needs an X display or xvfb-run). ``python tests/test_dem_run_paraview.py RUN.h5 OUT.png`` makes the picture
+in docs/ from the same script (spheres coloured by speed, the planter in place) and prints what it drew.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -108,10 +111,30 @@ def test_xdmf_reads_every_array_directly(tmp_path):
             assert f[dset].shape == tuple(int(x) for x in d.attrib["Dimensions"].split()), d.text
 
 
-PVPYTHON_SCRIPT = r'''
-import json, sys
+def test_shared_arrays_have_one_type_on_every_grid(tmp_path):
+    # ParaView's default XDMF reader returns the grids as pieces of one dataset, and the surface it draws keeps
+    # only the arrays that every piece has with the same type and components: velocity and speed must be such
+    make_run(tmp_path / "run.h5")
+    h5md.write_xdmf(tmp_path / "run.xmf", "run.h5")
+    root = ET.parse(tmp_path / "run.xmf").getroot()
+    found = {}  # array name -> {(NumberType, Precision, components, HDF5 dtype)} over every frame of every grid
+    for a in root.iter("Attribute"):
+        d = a.find("DataItem")
+        fname, _, dset = d.text.partition(":")
+        with h5py.File(tmp_path / fname, "r") as f:
+            dtype = f[dset].dtype.str
+        comps = d.attrib["Dimensions"].split()[1:] or ["1"]
+        found.setdefault(a.attrib["Name"], set()).add((d.attrib["NumberType"], d.attrib["Precision"], comps[0], dtype))
+    assert found["velocity"] == {("Float", "4", "3", "<f4")} and found["speed"] == {("Float", "4", "1", "<f4")}
+
+
+PVPYTHON_SCRIPT = r"""
+import json, os, sys, tempfile
+import numpy as np
 from paraview.simple import (ColorBy, GetActiveViewOrCreate, GetColorTransferFunction, GetScalarBar,
                              OpenDataFile, Render, ResetCamera, SaveScreenshot, Show, Xdmf3ReaderT)
+from vtkmodules.util.numpy_support import vtk_to_numpy
+from vtkmodules.vtkIOImage import vtkPNGReader
 xmf, png = sys.argv[1], (sys.argv[2] if len(sys.argv) > 2 else "")
 
 
@@ -147,57 +170,99 @@ def describe(reader):
     return found
 
 
+def pixels(view, path):
+    # the rendered colours, without the scalar bar and the axes: what is not white background, and how much of
+    # it is coloured (channels spread by more than 40 of 255: grey, white and black are not)
+    SaveScreenshot(path, view, ImageResolution=list(view.ViewSize))
+    r = vtkPNGReader()
+    r.SetFileName(path)
+    r.Update()
+    img = r.GetOutput()
+    rgb = vtk_to_numpy(img.GetPointData().GetScalars())[:, :3].astype(int)
+    drawn = (255 - rgb).max(axis=1) > 8
+    spread = rgb.max(axis=1) - rgb.min(axis=1)
+    coloured = drawn & (spread > 40)
+    return {"drawn": int(drawn.sum()), "coloured": int(coloured.sum()),
+            "coloured_fraction": float(coloured.sum() / max(drawn.sum(), 1)),
+            "blue": int((coloured & (rgb[:, 2] > rgb[:, 0] + 40)).sum()),
+            "red": int((coloured & (rgb[:, 0] > rgb[:, 2] + 40)).sum())}
+
+
 if png:  # the render view first: Debian's ParaView 5.11 under Xvfb loses the display if a reader comes first
     view = GetActiveViewOrCreate("RenderView")
     view.ViewSize = [1200, 900]
     Render(view)
 default = OpenDataFile(xmf)
 readerT = Xdmf3ReaderT(FileName=[xmf])
-if png:  # coloured through Xdmf3ReaderT: one block per series (ReaderS merges them into pieces it does not colour)
+picture = None
+if png:  # through the default reader: the middle frame, spheres and planter coloured by speed
     view.Background = [1.0, 1.0, 1.0]
     try:
         view.UseColorPaletteForBackground = 0
     except AttributeError:
         pass
-    view.ViewTime = readerT.TimestepValues[len(readerT.TimestepValues) // 2]
-    readerT.UpdatePipeline(view.ViewTime)
-    d = Show(readerT, view)
+    view.ViewTime = default.TimestepValues[len(default.TimestepValues) // 2]
+    default.UpdatePipeline(view.ViewTime)
+    d = Show(default, view)
     ColorBy(d, ("POINTS", "speed"))
     d.RescaleTransferFunctionToDataRange(False, True)
     lut = GetColorTransferFunction("speed")
     d.RenderPointsAsSpheres = 1
     d.PointSize = 9
+    view.CameraPosition = [0.25, -0.9, 0.25]
+    view.CameraFocalPoint = [0.0, 0.0, 0.12]
+    view.CameraViewUp = [0.0, 0.0, 1.0]
+    ResetCamera(view)
+    view.OrientationAxesVisibility = 0
+    Render(view)
+    pdi = d.GetRepresentedDataInformation().GetPointDataInformation()  # what the surface it draws holds
+    drawn = {pdi.GetArrayInformation(i).GetName(): pdi.GetArrayInformation(i).GetNumberOfComponents()
+             for i in range(pdi.GetNumberOfArrays())}
+    with tempfile.TemporaryDirectory() as tmp:
+        picture = {"color_array": list(d.ColorArrayName), "lut_range": [lut.RGBPoints[0], lut.RGBPoints[-4]],
+                   "drawn_arrays": drawn} | pixels(view, os.path.join(tmp, "check.png"))
+    view.OrientationAxesVisibility = 1
     d.SetScalarBarVisibility(view, True)
     bar = GetScalarBar(lut, view)
     bar.Title = "speed [m/s]"
     bar.ComponentTitle = ""
     bar.TitleColor = bar.LabelColor = [0.1, 0.1, 0.1]
-    view.CameraPosition = [0.25, -0.9, 0.25]
-    view.CameraFocalPoint = [0.0, 0.0, 0.12]
-    view.CameraViewUp = [0.0, 0.0, 1.0]
-    ResetCamera(view)
     Render(view)
     SaveScreenshot(png, view, ImageResolution=[1200, 900])
-out = {"default": describe(default), "T": describe(readerT)}
+out = {"default": describe(default), "T": describe(readerT), "picture": picture}
 print("RESULT " + json.dumps(out))
-'''
+"""
+
+
+def can_render() -> bool:
+    """pvpython renders offscreen into an X display: the one there is, or a virtual one from xvfb-run."""
+    return bool(os.environ.get("DISPLAY")) or shutil.which("xvfb-run") is not None
 
 
 def run_pvpython(xmf: Path, png: Path | None = None, timeout: float = 300.0) -> dict:
     """Open ``xmf`` in pvpython with ParaView's default reader (and Xdmf3ReaderT): what each block holds at the
-    first and the last time; with ``png``, a picture of the middle frame coloured by speed."""
+    first and the last time; with ``png``, a picture of the middle frame through the default reader coloured
+    by speed, and what it drew (``picture``: the colour lookup range, the arrays on the drawn surface, the
+    drawn and the coloured pixels). Without a display it runs under ``xvfb-run``."""
     pv = shutil.which("pvpython")
     script = xmf.parent / "_probe_pv.py"
     script.write_text(PVPYTHON_SCRIPT)
     args = [pv, "--force-offscreen-rendering", str(script), str(xmf.resolve())] + ([str(png.resolve())] if png else [])
-    proc = subprocess.run(args, capture_output=True, text=True, timeout=timeout, cwd="/")
+    env = os.environ | {"LIBGL_ALWAYS_SOFTWARE": "1"}
+    if png and not env.get("DISPLAY"):
+        args = ["xvfb-run", "-a"] + args
+    proc = subprocess.run(args, capture_output=True, text=True, timeout=timeout, cwd="/", env=env)
     line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
-    assert proc.returncode == 0 and line, proc.stdout[-2000:] + proc.stderr[-2000:]
+    said = [ln for ln in (proc.stdout + proc.stderr).splitlines() if "0x" not in ln]  # less the stack frames
+    assert proc.returncode == 0 and line, "\n".join(said[:20] + ["..."] + said[-20:])
     return json.loads(line[-1][len("RESULT "):]) | {"stderr": proc.stderr}
 
 
-@pytest.mark.skipif(shutil.which("pvpython") is None, reason="ParaView's pvpython not installed "
-                                                              "(Debian/Ubuntu: apt-get install paraview)")
+needs_pvpython = pytest.mark.skipif(shutil.which("pvpython") is None, reason="ParaView's pvpython not installed "
+                                                                          "(Debian/Ubuntu: apt-get install paraview)")
+
+
+@needs_pvpython
 def test_paraview_default_reader_opens_the_run(tmp_path):
     make_run(tmp_path / "run.h5")
     h5md.write_xdmf(tmp_path / "run.xmf", "run.h5")
@@ -220,7 +285,36 @@ def test_paraview_default_reader_opens_the_run(tmp_path):
         assert p1["bounds"][4] == pytest.approx(PLACE[2] - 0.5 * 0.03, abs=1e-9)
 
 
+# of the pixels the spheres and the planter cover in the test picture, at least this share must be coloured
+# (a surface drawn without its colour array is grey: 0)
+MIN_COLOURED_FRACTION = 0.9
+
+
+@needs_pvpython
+@pytest.mark.skipif(not can_render(), reason="no X display and no xvfb-run for pvpython to render into")
+def test_paraview_default_reader_colours_spheres_and_planter_by_speed(tmp_path):
+    truth = make_run(tmp_path / "run.h5")
+    h5md.write_xdmf(tmp_path / "run.xmf", "run.h5")
+    res = run_pvpython(tmp_path / "run.xmf", tmp_path / "picture.png")
+    pic = res["picture"]
+    assert res["default"]["reader"] == "Xdmf3ReaderS", res["default"]["reader"]  # the picture's reader
+    assert pic["color_array"] == ["POINTS", "speed"]
+    assert {"velocity": 3, "speed": 1}.items() <= pic["drawn_arrays"].items(), pic["drawn_arrays"]
+    # the colour scale spans the middle frame's speeds: the slowest sphere to the planter's 0.5 m/s
+    fr = truth["frames"][2]
+    arm = fr["sphere_pos"] - fr["pos"][SPHERE_BODY]
+    v = fr["vel"][SPHERE_BODY] + np.cross(fr["omega"][SPHERE_BODY], arm)
+    lo, hi = pic["lut_range"]
+    assert hi - lo > 0.1 and lo == pytest.approx(np.linalg.norm(v, axis=1).min(), rel=1e-5)
+    assert hi == pytest.approx(0.5, rel=1e-5)
+    assert pic["coloured_fraction"] > MIN_COLOURED_FRACTION, pic
+    # blue where the slow spheres are and red where the planter is: both ends of the scale are drawn
+    assert pic["blue"] > 50 and pic["red"] > 1000, pic
+    assert (tmp_path / "picture.png").stat().st_size > 10_000
+
+
 if __name__ == "__main__":  # python tests/test_dem_run_paraview.py RUN.h5 OUT.png: the picture in docs/
     run_h5, png = Path(sys.argv[1]), Path(sys.argv[2])
     h5md.write_xdmf(h5md.xdmf_path(run_h5), run_h5.name)
-    print(json.dumps({k: v for k, v in run_pvpython(h5md.xdmf_path(run_h5), png).items() if k != "stderr"})[:2000])
+    res = run_pvpython(h5md.xdmf_path(run_h5), png)
+    print(json.dumps({"reader": res["default"]["reader"]} | res["picture"]))

@@ -243,7 +243,8 @@ def run_pvpython(xmf: Path, png: Path | None = None, timeout: float = 300.0) -> 
     """Open ``xmf`` in pvpython with ParaView's default reader (and Xdmf3ReaderT): what each block holds at the
     first and the last time; with ``png``, a picture of the middle frame through the default reader coloured
     by speed, and what it drew (``picture``: the colour lookup range, the arrays on the drawn surface, the
-    drawn and the coloured pixels). Without a display it runs under ``xvfb-run``."""
+    drawn and the coloured pixels). Without a display it runs under ``xvfb-run``, started again (up to three
+    times in all) when pvpython cannot connect to the virtual display it was given."""
     pv = shutil.which("pvpython")
     script = xmf.parent / "_probe_pv.py"
     script.write_text(PVPYTHON_SCRIPT)
@@ -251,7 +252,10 @@ def run_pvpython(xmf: Path, png: Path | None = None, timeout: float = 300.0) -> 
     env = os.environ | {"LIBGL_ALWAYS_SOFTWARE": "1"}
     if png and not env.get("DISPLAY"):
         args = ["xvfb-run", "-a"] + args
-    proc = subprocess.run(args, capture_output=True, text=True, timeout=timeout, cwd="/", env=env)
+    for _ in range(3):
+        proc = subprocess.run(args, capture_output=True, text=True, timeout=timeout, cwd="/", env=env)
+        if not (args[0] == "xvfb-run" and proc.returncode and "bad X server connection" in proc.stdout + proc.stderr):
+            break
     line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
     said = [ln for ln in (proc.stdout + proc.stderr).splitlines() if "0x" not in ln]  # less the stack frames
     assert proc.returncode == 0 and line, "\n".join(said[:20] + ["..."] + said[-20:])

@@ -363,9 +363,13 @@ def tables(doc: dict) -> str:
         out.append("|---" * (len(keys) + 2) + "|")
         for planter, p in g["planters"].items():
             st = p["stats"]
-            cells = [f"{st[k]['mean']:.1f} ± {st[k]['sd']:.1f}" for k in keys]
-            out.append(f"| {planter} | " + " | ".join(cells) + f" | {st['cpu_s']['mean']:.0f} |")
+            n = st["peak_resistance_N"]["n"]
+            cells = [f"{st[k]['mean']:.1f} ± {st[k]['sd']:.1f}" if n > 1 else f"{st[k]['mean']:.1f}" for k in keys]
+            label = planter if n == len(BLOCKS) else f"{planter} (n = {n})"
+            out.append(f"| {label} | " + " | ".join(cells) + f" | {st['cpu_s']['mean']:.0f} |")
         for cname, c in g["contrasts"].items():
+            if all(v.get("verdict") == "too few pairs" for v in c.values()):
+                continue
             verdicts = []
             for k in keys:
                 v = c[k]

@@ -35,7 +35,7 @@ from dem_run import materials as mt
 ADHERED_MEASURES = ("contact", "layer", "cluster", "carried", "at_depth_contact", "mean_contact_descent",
                     "mean_contact_withdrawal", "hold_load")
 
-PRESETS = ("paper", "default", "test")
+PRESETS = ("paper", "default", "deep", "test")
 # the solver's model choices are the engine's model names
 INTEGRATORS = tuple(engine.INTEGRATORS)
 CONTACTS = tuple(engine.CONTACT_MODELS)

@@ -48,7 +48,7 @@ def _done(res, what: str) -> None:
 def cli():
     """dem-run: multi-sphere DEM (Hertz-Mindlin + JKR) of a soil bin and a moving planter mesh.
 
-    SCENE is a TOML scene file or a preset name (paper, default, deep, test; see 'dem-run presets').
+    SCENE is a TOML scene file or a preset name (paper, default, test; see 'dem-run presets').
     """
 
 

@@ -35,7 +35,7 @@ from dem_run import materials as mt
 ADHERED_MEASURES = ("contact", "layer", "cluster", "carried", "at_depth_contact", "mean_contact_descent",
                     "mean_contact_withdrawal", "hold_load")
 
-PRESETS = ("paper", "default", "deep", "test")
+PRESETS = ("paper", "default", "test")
 # the solver's model choices are the engine's model names
 INTEGRATORS = tuple(engine.INTEGRATORS)
 CONTACTS = tuple(engine.CONTACT_MODELS)
@@ -127,7 +127,8 @@ class PenetrationSpec:
     offset_max_mm: float = _opt(-1.0, doc="largest sideways replicate offset [mm]; < 0 means one mean diameter")
     moving_average_mm: float = _opt(2.0, lo=0, doc="width of the moving average for the smoothed peak [mm]")
     layer_mm: float = _opt(-1.0, doc="'layer' adhesion distance [mm]; < 0 means one mean particle diameter")
-    adhesion: str = _opt("mean_contact_descent", choices=ADHESION, doc="the adhered-soil measure this scene's study reads as Y2")
+    adhesion: str = _opt("mean_contact_descent", choices=ADHESION,
+                         doc="the adhered-soil measure this scene's study reads as Y2")
     replicate: str = _opt("offset", choices=REPLICATE, doc="replicates differ by bed seed or by planter offset")
     valves: str = _opt("closed", choices=VALVE_MODES,
                        doc="with --valves: the bill stays closed, or its valves open at depth")

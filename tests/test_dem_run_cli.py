@@ -32,7 +32,7 @@ def test_presets_show_is_a_loadable_scene(tmp_path):
     p.write_text(out)
     assert sc.load(p).to_dict() == sc.load("default").to_dict() | {}
     code, _, err = dem("presets", "--show", "huge")
-    assert code == 1 and err == ("dem-run: error: preset 'huge' is unknown; choose one of paper, default, deep, test "
+    assert code == 1 and err == ("dem-run: error: preset 'huge' is unknown; choose one of paper, default, test "
                                  "('dem-run presets')\n")
 
 

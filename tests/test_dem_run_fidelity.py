@@ -145,7 +145,7 @@ def test_one_configuration_end_to_end(tmp_path):
     """A tiny bed and a 5 mm stroke through run_config: rows carry the responses, costs and checks."""
     cfg = fid.Config("t", "base", bed=("bed.settle_max_s=0.02", "bed.compact_max_s=0.02", "bed.relax_s=0.0",
                                        "penetration.depth_mm=5.0", "penetration.dwell_s=0.0",
-                                       "penetration.hold_s=0.0"),
+                                       "penetration.hold_s=0.0", "penetration.floor_clearance_mm=0.0"),
                      pen=("solver.dt_fraction=0.3",), coarse_grain=4.0)
     msgs = []
     rows = fid.run_config(cfg, tmp_path, "test", ["conventional"], 1, 30, msgs.append)

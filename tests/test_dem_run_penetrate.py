@@ -309,7 +309,7 @@ def test_every_preset_bed_carries_its_own_stroke_with_the_largest_offset(tmp_pat
         stls.append(tmp_path / f"{name}.stl")
         code, _, err = invoke(mesh_cli, "planter-mesh", [*args, "-o", str(stls[-1])])
         assert code == 0, err
-    surfaces = {"test": 0.158, "default": 0.190, "deep": 0.225, "paper": 0.250}
+    surfaces = {"test": 0.158, "default": 0.190, "paper": 0.250}
     for name, surface in surfaces.items():
         scene = sc.load(name)
         rmax = scene.particles.mean_diameter_m

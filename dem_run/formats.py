@@ -27,6 +27,8 @@ from dem_run.clumps import TEMPLATE_NAMES
 
 METRICS_SCHEMA = "dem_run.metrics/1"
 
+#: measures that are loads, not masses: negative while soil still pushes the withdrawn planter up
+SIGNED_MEASURES = ("hold_load",)
 #: run-file observable: mass of the bodies in contact with the planter at each force sample [kg]
 CONTACT_MASS_OBSERVABLE = "planter_contact_mass"
 
@@ -75,7 +77,7 @@ def read_metrics(path: str | os.PathLike) -> Metrics:
     try:
         peak = finite(doc.pop("peak_resistance_N"), f"{path}: peak_resistance_N")
         depth = finite(doc.pop("depth_at_peak_mm"), f"{path}: depth_at_peak_mm")
-        adhered = {k: finite(v, f"{path}: adhered_mass_g.{k}", 0.0)
+        adhered = {k: finite(v, f"{path}: adhered_mass_g.{k}", None if k in SIGNED_MEASURES else 0.0)
                    for k, v in dict(doc.pop("adhered_mass_g")).items()}
     except (KeyError, TypeError, ValueError) as exc:
         raise InputError(f"{path}: missing or non-numeric field {exc}; regenerate with 'dem-run metrics'") from exc

@@ -155,3 +155,16 @@ def test_metrics_cli_json_csv_plots(tmp_path):
     assert max(float(r[3]) for r in rows[1:]) == pytest.approx(40.0, abs=0.2)
     assert (plots / "force_depth.png").stat().st_size > 1000
     assert (plots / "velocity_field.png").stat().st_size > 1000
+
+
+def test_the_hold_load_may_be_negative_but_a_mass_may_not(tmp_path):
+    """Clumps standing proud of the surface can push the withdrawn tip up: the hold load reads negative, and the
+    metrics file keeps it; a negative mass is still refused."""
+    from beakplanter.errors import InputError
+
+    p = tmp_path / "m.json"
+    formats.write_metrics(p, formats.Metrics(10.0, 5.0, {"contact": 0.0, "hold_load": -3.5}), {})
+    assert formats.read_metrics(p).adhered_mass_g["hold_load"] == -3.5
+    formats.write_metrics(p, formats.Metrics(10.0, 5.0, {"contact": -1.0}), {})
+    with pytest.raises(InputError, match="adhered_mass_g.contact"):
+        formats.read_metrics(p)

@@ -179,4 +179,5 @@ def test_the_report_states_the_measure_of_each_response(build):
             in md.split("## 4.")[0])
     bbd = md.split("## 5.")[1].split("## 6.")[0]
     assert ("Responses (`doe collect --response`): Y1: peak_resistance_N [N]; Y2: adhered_mass_g.carried [g]. The "
-            "paper measured Y2: adhered_mass_g.contact [g]: its columns quote another figure." in bbd)
+            "paper does not say how it weighed the adhered soil" in bbd)
+    assert "paper's Y1 columns" not in bbd

@@ -169,9 +169,13 @@ def _measures(table) -> list[str]:
         return [f"Responses: the results table `{Path(table.source).name}` does not record the metrics keys they "
                 f"were collected from ('doe collect' writes them to its provenance).", ""]
     said = "; ".join(measure_label(c, table.metrics_keys.get(c)) for c in cols)
-    other = [c for c in cols if table.metrics_keys.get(c, DEFAULT_METRICS_KEYS[c]) != DEFAULT_METRICS_KEYS[c]]
-    note = (" The paper measured " + " and ".join(f"{measure_label(c, DEFAULT_METRICS_KEYS[c])}" for c in other)
-            + ": its columns quote another figure." if other else "")
+    y1, y2 = list(DEFAULT_METRICS_KEYS)[:2]
+    note = ""
+    if y1 in cols and table.metrics_keys.get(y1, DEFAULT_METRICS_KEYS[y1]) != DEFAULT_METRICS_KEYS[y1]:
+        note += " The paper's Y1 columns are its peak resistance, not this figure."
+    if y2 in cols:
+        note += (" The paper does not say how it weighed the adhered soil (Y2; \"mean adhesion mass\" in its "
+                 "Fig. 11(b)): its Y2 columns are its own count, beside this measure, not the same figure.")
     return [f"Responses (`doe collect --response`): {said}.{note}", ""]
 
 

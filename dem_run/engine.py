@@ -905,12 +905,13 @@ class Engine:
         return out[sel, 3:6] + self.mesh_off[k], -out[sel, 0:3]
 
     def bodies_in_contact_with_mesh(self, k) -> np.ndarray:
-        """Ids of the bodies with a contact of non-zero force on mesh k at the last step (the JKR neck included:
-        a contact is active until it breaks at the cut-off distance). Reads the contact list, so it is cheap enough
-        to call at every force sample; :meth:`bodies_touching_mesh` is the geometric test over all spheres."""
-        k = self._mesh_index(k)
+        """Ids of the bodies with a contact of non-zero force on mesh k (or on any of the meshes in a sequence k) at
+        the last step (the JKR neck included: a contact is active until it breaks at the cut-off distance). Reads
+        the contact list, so it is cheap enough to call at every force sample; :meth:`bodies_touching_mesh` is the
+        geometric test over all spheres."""
+        ks = [self._mesh_index(j) for j in (k if isinstance(k, (list, tuple, range)) else [k])]
         n = int(self.mc_ptr[-1])
-        sel = (self.mc_out[:n, 6] != 0.0) & (self.tri_mesh[self.mc_tri[:n]] == k)
+        sel = (self.mc_out[:n, 6] != 0.0) & np.isin(self.tri_mesh[self.mc_tri[:n]], ks)
         if not np.any(sel):
             return np.zeros(0, np.int64)
         sphere = np.repeat(np.arange(len(self.mc_ptr) - 1), np.diff(self.mc_ptr))[sel]

@@ -249,8 +249,7 @@ class PenetrationProtocol(dv.FixedDuration):
             out[f"{PLANTER}_offset"] = eng.mesh_offset(0)
         if self._mass is None:
             self._mass = eng.body_masses()
-        ids = [eng.bodies_in_contact_with_mesh(k) for k in range(self.n_parts)]
-        ids = ids[0] if len(ids) == 1 else np.unique(np.concatenate(ids))
+        ids = eng.bodies_in_contact_with_mesh(range(self.n_parts))  # one pass over the contact list for all parts
         out[CONTACT_MASS_OBSERVABLE] = float(self._mass[ids].sum())
         return out
 

@@ -1,7 +1,7 @@
 """Fidelity study of the soil-bin experiment: how much model the penetration scene needs.
 
 Runs configurations one choice at a time around a base scene and, on the conventional planter and the biomimetic
-design of the issue (a2, b2, c2 = 0.3048, 0.3532, 0.1861, the design-box corner nearest the paper's optimum
+design (a2, b2, c2 = 0.3048, 0.3532, 0.1861, the design-box corner nearest the paper's optimum
 0.30/0.35/0.19, with a1, b1, c1 = 0.969, 0.9378, 0.3883 at the PB centre of Table 2), records peak resistance,
 the three adhered-mass definitions, depth at peak, bed bulk density and coordination number, the mass-conservation
 and zero-force-before-contact checks, and the cost of every run (wall seconds AND CPU seconds of this process:
@@ -155,32 +155,34 @@ def apply_overrides(scene, overrides):
 
 @contextlib.contextmanager
 def penetration_overrides(overrides):
-    """While active, ``dem_run.bed.read_bed`` returns the bed's scene with ``overrides`` applied.
+    """While active, ``dem_run.formats.read_bed`` returns the bed's scene with ``overrides`` applied.
 
     ``dem_run.penetrate`` takes dt, integrator, contact law and friction limit from the bed's scene; this lets a
     configuration change them for the stroke alone, on the same bed (a workaround until penetrate takes
     overrides itself).
     """
-    from dem_run import bed as bd
+    import dataclasses
 
-    orig = bd.read_bed
+    from dem_run import formats
+
+    orig = formats.read_bed
 
     def patched(path):
-        scene, summary, arrays, data = orig(path)
-        return apply_overrides(scene, overrides), summary, arrays, data
+        bed = orig(path)
+        return dataclasses.replace(bed, scene=apply_overrides(bed.scene, overrides))
 
-    bd.read_bed = patched
+    formats.read_bed = patched
     try:
         yield
     finally:
-        bd.read_bed = orig
+        formats.read_bed = orig
 
 
 def planter_stl(work: Path, which: str, max_edge: float) -> Path:
     stl = work / f"planter_{which}_e{max_edge:g}.stl"
     if stl.exists():
         return stl
-    exe = str(ROOT / ".venv" / "bin" / "planter-mesh")
+    exe = str(Path(sys.executable).with_name("planter-mesh"))
     if which == "conventional":
         args = ["--conventional"]
     else:

@@ -23,7 +23,7 @@ Pairs:
     python benchmarks/dem_peer_penetrate.py [--pairs plain,cohesive] [--work build/dem_peer_penetrate]
 
 Writes ``benchmarks/out/dem_peer_penetrate.json`` (peak, depth at peak, 5 mm binned forces, wall and CPU seconds of
-each run) and ``benchmarks/dem_peer_penetrate.png`` (force against depth). dem-run runs single-threaded, LIGGGHTS
+each run) and ``benchmarks/out/dem_peer_penetrate.png`` (force against depth). dem-run runs single-threaded, LIGGGHTS
 on one process: timings from a shared 2-core machine, compare them only as a ratio measured in the same call.
 """
 
@@ -46,7 +46,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 CONE = Path(os.environ.get("DEM_PEER_CONE", ROOT / "benchmarks" / "peers" / "meshes" / "cone_d100_h100.stl"))
 OUT_JSON = ROOT / "benchmarks" / "out" / "dem_peer_penetrate.json"
-OUT_PNG = ROOT / "benchmarks" / "dem_peer_penetrate.png"
+OUT_PNG = ROOT / "benchmarks" / "out" / "dem_peer_penetrate.png"
 SCHEMA = "benchmarks.dem_peer_penetrate/1"
 
 BOX = (0.14, 0.14, 0.35)
@@ -99,6 +99,12 @@ fix mvdown all move/mesh mesh tool linear 0. 0. -${vel}
 run ${ndown}
 print "PEN_DONE"
 """
+
+
+def _shown(path: Path) -> str:
+    """``path`` relative to the checkout where it lies inside it (as the results record it), else as given."""
+    p = Path(path).resolve()
+    return p.relative_to(ROOT).as_posix() if p.is_relative_to(ROOT) else str(path)
 
 
 def _load_analyze():
@@ -328,7 +334,7 @@ def main(argv=None):
             results = list(old.values())
             doc = dict(schema=SCHEMA, bed=dict(name="pen20k", spheres=N_SPHERES, box_m=BOX, surface_m=zs,
                                                settle_cost=settle_cost),
-                       cone=str(CONE), speed_m_s=SPEED, depth_m=DEPTH, gap_m=GAP, dt_s=bench.DT,
+                       cone=_shown(CONE), speed_m_s=SPEED, depth_m=DEPTH, gap_m=GAP, dt_s=bench.DT,
                        sjkr_k=dict(soil_soil=K_SS, soil_steel=K_SW), results=results,
                        updated=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
             a.out.parent.mkdir(parents=True, exist_ok=True)

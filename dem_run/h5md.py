@@ -205,7 +205,7 @@ class RunFile:
     @property
     def ckpt_path(self) -> Path:
         """The checkpoint lives in its own file beside the run file: rewriting it never grows the run file."""
-        return self.path.with_name(self.path.name + ".ckpt")
+        return checkpoint_path(self.path)
 
     def write_checkpoint(self, step: int, time: float, state: dict, driver: dict) -> None:
         """Flush, then atomically replace the checkpoint file with ``state`` (engine arrays) and ``driver``."""
@@ -268,7 +268,28 @@ class RunFile:
         return int(attrs["step"]), float(attrs["time"]), state, json.loads(attrs["driver_json"])
 
 
+def checkpoint_path(path: str | os.PathLike) -> Path:
+    """The checkpoint file of the run file ``path`` (``<run file>.ckpt``)."""
+    p = Path(path)
+    return p.with_name(p.name + ".ckpt")
+
+
 # --- reading --------------------------------------------------------------------------------------------
+
+def read_resume(work: str | os.PathLike) -> tuple[dict, dict]:
+    """``(spec, provenance)`` an interrupted run's working file records: the job's description (``resume_json``)
+    and the run's provenance; one-line InputError when the file is unreadable or has no checkpoint."""
+    work = Path(work)
+    try:
+        f = h5py.File(work, "r")
+    except OSError:
+        raise InputError(f"{work}: the interrupted run's file is unreadable (truncated or torn: the process was "
+                         f"probably killed mid-write); start the run again") from None
+    with f:
+        if "resume_json" not in f.attrs or not checkpoint_path(work).is_file():
+            raise InputError(f"{work}: has no checkpoint to resume from; start the run again")
+        return json.loads(f.attrs["resume_json"]), json.loads(f["parameters"].attrs["provenance_json"])
+
 
 @dataclass
 class RunData:
@@ -367,6 +388,13 @@ def open_run(path: str | os.PathLike, expect: str | tuple[str, ...] = (RUN_SCHEM
 
 # --- ParaView view: XDMF sidecar + its HDF5 -------------------------------------------------------------
 
+# The type of the per-vertex arrays that every grid of the view carries (velocity, speed). ParaView's default XDMF
+# reader (Xdmf3ReaderS) returns the spheres and each mesh as pieces of one dataset, and its surface
+# representation appends the pieces into one, which keeps only the arrays that every piece holds with the same
+# name, type and number of components; an array whose type differs between grids colours nothing.
+VIEW_FLOAT = np.float32
+
+
 def view_path(h5_path: str | os.PathLike) -> Path:
     """The HDF5 file the XDMF sidecar reads beside the run file (``run.h5`` -> ``run.view.h5``)."""
     p = Path(h5_path)
@@ -401,8 +429,8 @@ def write_view(h5_path: str | os.PathLike) -> Path:
     ``speed`` of every sphere (from its clump's velocity and spin), ``awake`` (1/0, runs with sleeping bodies),
     and for every moving mesh (the planter)
     ``<name>/position``, its vertices in metres where the run had moved it then, with its ``velocity`` and
-    ``speed`` (the rate of its recorded offset), so that one colour scale serves spheres and planter;
-    ``/time``, and per mesh ``/<name>/triangles``. Written atomically.
+    ``speed`` (the rate of its recorded offset), so that one colour scale serves spheres and planter (both
+    ``VIEW_FLOAT``); ``/time``, and per mesh ``/<name>/triangles``. Written atomically.
     """
     h5_path = Path(h5_path)
     out = view_path(h5_path)
@@ -429,8 +457,8 @@ def write_view(h5_path: str | os.PathLike) -> Path:
                 fr["position"].attrs["unit"] = "m"
                 vel = sphere_velocities(soil["position/value"][k], soil["velocity/value"][k],
                                         soil["angular_velocity/value"][k], sph["position/value"][k], body)
-                fr.create_dataset("velocity", data=vel.astype(np.float32), **COMPRESSION).attrs["unit"] = "m s-1"
-                fr.create_dataset("speed", data=np.linalg.norm(vel, axis=1).astype(np.float32),
+                fr.create_dataset("velocity", data=vel.astype(VIEW_FLOAT), **COMPRESSION).attrs["unit"] = "m s-1"
+                fr.create_dataset("speed", data=np.linalg.norm(vel, axis=1).astype(VIEW_FLOAT),
                                   **COMPRESSION).attrs["unit"] = "m s-1"
                 if "awake" in soil:
                     fr.create_dataset("awake", data=soil["awake/value"][k][body].astype(np.int32), **COMPRESSION)
@@ -443,19 +471,23 @@ def write_view(h5_path: str | os.PathLike) -> Path:
                             rate = np.gradient(sv, st, axis=0)
                             move = np.array([np.interp(times[k], st, rate[:, i]) for i in range(3)])
                     fr.create_dataset(f"{name}/position", data=verts + shift).attrs["unit"] = "m"
-                    fr.create_dataset(f"{name}/velocity", data=np.tile(move, (len(verts), 1))).attrs["unit"] = "m s-1"
-                    fr.create_dataset(f"{name}/speed", data=np.full(len(verts), np.linalg.norm(move)))
+                    fr.create_dataset(f"{name}/velocity", data=np.tile(move, (len(verts), 1)).astype(VIEW_FLOAT)
+                                      ).attrs["unit"] = "m s-1"
+                    fr.create_dataset(f"{name}/speed", data=np.full(len(verts), np.linalg.norm(move), VIEW_FLOAT)
+                                      ).attrs["unit"] = "m s-1"
     return out
 
 
 def write_xdmf(xmf_path: str | os.PathLike, h5_name: str, times=None, n_spheres: int | None = None) -> None:
     """The ParaView sidecar of a finished run or bed file: ``<stem>.xmf`` (XDMF 3) and ``<stem>.view.h5``.
 
-    ParaView's default XDMF reader (Xdmf3ReaderS/T) opens the ``.xmf`` as it is: two time series in one
-    multiblock, ``spheres`` (a vertex per sphere; ``radius`` [m], ``body`` (clump id), ``species``, ``velocity``
-    [m/s], ``speed`` [m/s], and ``awake`` (1/0) in a run with sleeping bodies) and each mesh the run moved
-    (``planter``: a triangle surface in metres, where it was at each frame, with its own ``velocity`` and
-    ``speed``). Every array is read directly (Xdmf3 cannot read HyperSlab items): the frame positions are virtual
+    Two time series: ``spheres`` (a vertex per sphere; ``radius`` [m], ``body`` (clump id), ``species``,
+    ``velocity`` [m/s], ``speed`` [m/s], and ``awake`` (1/0) in a run with sleeping bodies) and each mesh the run
+    moved (``planter``: a triangle surface in metres, where it was at each frame, with its own ``velocity`` and
+    ``speed``). ParaView's default XDMF reader
+    (Xdmf3ReaderS) opens it as one block whose pieces are the series, Xdmf3ReaderT as one block per series;
+    ``velocity`` and ``speed`` have one type on every series, so that either colours spheres and planter by
+    them. Every array is read directly (Xdmf3 cannot read HyperSlab items): the frame positions are virtual
     datasets of the run file, so nothing is copied.
     ``h5_name`` is the run file's name in the sidecar's folder; ``times`` and ``n_spheres`` are read from that
     file (kept for callers that pass them).
@@ -469,6 +501,7 @@ def write_xdmf(xmf_path: str | os.PathLike, h5_name: str, times=None, n_spheres:
         surfaces = [(name, len(verts), len(tris)) for name, verts, tris, _ in _moving_surfaces(f)]
         sleeping = "awake" in f["particles/soil"]
     src, vsrc = f"{h5_name}:/particles/spheres", f"{view.name}:"
+    vprec = np.dtype(VIEW_FLOAT).itemsize  # velocity and speed: one type on every grid (VIEW_FLOAT)
 
     def item(dims: str, path: str, number: str = "Float", precision: int = 4) -> str:
         return (f'<DataItem Dimensions="{dims}" NumberType="{number}" Precision="{precision}" Format="HDF">'
@@ -489,8 +522,8 @@ def write_xdmf(xmf_path: str | os.PathLike, h5_name: str, times=None, n_spheres:
                   attribute("radius", "Scalar", str(n), f"{src}/radius", precision=8),
                   attribute("body", "Scalar", str(n), f"{src}/body", "Int", 8),
                   attribute("species", "Scalar", str(n), f"{src}/species", "Int", 4),
-                  attribute("velocity", "Vector", f"{n} 3", f"{vsrc}/frames/{k}/velocity"),
-                  attribute("speed", "Scalar", str(n), f"{vsrc}/frames/{k}/speed"),
+                  attribute("velocity", "Vector", f"{n} 3", f"{vsrc}/frames/{k}/velocity", precision=vprec),
+                  attribute("speed", "Scalar", str(n), f"{vsrc}/frames/{k}/speed", precision=vprec),
                   *([attribute("awake", "Scalar", str(n), f"{vsrc}/frames/{k}/awake", "Int", 4)] if sleeping else []),
                   "      </Grid>"]
     lines += ["    </Grid>"]
@@ -503,8 +536,9 @@ def write_xdmf(xmf_path: str | os.PathLike, h5_name: str, times=None, n_spheres:
                       f'{item(f"{nt} 3", f"{vsrc}/{name}/triangles", "Int", 8)}</Topology>',
                       f'        <Geometry GeometryType="XYZ">'
                       f'{item(f"{nv} 3", f"{vsrc}/frames/{k}/{name}/position", precision=8)}</Geometry>',
-                      attribute("velocity", "Vector", f"{nv} 3", f"{vsrc}/frames/{k}/{name}/velocity", precision=8),
-                      attribute("speed", "Scalar", str(nv), f"{vsrc}/frames/{k}/{name}/speed", precision=8),
+                      attribute("velocity", "Vector", f"{nv} 3", f"{vsrc}/frames/{k}/{name}/velocity",
+                                precision=vprec),
+                      attribute("speed", "Scalar", str(nv), f"{vsrc}/frames/{k}/{name}/speed", precision=vprec),
                       "      </Grid>"]
         lines += ["    </Grid>"]
     lines += ["  </Domain>", "</Xdmf>", ""]

@@ -25,15 +25,24 @@ from importlib import resources
 from pathlib import Path
 
 from beakplanter.errors import InputError
+from dem_run import engine
 from dem_run import materials as mt
 
+#: the adhered-soil measures of a penetration run, the keys of its metrics' ``adhered_mass_g`` [g, full-model
+#: equivalent], each defined in docs/dem_run.md ("Adhered soil"): three counted after the hold, one of soil lifted
+#: out of the bed, and four from the planter's contact mass and load sampled during the stroke;
+#: ``penetration.adhesion`` names the one a study reads as Y2
+ADHERED_MEASURES = ("contact", "layer", "cluster", "carried", "at_depth_contact", "mean_contact_descent",
+                    "mean_contact_withdrawal", "hold_load")
+
 PRESETS = ("paper", "default", "test")
-INTEGRATORS = ("euler", "verlet", "explicit-euler")
-CONTACTS = ("edem-jkr", "hertz-mindlin", "jkr-hysteretic")
-FRICTION_LIMITS = ("edem", "thornton", "hertz")
-ROLLING_MODELS = ("edem", "relative")
+# the solver's model choices are the engine's model names
+INTEGRATORS = tuple(engine.INTEGRATORS)
+CONTACTS = tuple(engine.CONTACT_MODELS)
+FRICTION_LIMITS = tuple(engine.FRICTION_LIMITS)
+ROLLING_MODELS = tuple(engine.ROLLING_MODELS)
 SIZE_BASES = ("component", "diameter")
-ADHESION = ("contact", "layer", "cluster")
+ADHESION = ADHERED_MEASURES
 REPLICATE = ("bed", "offset")
 VALVE_MODES = ("closed", "open-at-depth")
 VALVE_CLOSE = ("before-withdrawal", "during-withdrawal", "never")
@@ -118,7 +127,8 @@ class PenetrationSpec:
     offset_max_mm: float = _opt(-1.0, doc="largest sideways replicate offset [mm]; < 0 means one mean diameter")
     moving_average_mm: float = _opt(2.0, lo=0, doc="width of the moving average for the smoothed peak [mm]")
     layer_mm: float = _opt(-1.0, doc="'layer' adhesion distance [mm]; < 0 means one mean particle diameter")
-    adhesion: str = _opt("contact", choices=ADHESION, doc="which adhered-mass definition is the response Y2")
+    adhesion: str = _opt("mean_contact_descent", choices=ADHESION,
+                         doc="the adhered-soil measure this scene's study reads as Y2")
     replicate: str = _opt("offset", choices=REPLICATE, doc="replicates differ by bed seed or by planter offset")
     valves: str = _opt("closed", choices=VALVE_MODES,
                        doc="with --valves: the bill stays closed, or its valves open at depth")
@@ -128,6 +138,10 @@ class PenetrationSpec:
                                        doc="how far each valve turns about its hinge [deg]")
     valve_open_time_s: float = _opt(0.1, lo=0, lo_open=True, doc="time to open (and to close) the valves [s]")
     valve_close: str = _opt("during-withdrawal", choices=VALVE_CLOSE, doc="when the valves close again")
+    floor_clearance_mm: float = _opt(80.0, lo=0, doc="least soil between the tip at full depth and the floor [mm]; "
+                                                     "a shallower bed is refused")
+    wall_clearance: float = _opt(2.0, lo=0, doc="least gap between the planter's section at the surface (at full "
+                                                "depth) and a wall, in half-widths of that section")
 
 
 @dataclass(frozen=True)
@@ -147,7 +161,8 @@ class SolverSpec:
     sleep: bool = _opt(False, doc="bodies at rest fall asleep: not integrated, their contacts with other sleepers left "
                                   "out (docs/dem_engine.md, Sleeping); false: every body every step")
     sleep_speed_m_s: float = _opt(0.01, lo=0, lo_open=True,
-                                  doc="a body slower than this (its spin times its reach included) may fall asleep [m/s]")
+                                  doc="a body slower than this (its spin times its reach included) may fall "
+                                      "asleep [m/s]")
     sleep_time_s: float = _opt(0.005, lo=0, doc="... once it stayed that slow, with a small net force, this long [s]")
     wake_speed_m_s: float = _opt(0.04, lo=0, lo_open=True,
                                  doc="a sleeper wakes when an awake body's surface touches it faster than this [m/s]")

@@ -5,6 +5,15 @@ from __future__ import annotations
 import math
 
 from doe.anova import MODELS, Fit
+from doe.formats import measure_label
+
+
+def response_line(column: str, metrics_key: str | None) -> str:
+    """What the response measures: ``Response Y2: adhered_mass_g.carried [g] (column `adhered_mass_g`).``"""
+    if metrics_key is None:
+        return (f"Response {measure_label(column, None)}; the results table does not record the metrics key it "
+                f"was collected from.")
+    return f"Response {measure_label(column, metrics_key)} (column `{column}`)."
 
 
 def _p(p) -> str:
@@ -33,7 +42,8 @@ def fixed(v: float, digits: int) -> str:
 def _f(v, digits: int = 4) -> str:
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return ""
-    return fixed(v, digits)
+    s = fixed(v, digits)
+    return s[1:] if s.startswith("-") and float(s) == 0 else s  # round-off below zero prints as 0, unsigned
 
 
 def _F(v) -> str:
@@ -53,10 +63,11 @@ def _term(t: str) -> str:
 
 
 def _equation(coef: dict[str, float], terms: list[str], response: str, digits: int) -> str:
-    parts = [f"{coef['Intercept']:.{digits}f}"]
+    """The fitted polynomial, each coefficient printed as the coefficient table prints it (ties half away from 0)."""
+    parts = [_f(coef["Intercept"], digits)]
     for t in terms[1:]:
-        c = coef[t]
-        parts.append(f"{'-' if c < 0 else '+'} {abs(c):.{digits}f}·{_term(t)}")
+        c = _f(coef[t], digits)
+        parts.append(f"{'- ' + c[1:] if c.startswith('-') else '+ ' + c}·{_term(t)}")
     return f"{response} = " + " ".join(parts)
 
 
@@ -65,6 +76,7 @@ def render(fit: Fit, source: str = "") -> str:
     L = [f"# ANOVA for the {fit.model} model of {fit.response}", ""]
     if source:
         L += [f"Data: `{source}` ({len(fit.run_ids)} runs). Type III (partial) sums of squares, coded factors.", ""]
+    L += [response_line(fit.response, fit.metrics_key), ""]
     L += ["| Source | Sum of squares | df | Mean square | F-value | p-value | |", "|---|---|---|---|---|---|---|"]
     if a.get("block"):
         b = a["block"]

@@ -70,19 +70,19 @@ def test_apply_overrides_changes_and_validates():
 
 
 def test_penetration_overrides_patch_and_restore(monkeypatch):
-    from dem_run import bed as bd
+    from dem_run import formats
     from dem_run import scene as sc
 
     base = sc.load("test")
-    monkeypatch.setattr(bd, "read_bed", lambda path: (base, {"surface_z_m": 0.1}, {}, None))
-    before = bd.read_bed
+    monkeypatch.setattr(formats, "read_bed", lambda path: formats.BedFile(base, {"surface_z_m": 0.1}, {}, None))
+    before = formats.read_bed
     with fid.penetration_overrides(["solver.friction_limit='thornton'"]):
-        scene, summary, _, _ = bd.read_bed("x.h5")
-        assert scene.solver.friction_limit == "thornton" and summary["surface_z_m"] == 0.1
-    assert bd.read_bed is before
+        bed = formats.read_bed("x.h5")
+        assert bed.scene.solver.friction_limit == "thornton" and bed.summary["surface_z_m"] == 0.1
+    assert formats.read_bed is before
     with pytest.raises(RuntimeError), fid.penetration_overrides(["solver.dt_fraction=0.1"]):
         raise RuntimeError("a failing run still restores the reader")
-    assert bd.read_bed is before
+    assert formats.read_bed is before
 
 
 def _row(config, group, planter, s, peak, adh, cpu, bin_mm=160.0):
@@ -145,7 +145,7 @@ def test_one_configuration_end_to_end(tmp_path):
     """A tiny bed and a 5 mm stroke through run_config: rows carry the responses, costs and checks."""
     cfg = fid.Config("t", "base", bed=("bed.settle_max_s=0.02", "bed.compact_max_s=0.02", "bed.relax_s=0.0",
                                        "penetration.depth_mm=5.0", "penetration.dwell_s=0.0",
-                                       "penetration.hold_s=0.0"),
+                                       "penetration.hold_s=0.0", "penetration.floor_clearance_mm=0.0"),
                      pen=("solver.dt_fraction=0.3",), coarse_grain=4.0)
     msgs = []
     rows = fid.run_config(cfg, tmp_path, "test", ["conventional"], 1, 30, msgs.append)

@@ -13,8 +13,10 @@ import numpy as np
 import pytest
 
 from beakplanter.errors import InputError
+from dem_run import assemble
 from dem_run import bed as bd
-from dem_run import run as rn
+from dem_run import driver as dv
+from dem_run import formats as fmt
 from dem_run import scene as sc
 from dem_run.engine import Engine
 from dem_run.kernels import sleep as ks
@@ -37,18 +39,18 @@ def bed_file(tmp_path_factory):
 def _bed_engine(path, extra=None, **cfg):
     """An engine on the bed file's bodies in its bin (no planter); with its contact state unless ``extra`` bodies
     (dict of pos, quat, template, scale) are added."""
-    scene, summary, arrays, _ = bd.read_bed(path)
-    setup = rn.bin_setup(scene, top_z=float(summary["surface_z_m"]) + 0.1)
-    bodies = {k[len("body/"):]: v for k, v in arrays.items() if k.startswith("body/")}
+    bed = fmt.read_bed(path)
+    setup = assemble.bin_setup(bed.scene, top_z=float(bed.summary["surface_z_m"]) + 0.1)
+    bodies = bed.bodies
     if extra is not None:
         bodies = {k: np.concatenate([bodies[k], extra[k]]) for k in ("pos", "quat", "template", "scale")}
-    eng = rn.make_engine(setup, bodies)
+    eng = assemble.make_engine(setup, bodies)
     eng.cfg = dataclasses.replace(eng.cfg, **cfg)
     if extra is None:
-        state = {k[len("state/"):]: v for k, v in arrays.items() if k.startswith("state/")}
+        state = bed.state
         plate = state["pl_p"].copy()
         eng.set_state(state)
-        eng.set_plane(setup.plane_names.index(bd.PLATE), plate[-1] + [0, 0, 0.1], (0, 0, -1))
+        eng.set_plane(setup.plane_names.index(assemble.PLATE), plate[-1] + [0, 0, 0.1], (0, 0, -1))
     return eng
 
 
@@ -87,8 +89,8 @@ def test_bed_left_alone_falls_asleep_and_stays_bit_still(bed_file):
 def test_a_body_at_rest_in_mid_air_does_not_sleep():
     """Its net force is its weight: above any wake_force_fraction < 1, so it falls; sleep_outside leaves it too."""
     scene = sc.load("test", ["particles.count=1"])
-    setup = rn.bin_setup(scene, top_z=0.2)
-    eng = rn.make_engine(setup, dict(pos=np.array([[0.0, 0.0, 0.1]]), quat=np.array([[1.0, 0, 0, 0]]),
+    setup = assemble.bin_setup(scene, top_z=0.2)
+    eng = assemble.make_engine(setup, dict(pos=np.array([[0.0, 0.0, 0.1]]), quat=np.array([[1.0, 0, 0, 0]]),
                                      template=np.array([0]), scale=np.array([0.006])))
     eng.cfg = dataclasses.replace(eng.cfg, **dict(SLEEP, sleep_time=0.0, sleep_check_steps=1))
     eng.run(1)
@@ -102,11 +104,11 @@ def _add_body(path, state, body):
     """An engine on the bed file's bodies plus ``body`` (dict of pos, quat, template, scale, one row each), in the
     state ``state`` of the bed alone (a bed engine's get_state, caller's order = internal order below 4000 spheres)
     with the new body at rest and no contacts yet (its lists are rebuilt)."""
-    scene, summary, arrays, _ = bd.read_bed(path)
-    setup = rn.bin_setup(scene, top_z=float(summary["surface_z_m"]) + 0.1)
-    bodies = {k[len("body/"):]: arrays[k] for k in ("body/pos", "body/quat", "body/template", "body/scale")}
+    bed = fmt.read_bed(path)
+    setup = assemble.bin_setup(bed.scene, top_z=float(bed.summary["surface_z_m"]) + 0.1)
+    bodies = {k[len("body/"):]: bed.arrays[k] for k in ("body/pos", "body/quat", "body/template", "body/scale")}
     bodies = {k: np.concatenate([bodies[k], body[k]]) for k in bodies}
-    eng = rn.make_engine(setup, bodies)
+    eng = assemble.make_engine(setup, bodies)
     own = eng.get_state()
     npl = len(setup.planes)
     st = dict(state)
@@ -196,7 +198,8 @@ def test_moving_mesh_wakes_the_bodies_ahead_of_it(bed_file, tmp_path):
     stl = _planter_cone(tmp_path / "cone.stl", 20.0, 120.0)
     sets = ["solver.sleep=true", "penetration.speed_m_s=0.4", "penetration.depth_mm=30.0",
             "penetration.start_gap_mm=15.0", "penetration.dwell_s=0.0", "solver.wake_distance_mm=5.0"]
-    setup, eng, proto, params, *_ = pn._build(str(bed_file), str(stl), 0, False, None, overrides=sets)
+    built, *_ = pn._build(str(bed_file), str(stl), 0, False, None, overrides=sets)
+    eng, params = built.engine, built.parameters
     assert 0 < params["asleep_at_start"] < eng.n_bodies
     woke_ahead = 0
     seen = np.zeros(eng.n_bodies, bool)
@@ -341,7 +344,7 @@ def test_progress_line_gives_the_awake_fraction(capsys):
 
     opts.state.verbosity = 0
     show = _progress("r1")
-    show(rn.Progress(10, 100, 0.01, 1.0, 9.0, 1e5, "penetrate", 0.25))
+    show(dv.Progress(10, 100, 0.01, 1.0, 9.0, 1e5, "penetrate", 0.25))
     assert "25 % awake" in capsys.readouterr().err
 
 

@@ -229,10 +229,10 @@ def run_dem(work: Path, dump: Path, zs: float, pair: str, dt: float, threads: in
     awake = []
     with cost(c):
         if sleep:
-            from dem_run import run as rn
+            from dem_run import assemble
             from dem_run import scene as sc
 
-            cfg = rn.sleep_config(sc.load("default", ["solver.sleep=true"]))
+            cfg = assemble.sleep_config(sc.load("default", ["solver.sleep=true"]))
             cfg["wake_distance"] = float(2 * np.mean(bed.radius))  # one mean diameter of this bed
             eng.cfg = dataclasses.replace(eng.cfg, **cfg)
             eng.run(1)

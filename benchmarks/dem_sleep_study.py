@@ -2,8 +2,8 @@
 
     .venv/bin/python benchmarks/dem_sleep_study.py [--preset default] [--bed-set KEY=VALUE ...] [--name NAME]
         [--planters conventional optimum] [--offsets r1 r2] [--settings off perturbed tight default loose]
-        [--threads 1] [--work build/sleep_study] [--json benchmarks/out/dem_sleep_study_NAME.json]
-        [--chart benchmarks/dem_sleep_study.png]
+        [--threads 1] [--work build/dem_sleep_study] [--json benchmarks/out/dem_sleep_study_NAME.json]
+        [--chart benchmarks/out/dem_sleep_study.png]
 
 Builds the preset's bed once (``dem-run bed``, with the ``--bed-set`` overrides: e.g. the paper's 280 mm bin), the
 conventional planter (``planter-mesh --conventional``) and the paper's optimum (``planter-mesh --params`` with
@@ -115,9 +115,9 @@ def main(argv=None) -> int:
     ap.add_argument("--offsets", nargs="+", default=["r1", "r2"])
     ap.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
     ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--work", type=Path, default=ROOT / "build" / "sleep_study")
+    ap.add_argument("--work", type=Path, default=ROOT / "build" / "dem_sleep_study")
     ap.add_argument("--json", type=Path, default=None, help="default: benchmarks/out/dem_sleep_study_NAME.json")
-    ap.add_argument("--chart", type=Path, default=ROOT / "benchmarks" / "dem_sleep_study.png")
+    ap.add_argument("--chart", type=Path, default=ROOT / "benchmarks" / "out" / "dem_sleep_study.png")
     a = ap.parse_args(argv)
     if a.json is None:
         a.json = ROOT / "benchmarks" / "out" / f"dem_sleep_study_{a.name or a.preset}.json"

@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/dem_sleep_study.py [--preset default] [--bed-set KEY=VALUE ...] [--name NAME]
         [--planters conventional optimum] [--offsets r1 r2] [--settings off perturbed tight default loose]
         [--threads 1] [--work build/dem_sleep_study] [--json benchmarks/out/dem_sleep_study_NAME.json]
-        [--chart benchmarks/out/dem_sleep_study.png]
+        [--chart benchmarks/out/dem_sleep_study_NAME.png]
 
 Builds the preset's bed once (``dem-run bed``, with the ``--bed-set`` overrides: e.g. the paper's 280 mm bin), the
 conventional planter (``planter-mesh --conventional``) and the paper's optimum (``planter-mesh --params`` with
@@ -70,7 +70,7 @@ def _py(args, env, log):
 
 
 def run_one(work: Path, bed: Path, stl: Path, planter: str, offset: str, setting: str, threads: int, env) -> dict:
-    out = work / "runs" / f"{planter}-{offset}-{setting}.h5"
+    out = work / "runs" / f"{planter}-{offset}-{setting}{'' if threads == 1 else f'-t{threads}'}.h5"
     timing = out.with_suffix(".time.json")
     if not (out.is_file() and timing.is_file()):
         sets = sum([["--set", s] for s in SETTINGS[setting]], [])
@@ -116,11 +116,15 @@ def main(argv=None) -> int:
     ap.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--work", type=Path, default=ROOT / "build" / "dem_sleep_study")
-    ap.add_argument("--json", type=Path, default=None, help="default: benchmarks/out/dem_sleep_study_NAME.json")
-    ap.add_argument("--chart", type=Path, default=ROOT / "benchmarks" / "out" / "dem_sleep_study.png")
+    ap.add_argument("--json", type=Path, default=None,
+                    help="default: benchmarks/out/dem_sleep_study_NAME.json (NAME_tN at N > 1 threads)")
+    ap.add_argument("--chart", type=Path, default=None, help="default: benchmarks/out/dem_sleep_study_NAME.png")
     a = ap.parse_args(argv)
+    stem = (a.name or a.preset) + ("" if a.threads == 1 else f"_t{a.threads}")
     if a.json is None:
-        a.json = ROOT / "benchmarks" / "out" / f"dem_sleep_study_{a.name or a.preset}.json"
+        a.json = ROOT / "benchmarks" / "out" / f"dem_sleep_study_{stem}.json"
+    if a.chart is None:
+        a.chart = ROOT / "benchmarks" / "out" / f"dem_sleep_study_{stem}.png"
     if "off" not in a.settings:
         a.settings = ["off", *a.settings]
     work = a.work / (a.name or a.preset)

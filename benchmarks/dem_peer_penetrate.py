@@ -22,6 +22,11 @@ Pairs:
 
     python benchmarks/dem_peer_penetrate.py [--pairs plain,cohesive] [--work build/dem_peer_penetrate]
 
+Ensemble (``--ensemble``): one run of a stroke is one realisation of a chaotic system. A time step 0.05 % shorter
+moves LIGGGHTS's own peak from 19.6 to 18.8 N, one 0.05 % longer to 16.9 N (``docs/dem_fidelity.md``), so one run of
+each code cannot resolve a 10 % difference. The plain pair is therefore run at the four time steps of
+``ENSEMBLE_SCALES`` in each code, and the means are compared (``tests/test_dem_run_peer.py``).
+
 Writes ``benchmarks/out/dem_peer_penetrate.json`` (peak, depth at peak, 5 mm binned forces, wall and CPU seconds of
 each run) and ``benchmarks/out/dem_peer_penetrate.png`` (force against depth). dem-run runs single-threaded, LIGGGHTS
 on one process: timings from a shared 2-core machine, compare them only as a ratio measured in the same call.
@@ -236,6 +241,54 @@ def run_dem(work: Path, dump: Path, zs: float, pair: str, dt: float, threads: in
     return res
 
 
+#: the ensemble's time steps, as multiples of the peers' dt: a 0.05-0.1 % change of dt changes nothing in the
+#: physics and everything in the trajectory (DEM is chaotic), so each is one more realisation of the same stroke
+ENSEMBLE_SCALES = (0.999, 0.9995, 1.0, 1.0005)
+
+
+def bins_10mm(depth_m, force, max_mm: float = 70.0) -> dict:
+    """Mean force in each 10 mm bin of depth from the surface down to ``max_mm``."""
+    d = np.asarray(depth_m) * 1e3
+    out = {}
+    for lo in np.arange(0.0, max_mm, 10.0):
+        sel = (d >= lo) & (d < lo + 10.0)
+        out[f"{lo:.0f}-{lo + 10:.0f}_mm"] = float(np.mean(np.asarray(force)[sel])) if np.any(sel) else float("nan")
+    return out
+
+
+def ensemble(work: Path, restart: Path, dump: Path, zs: float, scales=ENSEMBLE_SCALES, reuse: bool = False) -> dict:
+    """The plain pair (LIGGGHTS cdt rolling, dem-run ``rolling = "relative"``) run once per time step of ``scales``
+    by each code on the same bed: per code the peak and the 10 mm bins of every realisation with their mean and
+    standard deviation, and per figure the difference of the means with its standard error. ``reuse`` reads the
+    curves a previous call of this tree left in ``work`` instead of running again."""
+    from dem_run import bench
+
+    per_code = {}
+    for code, name in (("liggghts", "liggghts"), ("dem-run", "demrun")):
+        rows = []
+        for s in scales:
+            tag = f"_ens{s:g}"
+            curve = work / f"curve_{name}_plain{tag}.txt"
+            if not (reuse and curve.is_file()):
+                if code == "liggghts":
+                    run_liggghts(work, restart, zs, "plain", bench.DT * s, tag, rolling=True)
+                else:
+                    run_dem(work, dump, zs, "plain", bench.DT * s, tag=tag, rolling=True, rolling_model="relative")
+            f = np.loadtxt(curve, ndmin=2)
+            rows.append({"dt_scale": s, "peak_N": float(f[:, 1].max()), **bins_10mm(f[:, 0], f[:, 1])})
+        figures = [k for k in rows[0] if k != "dt_scale"]
+        stats = {k: dict(mean=float(np.mean([r[k] for r in rows])), sd=float(np.std([r[k] for r in rows], ddof=1)))
+                 for k in figures}
+        per_code[code] = dict(runs=rows, stats=stats)
+    n = len(scales)
+    lig, dem = per_code["liggghts"]["stats"], per_code["dem-run"]["stats"]
+    diff = {k: dict(dem_minus_liggghts=dem[k]["mean"] - lig[k]["mean"],
+                    relative=(dem[k]["mean"] - lig[k]["mean"]) / lig[k]["mean"] if lig[k]["mean"] else float("nan"),
+                    standard_error=float(np.hypot(dem[k]["sd"], lig[k]["sd"]) / np.sqrt(n)))
+            for k in lig}
+    return dict(pair="plain", dem_run_rolling="relative", dt_scales=list(scales), codes=per_code, difference=diff)
+
+
 def chart(work: Path, results: list[dict], path: Path) -> None:
     import matplotlib
 
@@ -282,6 +335,10 @@ def main(argv=None):
     ap.add_argument("--no-rolling", action="store_true", help="both codes without rolling friction")
     ap.add_argument("--demrun-rolling", choices=("edem", "relative"), default="edem",
                     help="dem-run's rolling model (LIGGGHTS always runs cdt, which 'relative' reproduces)")
+    ap.add_argument("--ensemble", action="store_true",
+                    help="the plain pair once per time step of ENSEMBLE_SCALES in each code: means and scatter "
+                         "(the JSON's 'ensemble'); nothing else is run")
+    ap.add_argument("--reuse", action="store_true", help="with --ensemble: read the curves this tree left in --work")
     a = ap.parse_args(argv)
     os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
     if not bench.liggghts_available():
@@ -290,6 +347,19 @@ def main(argv=None):
     a.work.mkdir(parents=True, exist_ok=True)
     restart, dump, zs, settle_cost = settled_bed(a.work)
     print(f"pen20k bed: surface {zs * 1e3:.1f} mm (settled by LIGGGHTS, {settle_cost})", flush=True)
+    if a.ensemble:
+        ens = ensemble(a.work, restart, dump, zs, reuse=a.reuse)
+        doc = json.loads(a.out.read_text()) if a.out.exists() else dict(schema=SCHEMA, results=[])
+        doc.update(ensemble=ens, updated=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+        a.out.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_open(a.out, "w") as fh:
+            json.dump(doc, fh, indent=1)
+        for k, d in ens["difference"].items():
+            lig, dem = ens["codes"]["liggghts"]["stats"][k], ens["codes"]["dem-run"]["stats"][k]
+            print(f"{k:10s} LIGGGHTS {lig['mean']:7.3f} +- {lig['sd']:.3f}  dem-run {dem['mean']:7.3f} +- "
+                  f"{dem['sd']:.3f}  difference {100 * d['relative']:+6.1f} % (standard error "
+                  f"{d['standard_error']:.3f} N)")
+        return 0
     old = {}
     if a.out.exists():
         with contextlib.suppress(ValueError, KeyError):

@@ -178,7 +178,7 @@ def summary(depth_m: np.ndarray, force: np.ndarray) -> dict:
 
 
 def run_liggghts(work: Path, restart: Path, zs: float, pair: str, dt: float, tag: str = "",
-                 rolling: bool = True) -> dict:
+                 rolling: bool = True, procs: int = 1) -> dict:
     from dem_run import bench
 
     out = work / f"lig_{pair}{tag}"
@@ -191,13 +191,13 @@ def run_liggghts(work: Path, restart: Path, zs: float, pair: str, dt: float, tag
                gap=GAP, kss=K_SS, ksw=K_SW, coh=coh, rf="cdt" if rolling else "off", dt=dt, outdir=out)
     c = {}
     with cost(c, children=True):
-        text, _, _ = bench.run_liggghts(str(deck), var, 1, out / "log.lammps")
+        text, _, _ = bench.run_liggghts(str(deck), var, procs, out / "log.lammps")
     loops = bench.parse_loop_times(text)
     f = np.loadtxt(out / "force.txt", comments="#", ndmin=2)
     res = summary(f[:, 2], f[:, 5])
     rmodel = "cdt" if rolling else "no rolling"
     res.update(code="liggghts", pair=pair, model=f"hertz + history + {rmodel}, cohesion {coh}", steps=n_down(dt),
-               loop_s=sum(x[0] for x in loops), **c)
+               loop_s=sum(x[0] for x in loops), processes=procs, **c)
     np.savetxt(work / f"curve_liggghts_{pair}{tag}.txt", f[:, [2, 5]], header="depth_m Fz_N")
     return res
 
@@ -355,7 +355,7 @@ def main(argv=None):
     ap.add_argument("--demrun-rolling", choices=("edem", "relative"), default="edem",
                     help="dem-run's rolling model (LIGGGHTS always runs cdt, which 'relative' reproduces)")
     ap.add_argument("--sleep", action="store_true", help="dem-run with sleeping bodies (solver defaults)")
-    ap.add_argument("--threads", type=int, default=1, help="dem-run's numba threads")
+    ap.add_argument("--threads", type=int, default=1, help="dem-run's numba threads and LIGGGHTS's MPI processes")
     ap.add_argument("--ensemble", action="store_true",
                     help="the plain pair once per time step of ENSEMBLE_SCALES in each code: means and scatter "
                          "(the JSON's 'ensemble'); nothing else is run")
@@ -394,8 +394,9 @@ def main(argv=None):
             tag = ("" if a.dt_scale == 1.0 else f"_dt{a.dt_scale:g}") + ("_norolling" if a.no_rolling else "") \
                 + ("_relative" if rmodel == "relative" else "") \
                 + ("_sleep" if a.sleep and code == "dem-run" else "") \
-                + (f"_t{a.threads}" if a.threads != 1 and code == "dem-run" else "")
-            r = run_liggghts(a.work, restart, zs, pair, dt, tag, rolling=rolling) if code == "liggghts" else \
+                + (f"_t{a.threads}" if a.threads != 1 else "")
+            r = run_liggghts(a.work, restart, zs, pair, dt, tag, rolling=rolling, procs=a.threads) \
+                if code == "liggghts" else \
                 run_dem(a.work, dump, zs, pair, dt, threads=a.threads, tag=tag, rolling=rolling, rolling_model=rmodel,
                         sleep=a.sleep)
             r.update(dt_s=dt, dt_scale=a.dt_scale, tag=tag, rolling=rolling)

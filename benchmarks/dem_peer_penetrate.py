@@ -319,7 +319,11 @@ def chart(work: Path, results: list[dict], path: Path) -> None:
              ("dem-run", "cohesive"): ("C0", "--"), ("liggghts", "cohesive"): ("C1", "--")}
     for r in results:
         name = "demrun" if r["code"] == "dem-run" else "liggghts"
-        f = np.loadtxt(work / f"curve_{name}_{r['pair']}{r.get('tag', '')}.txt", ndmin=2)
+        curve = work / f"curve_{name}_{r['pair']}{r.get('tag', '')}.txt"
+        if not curve.is_file():  # a result recorded from another work folder: its figures stay, its curve is not drawn
+            print(f"dem_peer_penetrate: {curve} is missing; the chart leaves that run out", file=sys.stderr)
+            continue
+        f = np.loadtxt(curve, ndmin=2)
         col, ls = style[(r["code"], r["pair"])]
         ls = ":" if not r.get("rolling", True) else ("-." if "relative" in r.get("tag", "") else ls)
         norf = "" if r.get("rolling", True) else " no rolling"

@@ -385,11 +385,12 @@ def main(argv=None):
                   f"{dem['sd']:.3f}  difference {100 * d['relative']:+6.1f} % (standard error "
                   f"{d['standard_error']:.3f} N)")
         return 0
-    old = {}
+    old, kept = {}, {}
     if a.out.exists():
         with contextlib.suppress(ValueError, KeyError):
-            old = {(r["code"], r["pair"], r.get("dt_scale", 1.0), r.get("tag", "")): r
-                   for r in json.loads(a.out.read_text())["results"]}
+            previous = json.loads(a.out.read_text())
+            kept = {k: previous[k] for k in ("ensemble",) if k in previous}
+            old = {(r["code"], r["pair"], r.get("dt_scale", 1.0), r.get("tag", "")): r for r in previous["results"]}
     for pair in a.pairs.split(","):
         for code in a.codes.split(","):
             dt = bench.DT * a.dt_scale
@@ -410,7 +411,7 @@ def main(argv=None):
             doc = dict(schema=SCHEMA, bed=dict(name="pen20k", spheres=N_SPHERES, box_m=BOX, surface_m=zs,
                                                settle_cost=settle_cost),
                        cone=_shown(CONE), speed_m_s=SPEED, depth_m=DEPTH, gap_m=GAP, dt_s=bench.DT,
-                       sjkr_k=dict(soil_soil=K_SS, soil_steel=K_SW), results=results,
+                       sjkr_k=dict(soil_soil=K_SS, soil_steel=K_SW), results=results, **kept,
                        updated=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
             a.out.parent.mkdir(parents=True, exist_ok=True)
             with atomic_open(a.out, "w") as fh:

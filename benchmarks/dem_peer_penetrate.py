@@ -320,7 +320,7 @@ def chart(work: Path, results: list[dict], path: Path) -> None:
     for r in results:
         name = "demrun" if r["code"] == "dem-run" else "liggghts"
         curve = work / f"curve_{name}_{r['pair']}{r.get('tag', '')}.txt"
-        if not curve.is_file():  # a result recorded from another work folder: its figures stay, its curve is not drawn
+        if not curve.is_file():  # a result recorded from another work folder: its figures stay, its curve is left out
             print(f"dem_peer_penetrate: {curve} is missing; the chart leaves that run out", file=sys.stderr)
             continue
         f = np.loadtxt(curve, ndmin=2)

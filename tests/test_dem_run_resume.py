@@ -26,6 +26,14 @@ def _datasets(path):
     return out
 
 
+def assert_same_datasets(full, cut):
+    """Every dataset of two run files (parameters aside) equal, bit for bit: a resumed run against the full one."""
+    a, b = _datasets(full), _datasets(cut)
+    assert set(a) == set(b)
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
 class Killed(KeyboardInterrupt):
     pass
 
@@ -61,10 +69,7 @@ def test_resume_is_bit_identical(tmp_path, monkeypatch, sort):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.h5", "cut.view.h5", "cut.xmf", "full.h5", "full.view.h5",
                                                          "full.xmf"]
     assert cut.with_suffix(".xmf").exists()
-    a, b = _datasets(full), _datasets(cut)
-    assert set(a) == set(b)
-    for name in a:
-        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    assert_same_datasets(full, cut)
     with h5py.File(cut, "r") as f:
         assert f["particles/soil/position/step"][-1] == f.attrs["steps"]
     code, _, err = invoke(cli, "dem-run", ["run", "--resume", str(cut)])
@@ -120,10 +125,7 @@ def test_bed_and_penetration_resume_bit_identical(tmp_path, monkeypatch):
     monkeypatch.undo()
     code, _, err = invoke(cli, "dem-run", ["-q", "run", "--resume", str(pcut)])
     assert code == 0, err
-    a, b = _datasets(pfull), _datasets(pcut)
-    assert set(a) == set(b)
-    for name in a:
-        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    assert_same_datasets(pfull, pcut)
 
 
 def test_sigterm_leaves_a_resumable_run(tmp_path):

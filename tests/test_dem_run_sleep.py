@@ -305,7 +305,7 @@ def test_penetration_with_sleeping_resumes_bit_identical_and_is_accounted(tmp_pa
     from tests.helpers import invoke
     from tests.test_dem_run_bed import TINY
     from tests.test_dem_run_penetrate import STROKE, _planter_cone
-    from tests.test_dem_run_resume import Killed, _datasets, _interrupting
+    from tests.test_dem_run_resume import Killed, _interrupting, assert_same_datasets
 
     sets = [*TINY, *STROKE]
     bed = tmp_path / "bed.h5"
@@ -321,10 +321,7 @@ def test_penetration_with_sleeping_resumes_bit_identical_and_is_accounted(tmp_pa
     monkeypatch.undo()
     code, _, err = invoke(cli, "dem-run", ["-q", "run", "--resume", str(cut)])
     assert code == 0, err
-    a, b = _datasets(full), _datasets(cut)
-    assert set(a) == set(b)
-    for name in a:
-        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    assert_same_datasets(full, cut)
     with h5py.File(full, "r") as f:
         awake = f["particles/soil/awake/value"][()]
         frac = f["observables/awake_fraction/value"][()]

@@ -21,7 +21,7 @@ from planter_mesh.cli import cli as mesh_cli
 from tests.helpers import invoke
 from tests.test_dem_run_bed import make_tiny_bed
 from tests.test_dem_run_penetrate import STROKE
-from tests.test_dem_run_resume import Killed, _datasets, _interrupting
+from tests.test_dem_run_resume import Killed, _interrupting, assert_same_datasets
 
 OPEN = ["penetration.valves=open-at-depth", "penetration.valve_open_angle_deg=10.0",
         "penetration.valve_open_time_s=0.01"]
@@ -139,10 +139,7 @@ def test_resume_in_the_middle_of_the_opening_is_bit_identical(valved, monkeypatc
     assert 0.0 < float(ang[-1]) < math.radians(10.0)  # stopped while the valves were opening
     code, _, err = invoke(cli, "dem-run", ["-q", "run", "--resume", str(cut)])
     assert code == 0, err
-    a, b = _datasets(full), _datasets(cut)
-    assert set(a) == set(b)
-    for name in a:
-        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    assert_same_datasets(full, cut)
 
 
 def h5py_file(path):

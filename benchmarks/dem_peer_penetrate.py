@@ -389,7 +389,7 @@ def main(argv=None):
     if a.out.exists():
         with contextlib.suppress(ValueError, KeyError):
             previous = json.loads(a.out.read_text())
-            kept = {k: previous[k] for k in ("ensemble",) if k in previous}
+            kept = {k: previous[k] for k in ("ensemble", "note") if k in previous}
             old = {(r["code"], r["pair"], r.get("dt_scale", 1.0), r.get("tag", "")): r for r in previous["results"]}
     for pair in a.pairs.split(","):
         for code in a.codes.split(","):

@@ -92,9 +92,9 @@ def bed_count(scale: float, length: float, width: float, surface: float) -> int:
                      * surface / DEFAULT_SURFACE_MM))
 
 
-def sh(cmd: list[str], log: Path) -> tuple[int, float]:
+def sh(cmd: list[str], log: Path, threads: int = 1) -> tuple[int, float]:
     t0 = time.perf_counter()
-    env = dict(os.environ, NUMBA_NUM_THREADS="1")
+    env = dict(os.environ, NUMBA_NUM_THREADS=str(threads))
     with open(log, "w") as fh:
         rc = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=fh, env=env).returncode
     return rc, time.perf_counter() - t0
@@ -119,7 +119,7 @@ def scene_for(variant: str, level: float) -> str:
     return str(path)
 
 
-def bed_for(cell: Cell) -> Path:
+def bed_for(cell: Cell, threads: int = 1) -> Path:
     length, width, surface = BEDS[(cell.scale, cell.depth)]
     name = f"s{cell.scale:g}-d{cell.depth}{('-' + cell.bed_variant) if cell.bed_variant else ''}"
     path = OUT / "beds" / f"{name}.h5"
@@ -130,13 +130,14 @@ def bed_for(cell: Cell) -> Path:
             f"particles.count={bed_count(cell.scale, length, width, surface)}"]
     if cell.factor == "compaction_kPa":
         sets.append(f"bed.compact_pressure_kPa={cell.level}")
-    cmd = [str(BIN / "dem-run"), "bed", scene_for(cell.bed_variant, cell.level), "-o", str(path), "--threads", "1"]
+    cmd = [str(BIN / "dem-run"), "bed", scene_for(cell.bed_variant, cell.level), "-o", str(path),
+           "--threads", str(threads)]
     for s in sets:
         cmd += ["--set", s]
-    rc, secs = sh(cmd, path.with_suffix(".log"))
+    rc, secs = sh(cmd, path.with_suffix(".log"), threads)
     if rc != 0:
         raise SystemExit(f"bed {name} failed: {path.with_suffix('.log').read_text().strip().splitlines()[-1]}")
-    (path.with_suffix(".cost.json")).write_text(json.dumps({"wall_s": secs}))
+    (path.with_suffix(".cost.json")).write_text(json.dumps({"wall_s": secs, "threads": threads}))
     return path
 
 
@@ -202,17 +203,19 @@ def ofat_cells(scale: float, depth: int, valves: str, planters=tuple(PLANTERS)) 
             for level in lv for planter in planters for block in BLOCKS]
 
 
-def run(cells: list[Cell], workers: int) -> None:
+def run(cells: list[Cell], workers: int, bed_threads: int = 1) -> None:
     for name in PLANTERS:
         planter_for(name)
     beds = {}
     for c in cells:  # beds first, one at a time (each is one simulation)
         key = (c.scale, c.depth, c.bed_variant)
         if key not in beds:
-            beds[key] = bed_for(c)
+            beds[key] = bed_for(c, bed_threads)
     todo = [c for c in cells if not (OUT / "runs" / c.name / "metrics.json").exists()]
-    # shallow before deep, and one-factor cells block by block: a study cut short still has a picture of everything
-    todo.sort(key=lambda c: (c.depth, c.block if c.factor != "base" else 0, c.name))
+    # shallow before deep, valves closed before open, and block by block (every planter of a block before the next
+    # block): a study cut short still has a picture of everything, with planter differences paired
+    todo.sort(key=lambda c: (c.depth, VALVES.index(c.valves), c.factor != "base", c.block, c.factor, c.level,
+                             c.planter))
     t0 = time.perf_counter()
     done = 0
 
@@ -389,6 +392,7 @@ def main(argv=None) -> int:
     r = sub.add_parser("run")
     r.add_argument("phase", choices=("depth", "ofat"))
     r.add_argument("--workers", type=int, default=2)
+    r.add_argument("--bed-threads", type=int, default=1, help="threads of a bed's build (the beds come first)")
     r.add_argument("--depth", type=int, default=130)
     r.add_argument("--scale", type=float, default=2.0)
     r.add_argument("--valves", default="open-at-depth", choices=VALVES)
@@ -404,7 +408,7 @@ def main(argv=None) -> int:
         depths = tuple(int(x) for x in a.depths.split(","))
         cells = depth_cells(depths) if a.phase == "depth" else \
             ofat_cells(a.scale, a.depth, a.valves, tuple(a.planters.split(",")))
-        run(cells, a.workers)
+        run(cells, a.workers, a.bed_threads)
         return 0
     doc = summary()
     SUMMARY.parent.mkdir(parents=True, exist_ok=True)

@@ -59,8 +59,11 @@ DEFAULT_COUNT, DEFAULT_BIN_MM, DEFAULT_SURFACE_MM = 2755, 160.0, 190.0
 BEDS = {
     (2.0, 80): (160.0, 160.0, 190.0),  # the default preset's bed
     (2.0, 130): (200.0, 200.0, 225.0),
-    (2.0, 200): (330.0, 310.0, 295.0),  # ~16,000 clumps: run with --depths 200 when there is the time
+    (2.0, 200): (330.0, 310.0, 295.0),  # ~18,800 clumps: run with --depths 200 when there is the time
 }
+#: clumps per target count where the bed packs denser than the default's (measured): 17,093 clumps in the 200 mm
+#: bin settle to a 269 mm surface, not 295 (a deeper bed is denser under its own weight), too shallow for the stroke
+COUNT_FACTOR = {(2.0, 200): 1.10}
 DEPTHS = (80, 130)
 #: solver watch for the study: soil squeezed by the opening valves reaches overlaps of 0.5 r quasi-statically
 #: (halving dt does not change it), which the preset's 0.5 would stop; 0.75 still stops a blow-up
@@ -121,13 +124,14 @@ def scene_for(variant: str, level: float) -> str:
 
 def bed_for(cell: Cell, threads: int = 1) -> Path:
     length, width, surface = BEDS[(cell.scale, cell.depth)]
+    factor = COUNT_FACTOR.get((cell.scale, cell.depth), 1.0)
     name = f"s{cell.scale:g}-d{cell.depth}{('-' + cell.bed_variant) if cell.bed_variant else ''}"
     path = OUT / "beds" / f"{name}.h5"
     if path.exists():
         return path
     path.parent.mkdir(parents=True, exist_ok=True)
     sets = [f"particles.coarse_grain={cell.scale}", f"bin.length_mm={length}", f"bin.width_mm={width}",
-            f"particles.count={bed_count(cell.scale, length, width, surface)}"]
+            f"particles.count={round(bed_count(cell.scale, length, width, surface) * factor)}"]
     if cell.factor == "compaction_kPa":
         sets.append(f"bed.compact_pressure_kPa={cell.level}")
     cmd = [str(BIN / "dem-run"), "bed", scene_for(cell.bed_variant, cell.level), "-o", str(path),
@@ -398,6 +402,8 @@ def main(argv=None) -> int:
     r.add_argument("--valves", default="open-at-depth", choices=VALVES)
     r.add_argument("--depths", default=",".join(map(str, DEPTHS)), help="depth phase: stroke depths [mm]")
     r.add_argument("--planters", default=",".join(PLANTERS), help="ofat phase: the planters")
+    r.add_argument("--blocks", default=",".join(map(str, BLOCKS)),
+                   help="only these offsets (e.g. 1,2 in one process and 3,4 in another: disjoint runs)")
     sub.add_parser("summary")
     sub.add_parser("tables", help="print the doc page's tables from the summary JSON")
     a = ap.parse_args(argv)
@@ -408,7 +414,8 @@ def main(argv=None) -> int:
         depths = tuple(int(x) for x in a.depths.split(","))
         cells = depth_cells(depths) if a.phase == "depth" else \
             ofat_cells(a.scale, a.depth, a.valves, tuple(a.planters.split(",")))
-        run(cells, a.workers, a.bed_threads)
+        blocks = {int(x) for x in a.blocks.split(",")}
+        run([c for c in cells if c.block in blocks], a.workers, a.bed_threads)
         return 0
     doc = summary()
     SUMMARY.parent.mkdir(parents=True, exist_ok=True)

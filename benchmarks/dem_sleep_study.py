@@ -1,7 +1,7 @@
 """Sleeping bodies, speed against error, paired: the same bed and planter offset with sleeping off and on.
 
     .venv/bin/python benchmarks/dem_sleep_study.py [--preset default] [--bed-set KEY=VALUE ...] [--name NAME]
-        [--planters conventional optimum] [--offsets r1 r2] [--settings off perturbed tight default loose]
+        [--planters conventional optimum] [--offsets r1 r2] [--settings off perturbed default medium loose]
         [--threads 1] [--work build/dem_sleep_study] [--json benchmarks/out/dem_sleep_study_NAME.json]
         [--chart benchmarks/out/dem_sleep_study_NAME.png]
 
@@ -40,9 +40,9 @@ SETTINGS = {
     "off": ["solver.sleep=false"],
     # the floor: the full run with a time step 0.05 % shorter, a perturbation of the trajectory and nothing else
     "perturbed": ["solver.sleep=false", "solver.dt_fraction=0.1999"],
-    "tight": ["solver.sleep=true", "solver.sleep_speed_m_s=0.005", "solver.sleep_time_s=0.01",
-              "solver.wake_force_fraction=0.3", "solver.wake_speed_m_s=0.02"],
-    "default": ["solver.sleep=true"],
+    "default": ["solver.sleep=true"],  # the scene defaults: 0.005 m/s, 0.01 s, wake 0.02 m/s and 0.3 m g
+    "medium": ["solver.sleep=true", "solver.sleep_speed_m_s=0.01", "solver.sleep_time_s=0.005",
+               "solver.wake_force_fraction=0.6", "solver.wake_speed_m_s=0.04"],
     "loose": ["solver.sleep=true", "solver.sleep_speed_m_s=0.02", "solver.wake_force_fraction=0.8",
               "solver.wake_speed_m_s=0.08", "solver.wake_distance_mm=0.0"],
 }
@@ -209,7 +209,7 @@ def chart(pairs, a) -> None:
 
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.8))
     marks = {"conventional": "o", "optimum": "s"}
-    colours = {"perturbed": "0.5", "tight": "C2", "default": "C0", "loose": "C3"}
+    colours = {"perturbed": "0.5", "default": "C2", "medium": "C0", "loose": "C3"}
     for p in pairs:
         kw = dict(marker=marks.get(p["planter"], "^"), color=colours.get(p["setting"], "k"), ls="none")
         axes[0].plot(p["cpu_ratio"], 100 * abs(p["peak_rel"]), **kw)

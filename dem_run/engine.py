@@ -211,10 +211,10 @@ class EngineConfig:
     energy_factor: float = 10.0
     sort_interval: int | None = None
     sleep: bool = False
-    sleep_speed: float = 0.01
-    sleep_time: float = 0.005
-    wake_speed: float = 0.04
-    wake_force_fraction: float = 0.6
+    sleep_speed: float = 0.005
+    sleep_time: float = 0.01
+    wake_speed: float = 0.02
+    wake_force_fraction: float = 0.3
     wake_distance: float = 0.0
     sleep_check_steps: int = 10
 

@@ -160,13 +160,13 @@ class SolverSpec:
     duration_s: float = _opt(0.1, lo=0, lo_open=True, doc="simulated time of 'dem-run run' [s]")
     sleep: bool = _opt(False, doc="bodies at rest fall asleep: not integrated, their contacts with other sleepers left "
                                   "out (docs/dem_engine.md, Sleeping); false: every body every step")
-    sleep_speed_m_s: float = _opt(0.01, lo=0, lo_open=True,
+    sleep_speed_m_s: float = _opt(0.005, lo=0, lo_open=True,
                                   doc="a body slower than this (its spin times its reach included) may fall "
                                       "asleep [m/s]")
-    sleep_time_s: float = _opt(0.005, lo=0, doc="... once it stayed that slow, with a small net force, this long [s]")
-    wake_speed_m_s: float = _opt(0.04, lo=0, lo_open=True,
+    sleep_time_s: float = _opt(0.01, lo=0, doc="... once it stayed that slow, with a small net force, this long [s]")
+    wake_speed_m_s: float = _opt(0.02, lo=0, lo_open=True,
                                  doc="a sleeper wakes when an awake body's surface touches it faster than this [m/s]")
-    wake_force_fraction: float = _opt(0.6, lo=0, lo_open=True, hi=1, hi_open=True,
+    wake_force_fraction: float = _opt(0.3, lo=0, lo_open=True, hi=1, hi_open=True,
                                       doc="a sleeper wakes when its net force exceeds this x m g (it falls asleep "
                                           "below half of it)")
     wake_distance_mm: float = _opt(-1.0, doc="bodies this close to a moving mesh's reach stay awake [mm]; < 0 means "

@@ -59,12 +59,12 @@ DEFAULT_COUNT, DEFAULT_BIN_MM, DEFAULT_SURFACE_MM = 2755, 160.0, 190.0
 BEDS = {
     (2.0, 80): (160.0, 160.0, 190.0),  # the default preset's bed
     (2.0, 130): (200.0, 200.0, 225.0),
-    (2.0, 200): (330.0, 310.0, 295.0),  # ~18,800 clumps: run with --depths 200 when there is the time
+    (2.0, 200): (330.0, 310.0, 295.0),  # 18,802 clumps (with COUNT_FACTOR): ~5 min per run at 1 thread
 }
 #: clumps per target count where the bed packs denser than the default's (measured): 17,093 clumps in the 200 mm
 #: bin settle to a 269 mm surface, not 295 (a deeper bed is denser under its own weight), too shallow for the stroke
 COUNT_FACTOR = {(2.0, 200): 1.10}
-DEPTHS = (80, 130)
+DEPTHS = (80, 130, 200)
 #: solver watch for the study: soil squeezed by the opening valves reaches overlaps of 0.5 r quasi-statically
 #: (halving dt does not change it), which the preset's 0.5 would stop; 0.75 still stops a blow-up
 WATCH = "solver.watch_overlap=0.75"

@@ -144,6 +144,10 @@ class PenetrationSpec:
                                                 "depth) and a wall, in half-widths of that section")
 
 
+#: the engine's sleeping thresholds are the scene's defaults (one place for each number)
+_ENGINE = engine.EngineConfig
+
+
 @dataclass(frozen=True)
 class SolverSpec:
     dt_fraction: float = _opt(0.2, lo=0, lo_open=True, doc="time step as a fraction of the Rayleigh step")
@@ -160,18 +164,20 @@ class SolverSpec:
     duration_s: float = _opt(0.1, lo=0, lo_open=True, doc="simulated time of 'dem-run run' [s]")
     sleep: bool = _opt(False, doc="bodies at rest fall asleep: not integrated, their contacts with other sleepers left "
                                   "out (docs/dem_engine.md, Sleeping); false: every body every step")
-    sleep_speed_m_s: float = _opt(0.005, lo=0, lo_open=True,
+    sleep_speed_m_s: float = _opt(_ENGINE.sleep_speed, lo=0, lo_open=True,
                                   doc="a body slower than this (its spin times its reach included) may fall "
                                       "asleep [m/s]")
-    sleep_time_s: float = _opt(0.01, lo=0, doc="... once it stayed that slow, with a small net force, this long [s]")
-    wake_speed_m_s: float = _opt(0.02, lo=0, lo_open=True,
+    sleep_time_s: float = _opt(_ENGINE.sleep_time, lo=0,
+                               doc="... once it stayed that slow, with a small net force, this long [s]")
+    wake_speed_m_s: float = _opt(_ENGINE.wake_speed, lo=0, lo_open=True,
                                  doc="a sleeper wakes when an awake body's surface touches it faster than this [m/s]")
-    wake_force_fraction: float = _opt(0.3, lo=0, lo_open=True, hi=1, hi_open=True,
+    wake_force_fraction: float = _opt(_ENGINE.wake_force_fraction, lo=0, lo_open=True, hi=1, hi_open=True,
                                       doc="a sleeper wakes when its net force exceeds this x m g (it falls asleep "
                                           "below half of it)")
     wake_distance_mm: float = _opt(-1.0, doc="bodies this close to a moving mesh's reach stay awake [mm]; < 0 means "
                                              "one mean particle diameter")
-    sleep_check_steps: int = _opt(10, lo=1, hi=100000, doc="steps between sleep decisions")
+    sleep_check_steps: int = _opt(_ENGINE.sleep_check_steps, lo=1, hi=100000,
+                                  doc="steps between sleep decisions")
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import re
+import typing
 from pathlib import Path
 
 import pytest
@@ -16,8 +17,8 @@ DOC = Path(__file__).resolve().parents[1] / "docs" / "dem_run.md"
 
 
 def _spec_class(section: str):
-    return {"particles": sc.ParticlesSpec, "bin": sc.BinSpec, "bed": sc.BedSpec,
-            "penetration": sc.PenetrationSpec, "solver": sc.SolverSpec, "output": sc.OutputSpec}[section]
+    """The spec class the scene reader fills from ``[section]``: the type of the Scene field of that name."""
+    return typing.get_type_hints(sc.Scene)[section]
 
 
 def documented_defaults() -> list[tuple[str, str, str]]:

@@ -2,8 +2,8 @@
 surface energy, read through every adhered-soil measure and the peak resistance (docs/dem_experiment.md).
 
     python benchmarks/experiment_study.py run depth  [--workers 2]   # depth x valves x planter x offset
-    python benchmarks/experiment_study.py run ofat --depth 130 --scale 2   # one factor at a time at a depth
-    python benchmarks/experiment_study.py summary                    # JSON + chart the docs cite
+    python benchmarks/experiment_study.py run ofat --depth 80 --valves closed   # one factor at a time at a depth
+    python benchmarks/experiment_study.py summary                    # JSON + the charts the docs cite
     python benchmarks/experiment_study.py tables                     # the doc page's tables, from the JSON
 
 Four planters: the conventional cone, the paper's optimum corner (a2 0.3048, b2 0.3532, c2 0.1861) and the two
@@ -16,7 +16,8 @@ docs/dem_fidelity.md; the half model's frictionless, non-cohesive symmetry plane
 wedge splits the soil, and lowers the peak by a third to a half on these beds, so every bed is a full one).
 
 Runs land in ``build/experiment_study/runs/CELL/`` (finished runs are reused: the study resumes); the summary
-goes to ``benchmarks/out/experiment_study.json`` and the chart to ``docs/dem_experiment.png``.
+goes to ``benchmarks/out/experiment_study.json``, the depth chart to ``docs/dem_experiment.png`` and the
+one-factor chart to ``docs/dem_experiment_ofat.png``.
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ BIN = Path(sys.executable).parent
 OUT = ROOT / "build" / "experiment_study"
 SUMMARY = ROOT / "benchmarks" / "out" / "experiment_study.json"
 CHART = ROOT / "docs" / "dem_experiment.png"
+OFAT_CHART = ROOT / "docs" / "dem_experiment_ofat.png"
 
 S_CURVE = "0.969,0.9378,0.3883"  # a1, b1, c1: the profile's first term, fixed in the paper's BBD
 PLANTERS = {
@@ -355,6 +357,59 @@ def chart(doc: dict, path: Path) -> None:
     fig.savefig(path, dpi=80)
 
 
+#: the base protocol's level of each one-factor factor (its cell is the depth phase's)
+BASE_LEVELS = {"compaction_kPa": 2.0, "speed_m_s": 0.2, "dwell_s": 0.05, "gamma_factor": 1.0}
+OFAT_LABELS = {"compaction_kPa": "compaction [kPa]", "speed_m_s": "stroke speed [m/s]", "dwell_s": "dwell [s]",
+               "gamma_factor": "soil-steel surface energy [x paper's]"}
+
+
+def ofat_chart(doc: dict, path: Path, depth: int = 80, valves: str = "closed") -> bool:
+    """Peak, descent measure and carried soil against each one-factor level (the base cell at its level), per
+    planter, mean ± sd over the offsets. False when the summary has no one-factor cells at that depth."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    base = doc["cells"].get(f"s2-d{depth}-{valves}")
+    groups = [g for g in doc["cells"].values() if g["factor"] != "base" and g["depth_mm"] == depth
+              and g["valves"] == valves]
+    if base is None or not groups:
+        return False
+    keys = ("peak_resistance_N", "mean_contact_descent", "carried")
+    labels = {"peak_resistance_N": "peak resistance [N]", "mean_contact_descent": "mean contact descent [g]",
+              "carried": "carried [g]"}
+    colours = dict(zip(PLANTERS, ("tab:grey", "tab:green", "tab:red", "tab:blue"), strict=True))
+    fig, axes = plt.subplots(len(keys), len(BASE_LEVELS), figsize=(13, 9), sharex="col")
+    for col, (factor, base_level) in enumerate(BASE_LEVELS.items()):
+        cells = [(base_level, base)] + [(float(g["factor"][len(factor):]), g) for g in groups
+                                        if g["factor"].startswith(factor)]
+        cells.sort(key=lambda c: c[0])
+        for row, key in enumerate(keys):
+            ax = axes[row, col]
+            for planter, colour in colours.items():
+                pts = [(lv, g["planters"][planter]["stats"][key]) for lv, g in cells if planter in g["planters"]]
+                x = np.array([lv for lv, _ in pts])
+                y = np.array([s["mean"] for _, s in pts])
+                e = np.nan_to_num(np.array([s["sd"] for _, s in pts]))
+                lower = e if key == "peak_resistance_N" else np.minimum(e, y)
+                ax.errorbar(x, y, yerr=[lower, e], color=colour, marker="o", ms=4, capsize=2, lw=1, label=planter)
+            ax.axvline(base_level, color="k", lw=0.6, ls=":")
+            ax.grid(alpha=0.3)
+            if col == 0:
+                ax.set_ylabel(labels[key], fontsize=9)
+            if row == len(keys) - 1:
+                ax.set_xlabel(OFAT_LABELS[factor], fontsize=9)
+    handles, names = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, names, loc="lower center", ncol=4, fontsize=8)
+    fig.suptitle(f"One factor at a time at {depth} mm, valves {valves}: mean ± sd over 4 planter offsets "
+                 "(dotted: the base protocol; the surface energy is a sensitivity, never a default)", fontsize=10)
+    fig.tight_layout(rect=(0, 0.05, 1, 0.96))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=80)
+    return True
+
+
 def tables(doc: dict) -> str:
     """The doc page's tables (Markdown) from the summary: per cell, mean ± sd per planter of every measure, the
     contrasts' verdicts and the cost."""
@@ -397,9 +452,9 @@ def main(argv=None) -> int:
     r.add_argument("phase", choices=("depth", "ofat"))
     r.add_argument("--workers", type=int, default=2)
     r.add_argument("--bed-threads", type=int, default=1, help="threads of a bed's build (the beds come first)")
-    r.add_argument("--depth", type=int, default=130)
+    r.add_argument("--depth", type=int, default=80, help="ofat phase: the stroke depth [mm]")
     r.add_argument("--scale", type=float, default=2.0)
-    r.add_argument("--valves", default="open-at-depth", choices=VALVES)
+    r.add_argument("--valves", default="closed", choices=VALVES, help="ofat phase: the valves")
     r.add_argument("--depths", default=",".join(map(str, DEPTHS)), help="depth phase: stroke depths [mm]")
     r.add_argument("--planters", default=",".join(PLANTERS), help="ofat phase: the planters")
     r.add_argument("--blocks", default=",".join(map(str, BLOCKS)),
@@ -421,7 +476,8 @@ def main(argv=None) -> int:
     SUMMARY.parent.mkdir(parents=True, exist_ok=True)
     SUMMARY.write_text(json.dumps(doc, indent=1, allow_nan=True) + "\n")
     chart(doc, CHART)
-    sys.stderr.write(f"experiment-study: wrote {SUMMARY} and {CHART}\n")
+    charts = f"{CHART} and {OFAT_CHART}" if ofat_chart(doc, OFAT_CHART) else str(CHART)
+    sys.stderr.write(f"experiment-study: wrote {SUMMARY}, {charts}\n")
     return 0
 
 

@@ -319,6 +319,18 @@ def summary() -> dict:
     return {"schema": "benchmarks.experiment_study/1", "cells": cells, "failed": failed}
 
 
+#: each planter's colour in the charts
+COLOURS = dict(zip(PLANTERS, ("tab:grey", "tab:green", "tab:red", "tab:blue"), strict=True))
+
+
+def _errorbars(ax, x, stats: list[dict], key: str, colour: str, **style) -> None:
+    """Mean ± sd at x; a mass's lower bar stops at 0 g (a mass is never below 0)."""
+    y = np.array([s["mean"] for s in stats])
+    e = np.nan_to_num(np.array([s["sd"] for s in stats]))
+    lower = e if key == "peak_resistance_N" else np.minimum(e, y)
+    ax.errorbar(x, y, yerr=[lower, e], color=colour, marker="o", ms=4, capsize=2, lw=1, **style)
+
+
 def chart(doc: dict, path: Path) -> None:
     import matplotlib
 
@@ -328,21 +340,16 @@ def chart(doc: dict, path: Path) -> None:
     keys = ("peak_resistance_N", *MEASURES)
     labels = {"peak_resistance_N": "peak resistance [N]", **{k: f"{k.replace('_', ' ')} [g]" for k in MEASURES}}
     fig, axes = plt.subplots(3, 3, figsize=(13, 11), sharex=True)
-    colours = dict(zip(PLANTERS, ("tab:grey", "tab:green", "tab:red", "tab:blue"), strict=True))
     base = [g for g in doc["cells"].values() if g["factor"] == "base"]
     for ax, key in zip(axes.flat, keys, strict=True):
-        for planter, colour in colours.items():
+        for planter, colour in COLOURS.items():
             for valves, ls, dx in (("closed", "-", -2), ("open-at-depth", "--", 2)):
                 pts = sorted((g["depth_mm"], g["planters"][planter]["stats"][key]) for g in base
                              if g["valves"] == valves and planter in g["planters"])
                 if not pts:
                     continue
-                x = np.array([p[0] for p in pts]) + dx
-                y = np.array([p[1]["mean"] for p in pts])
-                e = np.nan_to_num(np.array([p[1]["sd"] for p in pts]))
-                lower = e if key == "peak_resistance_N" else np.minimum(e, y)  # a mass is never below 0
-                ax.errorbar(x, y, yerr=[lower, e], color=colour, ls=ls, marker="o", ms=4, capsize=2, lw=1,
-                            mfc=colour if valves == "closed" else "white", label=f"{planter}, valves {valves}")
+                _errorbars(ax, np.array([p[0] for p in pts]) + dx, [p[1] for p in pts], key, colour, ls=ls,
+                           mfc=colour if valves == "closed" else "white", label=f"{planter}, valves {valves}")
         ax.set_title(labels[key], fontsize=10)
         ax.grid(alpha=0.3)
     for ax in axes[-1]:
@@ -357,13 +364,21 @@ def chart(doc: dict, path: Path) -> None:
     fig.savefig(path, dpi=80)
 
 
-#: the base protocol's level of each one-factor factor (its cell is the depth phase's)
-BASE_LEVELS = {"compaction_kPa": 2.0, "speed_m_s": 0.2, "dwell_s": 0.05, "gamma_factor": 1.0}
+def base_protocol() -> dict[str, float]:
+    """The base protocol's level of each one-factor factor, as the ``default`` preset states it (its cell is the
+    depth phase's); the surface energy's factor is 1 (the paper's)."""
+    from dem_run import scene as sc
+
+    s = sc.load("default")
+    return {"compaction_kPa": s.bed.compact_pressure_kPa, "speed_m_s": s.penetration.speed_m_s,
+            "dwell_s": s.penetration.dwell_s, "gamma_factor": 1.0}
+
+
 OFAT_LABELS = {"compaction_kPa": "compaction [kPa]", "speed_m_s": "stroke speed [m/s]", "dwell_s": "dwell [s]",
                "gamma_factor": "soil-steel surface energy [x paper's]"}
 
 
-def ofat_chart(doc: dict, path: Path, depth: int = 80, valves: str = "closed") -> bool:
+def ofat_chart(doc: dict, path: Path, depth: int = 80, valves: str = "closed", scale: float = 2.0) -> bool:
     """Peak, descent measure and carried soil against each one-factor level (the base cell at its level), per
     planter, mean ± sd over the offsets. False when the summary has no one-factor cells at that depth."""
     import matplotlib
@@ -371,29 +386,25 @@ def ofat_chart(doc: dict, path: Path, depth: int = 80, valves: str = "closed") -
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    base = doc["cells"].get(f"s2-d{depth}-{valves}")
-    groups = [g for g in doc["cells"].values() if g["factor"] != "base" and g["depth_mm"] == depth
-              and g["valves"] == valves]
+    base = doc["cells"].get(f"s{scale:g}-d{depth}-{valves}")
+    groups = [g for g in doc["cells"].values() if g["factor"] != "base" and g["scale"] == scale
+              and g["depth_mm"] == depth and g["valves"] == valves]
     if base is None or not groups:
         return False
     keys = ("peak_resistance_N", "mean_contact_descent", "carried")
     labels = {"peak_resistance_N": "peak resistance [N]", "mean_contact_descent": "mean contact descent [g]",
               "carried": "carried [g]"}
-    colours = dict(zip(PLANTERS, ("tab:grey", "tab:green", "tab:red", "tab:blue"), strict=True))
-    fig, axes = plt.subplots(len(keys), len(BASE_LEVELS), figsize=(13, 9), sharex="col")
-    for col, (factor, base_level) in enumerate(BASE_LEVELS.items()):
+    base_levels = base_protocol()
+    fig, axes = plt.subplots(len(keys), len(base_levels), figsize=(13, 9), sharex="col")
+    for col, (factor, base_level) in enumerate(base_levels.items()):
         cells = [(base_level, base)] + [(float(g["factor"][len(factor):]), g) for g in groups
                                         if g["factor"].startswith(factor)]
         cells.sort(key=lambda c: c[0])
         for row, key in enumerate(keys):
             ax = axes[row, col]
-            for planter, colour in colours.items():
+            for planter, colour in COLOURS.items():
                 pts = [(lv, g["planters"][planter]["stats"][key]) for lv, g in cells if planter in g["planters"]]
-                x = np.array([lv for lv, _ in pts])
-                y = np.array([s["mean"] for _, s in pts])
-                e = np.nan_to_num(np.array([s["sd"] for _, s in pts]))
-                lower = e if key == "peak_resistance_N" else np.minimum(e, y)
-                ax.errorbar(x, y, yerr=[lower, e], color=colour, marker="o", ms=4, capsize=2, lw=1, label=planter)
+                _errorbars(ax, np.array([lv for lv, _ in pts]), [s for _, s in pts], key, colour, label=planter)
             ax.axvline(base_level, color="k", lw=0.6, ls=":")
             ax.grid(alpha=0.3)
             if col == 0:

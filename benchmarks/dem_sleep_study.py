@@ -40,7 +40,7 @@ SETTINGS = {
     "off": ["solver.sleep=false"],
     # the floor: the full run with a time step 0.05 % shorter, a perturbation of the trajectory and nothing else
     "perturbed": ["solver.sleep=false", "solver.dt_fraction=0.1999"],
-    "default": ["solver.sleep=true"],  # the scene defaults: 0.005 m/s, 0.01 s, wake 0.02 m/s and 0.3 m g
+    "default": ["solver.sleep=true"],  # the scene's default thresholds (docs/dem_run.md, [solver])
     "medium": ["solver.sleep=true", "solver.sleep_speed_m_s=0.01", "solver.sleep_time_s=0.005",
                "solver.wake_force_fraction=0.6", "solver.wake_speed_m_s=0.04"],
     "loose": ["solver.sleep=true", "solver.sleep_speed_m_s=0.02", "solver.wake_force_fraction=0.8",

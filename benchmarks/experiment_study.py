@@ -201,8 +201,8 @@ def depth_cells(depths=DEPTHS) -> list[Cell]:
 
 
 def ofat_cells(scale: float, depth: int, valves: str, planters=tuple(PLANTERS)) -> list[Cell]:
-    """One factor at a time about the base protocol (2 kPa, 0.2 m/s, 0.05 s dwell, the paper's soil-steel gamma),
-    whose own cell is the depth phase's; the surface energy is a sensitivity, never a default."""
+    """One factor at a time about the base protocol (:func:`base_protocol`), whose own cell is the depth phase's;
+    the surface energy is a sensitivity, never a default."""
     levels = {"compaction_kPa": (5.0, 10.0), "speed_m_s": (0.1, 0.4), "dwell_s": (0.0, 0.2),
               "gamma_factor": (0.5, 2.0)}
     return [Cell(scale, depth, valves, planter, block, factor, level) for factor, lv in levels.items()
